@@ -1,0 +1,24 @@
+# Every target installs what it needs first (scripts/setup.sh is a no-op when nothing changed).
+VENV := .venv
+PY := $(VENV)/bin/python
+DATASET ?= data/dataset
+OUT ?= results
+
+.PHONY: setup run test lint bench eval sim
+
+setup:
+	@bash scripts/setup.sh
+
+run: setup
+	@bash scripts/run.sh
+
+test: setup
+	$(PY) -m ruff check .
+	$(PY) -m pytest
+
+lint: setup
+	$(PY) -m ruff check .
+
+bench: setup
+	@mkdir -p $(OUT)
+	$(VENV)/bin/tigrasp bench reconstruct --dataset $(DATASET) --out $(OUT)/bench_reconstruct.json

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# One-command setup: system packages (only when missing), then a .venv with the project and its dev extras.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+need_apt=()
+[ -e /usr/lib/x86_64-linux-gnu/libusb-1.0.so.0 ] || ls /usr/lib/*/libusb-1.0.so.0 >/dev/null 2>&1 || need_apt+=(libusb-1.0-0)
+ls /usr/lib/*/libGL.so.1 >/dev/null 2>&1 || need_apt+=(libgl1)
+ls /usr/lib/*/libgomp.so.1 >/dev/null 2>&1 || need_apt+=(libgomp1)
+[ -x /usr/bin/chromium ] || need_apt+=(chromium)
+if [ ${#need_apt[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ]; then SUDO=""; else SUDO="sudo"; fi
+  echo "setup: installing system packages: ${need_apt[*]}"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${need_apt[@]}"
+fi
+
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+  "$PY" -m venv .venv
+fi
+stamp=.venv/.tigrasp-installed
+if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+  .venv/bin/python -m pip install -q --upgrade pip
+  .venv/bin/python -m pip install -q -e ".[dev]"
+  touch "$stamp"
+fi
