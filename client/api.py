@@ -18,7 +18,19 @@ from typing import Any
 import httpx
 import numpy as np
 
-from client.models import TERMINAL, ApiError, Event, Health, Job, JobError, Key, ObjectInfo, Result, Review, Task
+from client.models import (
+    TERMINAL,
+    ApiError,
+    Event,
+    Health,
+    Job,
+    JobError,
+    Key,
+    ObjectInfo,
+    Result,
+    Review,
+    Task,
+)
 
 _RETRY_STATUS = (429, 502, 503, 504)
 _SAFE_METHODS = ("GET", "PUT", "DELETE", "HEAD")
@@ -111,14 +123,15 @@ class TigraspClient:
                       units: str = "m", up: Sequence[float] = (0.0, 0.0, 1.0),
                       filename: str | None = None) -> ObjectInfo:
         """Store a reference object from a mesh file (.obj .ply .stl .off .glb) or a full cloud
-        (.ply .pcd .npy .xyz; an (N, 3) or (N, 6) array is sent as .npy). A cloud becomes a mesh server-side."""
+        (.ply .pcd .npy .xyz; an (N, 3) or (N, 6) array goes as .npy). The server meshes a cloud."""
         if isinstance(source, np.ndarray):
             data, filename = _npy_bytes(source), filename or f"{name}.npy"
         elif isinstance(source, bytes):
             data, filename = source, filename or name
         else:
             data, filename = Path(source).read_bytes(), filename or Path(source).name
-        form = {"name": name, "category": category, "units": units, "up": ",".join(f"{float(u):g}" for u in up)}
+        up_text = ",".join(f"{float(u):g}" for u in up)
+        form = {"name": name, "category": category, "units": units, "up": up_text}
         response = self._request("POST", "/v1/objects", data=form,
                                  files={"file": (filename, data, "application/octet-stream")})
         return ObjectInfo.from_dict(response.json())
@@ -133,7 +146,8 @@ class TigraspClient:
     def get_mesh(self, object_id: int) -> tuple[np.ndarray, np.ndarray]:
         """The stored mesh: vertices (V, 3) float64 metres and faces (F, 3) int64 (stable vertex indices)."""
         d = self._json("GET", f"/v1/objects/{object_id}/mesh", params={"format": "json"})
-        return np.asarray(d["vertices"], float).reshape(-1, 3), np.asarray(d["faces"], np.int64).reshape(-1, 3)
+        vertices = np.asarray(d["vertices"], float).reshape(-1, 3)
+        return vertices, np.asarray(d["faces"], np.int64).reshape(-1, 3)
 
     def get_mesh_file(self, object_id: int, fmt: str = "ply") -> bytes:
         return self._request("GET", f"/v1/objects/{object_id}/mesh", params={"format": fmt}).content
@@ -193,7 +207,7 @@ class TigraspClient:
         return self.get_job(body["job_id"])
 
     def get_job(self, job_id: int, wait: float | None = None) -> Job:
-        """The job; with ``wait`` (<= 60 s) the server holds the answer until the job ends or time runs out."""
+        """The job; with ``wait`` (<= 60 s) the server answers when the job ends or time is up."""
         params = {"wait": wait} if wait else None
         return Job.from_dict(self._json("GET", f"/v1/jobs/{job_id}", params=params,
                                         timeout=self.timeout + (wait or 0.0)))
@@ -208,7 +222,7 @@ class TigraspClient:
         self._request("DELETE", f"/v1/jobs/{job_id}")
 
     def wait(self, job_id: int, timeout: float = 300.0) -> Job:
-        """Block until the job ends (long polls of up to 60 s each); TimeoutError after ``timeout`` seconds."""
+        """Block until the job ends (long polls of <= 60 s); TimeoutError after ``timeout`` seconds."""
         deadline = time.monotonic() + timeout
         while True:
             left = deadline - time.monotonic()
@@ -251,7 +265,7 @@ class TigraspClient:
                     data.append(line[5:].strip())
 
     def get_artifact(self, job_id: int, name: str) -> bytes:
-        """Raw bytes of an artifact: reconstruction.ply, task_values.npy, variance.npy, utility.npy, observed.npy."""
+        """Bytes of reconstruction.ply, task_values.npy, variance.npy, utility.npy or observed.npy."""
         return self._request("GET", f"/v1/jobs/{job_id}/artifacts/{name}").content
 
     def get_artifact_array(self, job_id: int, name: str) -> np.ndarray:

@@ -104,7 +104,7 @@ class Task:
 
 @dataclass(frozen=True)
 class Grasp:
-    """One parallel-jaw grasp in the request cloud's frame: x = approach, y = closing, origin = grasp centre."""
+    """A parallel-jaw grasp in the request cloud's frame: x = approach, y = closing, origin = grasp centre."""
 
     rank: int
     score: float
