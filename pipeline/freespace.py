@@ -1,0 +1,134 @@
+"""What a single depth view says about empty space, and the symmetric completion it makes possible.
+
+The camera saw the observed points first along each ray: every point between the camera and the observed surface
+is free, and so is every point whose ray misses the object altogether (it reached the table or the background).
+Only the camera position is known (no intrinsics), so the view is rebuilt as a pinhole image on a plane facing the
+cloud, with pixels as large as the cloud's point spacing.
+
+Arrays: points (N, 3) metres in the cloud frame; viewpoint (3,) the camera position in that frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+@dataclass(frozen=True)
+class FreeSpace:
+    """A depth image of the observed points seen from ``viewpoint``; ``depth`` is inf where the ray saw nothing."""
+
+    viewpoint: np.ndarray  # (3,)
+    axes: np.ndarray  # (3, 3) rows: optical axis e0, image axes e1, e2
+    origin: np.ndarray  # (2,) image-plane coordinates of pixel (0, 0)
+    pixel: float  # pixel size on the plane at unit depth
+    depth: np.ndarray  # (H, W) nearest observed depth along e0 per pixel
+
+    @classmethod
+    def from_view(cls, points: np.ndarray, viewpoint: np.ndarray, pixels_per_spacing: float = 1.0) -> FreeSpace:
+        """Build the depth image. Each point is splatted on its pixel and the 8 around it, so the silhouette is
+        grown by one pixel: free space is only claimed where the view leaves no doubt."""
+        c = np.asarray(viewpoint, np.float64)
+        e0 = points.mean(axis=0) - c
+        e0 /= np.linalg.norm(e0)
+        helper = np.eye(3)[np.argmin(np.abs(e0))]
+        e1 = np.cross(e0, helper)
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(e0, e1)
+        axes = np.stack([e0, e1, e2])
+        t, uv = _project(points, c, axes)
+        spacing, _ = cKDTree(points).query(points, k=2)
+        pixel = float(np.median(spacing[:, 1] / t)) * pixels_per_spacing
+        origin = uv.min(axis=0) - 2 * pixel
+        shape = tuple(np.ceil((uv.max(axis=0) + 2 * pixel - origin) / pixel).astype(int) + 1)
+        depth = np.full(shape, np.inf)
+        ij = np.floor((uv - origin) / pixel).astype(int)
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                np.minimum.at(depth, (ij[:, 0] + di, ij[:, 1] + dj), t)
+        return cls(c, axes, origin, pixel, depth)
+
+    def clearance(self, X: np.ndarray) -> np.ndarray:
+        """How far (metres along the optical axis) each point X (q, 3) lies in front of the observed surface on
+        its ray: > 0 is seen-free space, <= 0 is on or behind the surface (unknown). Rays that miss the object
+        give +inf; points behind the camera give -inf."""
+        t, uv = _project(X, self.viewpoint, self.axes)
+        ij = np.floor((uv - self.origin) / self.pixel).astype(int)
+        inside = (ij >= 0).all(axis=1) & (ij < np.array(self.depth.shape)).all(axis=1)
+        observed = np.full(len(X), np.inf)
+        observed[inside] = self.depth[ij[inside, 0], ij[inside, 1]]
+        out = observed - t
+        out[t <= 0] = -np.inf
+        return out
+
+
+def _project(X: np.ndarray, c: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Depth t (q,) along the optical axis and image-plane coordinates (q, 2) at unit depth."""
+    d = (X - c) @ axes.T
+    t = d[:, 0]
+    safe = np.where(np.abs(t) > 1e-9, t, 1e-9)
+    return t, d[:, 1:] / safe[:, None]
+
+
+@dataclass(frozen=True)
+class Symmetry:
+    """A 180-degree turn about a vertical axis through ``centre`` (3,), with ``up`` (3,) the axis direction."""
+
+    centre: np.ndarray
+    up: np.ndarray
+    violations: float  # fraction of turned points that landed in seen-free space
+
+    def apply(self, X: np.ndarray) -> np.ndarray:
+        """Turn points X (q, 3): x' = x + 2 P_h (c - x), P_h the projection onto the horizontal plane."""
+        d = self.centre - X
+        d -= np.outer(d @ self.up, self.up)
+        return X + 2.0 * d
+
+    def apply_vectors(self, V: np.ndarray) -> np.ndarray:
+        """Turn directions V (q, 3): the horizontal part flips, the vertical part stays."""
+        vertical = np.outer(V @ self.up, self.up)
+        return 2.0 * vertical - V
+
+
+def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace, margin: float,
+                  steps: int = 25) -> Symmetry:
+    """The vertical axis whose 180-degree turn of the observed points (N, 3) puts the fewest of them in seen-free
+    space (more than ``margin`` metres in front of the surface, or off the silhouette).
+
+    A coarse grid over the horizontal plane, then a finer one around the best cell; among the candidates within
+    a small tolerance of the fewest violations the centre of mass is taken, so a flat optimum gives its middle.
+    Handles and other appendages simply count as violations and do not pull the axis.
+    """
+    up = up / np.linalg.norm(up)
+    h1 = np.cross(up, np.eye(3)[np.argmin(np.abs(up))])
+    h1 /= np.linalg.norm(h1)
+    h2 = np.cross(up, h1)
+    plane = np.stack([h1, h2])
+    coords = points @ plane.T
+    lo, hi = coords.min(axis=0), coords.max(axis=0)
+    span = float((hi - lo).max())
+    centre_2d = 0.5 * (lo + hi)
+    half = 0.75 * span
+    best = centre_2d
+    for _ in range(2):  # coarse, then fine
+        offsets = np.linspace(-half, half, steps)
+        grid = best + np.stack(np.meshgrid(offsets, offsets, indexing="ij"), axis=-1).reshape(-1, 2)
+        counts = _violations(points, coords, grid, plane, free, margin)
+        tolerance = counts.min() + max(1, 0.01 * len(points))
+        chosen = counts <= tolerance
+        best = grid[chosen].mean(axis=0)
+        half = 2.0 * (offsets[1] - offsets[0])
+    centre = best @ plane + (points.mean(axis=0) @ up) * up
+    count = _violations(points, coords, best[None], plane, free, margin)[0]
+    return Symmetry(centre, up, float(count) / len(points))
+
+
+def _violations(points: np.ndarray, coords: np.ndarray, grid: np.ndarray, plane: np.ndarray, free: FreeSpace,
+                margin: float) -> np.ndarray:
+    """For each candidate centre (g, 2) in plane coordinates, how many turned points land in seen-free space."""
+    shift = 2.0 * (grid[:, None, :] - coords[None, :, :])  # (g, N, 2) horizontal displacement of each point
+    turned = points[None, :, :] + shift @ plane  # (g, N, 3)
+    clear = free.clearance(turned.reshape(-1, 3)).reshape(len(grid), len(points))
+    return (clear > margin).sum(axis=1)

@@ -1,0 +1,305 @@
+"""Shape estimation from one partial view: GPIS training set, sparse grid, marching cubes (METHOD.md section 2).
+
+The field h is trained as an approximate signed distance (metres, scaled): 0 on the surface, + outside, - inside.
+Training points: the observed surface; a symmetric completion of it (a 180-degree turn about a vertical axis,
+where the view says that is consistent); a shell pushed outwards along the normals; exterior points in space the
+camera saw to be empty; the corners and face centres of a box around it all. With a support plane the field is
+clipped at the table, f = max(h, -height), so the surface closes there.
+
+All arrays are float64 metres in the cloud's frame unless stated.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.ndimage import binary_dilation, map_coordinates
+from scipy.spatial import cKDTree
+from skimage.measure import marching_cubes
+
+from pipeline.cloud import Cloud, CloudError, voxel_downsample, voxel_for_count
+from pipeline.freespace import FreeSpace, Symmetry, find_symmetry
+from pipeline.gpis import GPIS
+
+
+@dataclass(frozen=True)
+class GPISParams:
+    """Tuning of the reconstruction. Distances in metres; noise is a variance in the GP's normalised units."""
+
+    n_surface: int = 400  # observed points used for training
+    n_mirrored: int = 300  # at most this many symmetric-completion points
+    n_free: int = 150  # at most this many seen-free exterior points
+    shell_offset: float = 0.002  # outward shell distance
+    box_margin: float = 0.15  # box margin as a fraction of the surface's largest extent
+    resolution: int = 48  # fine grid cells along the box's largest side
+    block: int = 4  # coarse cell = block x block x block fine cells
+    noise_observed: float = 1e-5
+    noise_mirrored: float = 1e-3
+    noise_free: float = 1e-3
+    symmetry: bool = True  # complete the unseen back by symmetry (needs viewpoint and support plane)
+    max_symmetry_violations: float = 0.35  # skip the completion when more turned points than this land in free space
+
+
+@dataclass
+class Reconstruction:
+    """vertices (M, 3) metres; faces (F, 3) int64 outward; variance (M,) >= 0 (GP units); normals (M, 3) unit."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    variance: np.ndarray
+    normals: np.ndarray
+    diagnostics: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class TrainingSet:
+    """GP training data in metres: points X (n, 3), labels y (n,) signed distances, noise (n,), and ``kind`` (n,)
+    in {0 observed, 1 mirrored, 2 shell, 3 free, 4 box}."""
+
+    X: np.ndarray
+    y: np.ndarray
+    noise: np.ndarray
+    kind: np.ndarray
+    surface: np.ndarray  # (s, 3) observed + mirrored surface points
+    symmetry: Symmetry | None
+
+
+OBSERVED, MIRRORED, SHELL, FREE, BOX = range(5)
+
+
+def reconstruct(cloud: Cloud, support_plane: np.ndarray | None = None, viewpoint: np.ndarray | None = None,
+                params: GPISParams | None = None) -> Reconstruction:
+    """Closed mesh of the object seen in a cleaned cloud (see ``pipeline.cloud.clean_cloud``), with GP variance.
+
+    support_plane: (4,) [nx, ny, nz, d], n up, n.x + d = 0 on the table; gives 'up' and closes the bottom.
+    viewpoint: (3,) camera position; gives seen-free space and enables the symmetric completion.
+    Deterministic for a given input.
+    """
+    params = params or GPISParams()
+    timings: dict[str, float] = {}
+    start = time.perf_counter()
+    points = np.asarray(cloud.points, np.float64)
+    if cloud.normals is None or len(points) < 10:
+        raise CloudError("reconstruct needs a cleaned cloud with normals (use clean_cloud)", "invalid_cloud")
+    plane = _unit_plane(support_plane)
+    view = None if viewpoint is None else np.asarray(viewpoint, np.float64).reshape(3)
+
+    training = build_training_set(points, np.asarray(cloud.normals, np.float64), plane, view, params)
+    timings["labels"] = time.perf_counter() - start
+
+    # Normalise: centre on the surface's box, unit half-extent, so the noise levels do not depend on size.
+    lo, hi = training.surface.min(axis=0), training.surface.max(axis=0)
+    centre, scale = 0.5 * (lo + hi), 0.5 * float((hi - lo).max())
+    t0 = time.perf_counter()
+    gp = GPIS.fit((training.X - centre) / scale, training.y / scale, training.noise)
+    timings["fit"] = time.perf_counter() - t0
+
+    def field_at(Q: np.ndarray) -> np.ndarray:
+        """The trained field in metres (approximate signed distance) at Q (q, 3)."""
+        f = gp.mean((Q - centre) / scale) * scale
+        if plane is not None:  # clip at the table: below it is outside
+            f = np.maximum(f, -(Q @ plane[:3] + plane[3]))
+        return f
+
+    t0 = time.perf_counter()
+    margin = params.box_margin * 2.0 * scale
+    vertices, faces, grid_info = sparse_marching_cubes(field_at, lo - margin, hi + margin, params)
+    timings["surface"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    variance = gp.variance((vertices - centre) / scale)
+    timings["variance"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - start
+    kinds = np.bincount(training.kind, minlength=5)
+    diagnostics = {
+        "n_points": len(points),
+        "n_training": len(training.X),
+        "n_observed": int(kinds[OBSERVED]), "n_mirrored": int(kinds[MIRRORED]), "n_shell": int(kinds[SHELL]),
+        "n_free": int(kinds[FREE]), "n_box": int(kinds[BOX]),
+        "symmetry_centre": None if training.symmetry is None else training.symmetry.centre.tolist(),
+        "symmetry_violations": None if training.symmetry is None else training.symmetry.violations,
+        "kernel_R": gp.R * scale,
+        **grid_info,
+        "seconds": timings,
+    }
+    return Reconstruction(vertices, faces, variance, vertex_normals(vertices, faces), diagnostics)
+
+
+def _unit_plane(support_plane: np.ndarray | None) -> np.ndarray | None:
+    if support_plane is None:
+        return None
+    plane = np.asarray(support_plane, np.float64).reshape(4)
+    norm = np.linalg.norm(plane[:3])
+    if not np.isfinite(plane).all() or norm < 1e-9:
+        raise CloudError("support_plane must be 4 finite numbers [nx, ny, nz, d] with a non-zero normal",
+                         "invalid_support_plane")
+    return plane / norm
+
+
+# ----------------------------------------------------------------------------------------------------------
+# training set
+# ----------------------------------------------------------------------------------------------------------
+
+def build_training_set(points: np.ndarray, normals: np.ndarray, plane: np.ndarray | None,
+                       viewpoint: np.ndarray | None, params: GPISParams) -> TrainingSet:
+    """Labelled training points from the observed points (N, 3) with outward normals (N, 3)."""
+    spacing = float(np.median(cKDTree(points).query(points, k=2)[0][:, 1]))
+    free = None if viewpoint is None else FreeSpace.from_view(points, viewpoint)
+    margin = max(3.0 * spacing, 0.003)  # what counts as clearly in front of the surface
+
+    surface, surface_normals = _subsample(points, normals, params.n_surface)
+    parts = [(surface, np.zeros(len(surface)), params.noise_observed, OBSERVED)]
+    symmetry = None
+    if params.symmetry and free is not None and plane is not None:
+        symmetry = find_symmetry(points, plane[:3], free, margin)
+        if symmetry.violations <= params.max_symmetry_violations:
+            mirrored, mirrored_normals = _mirror(points, normals, symmetry, free, margin, spacing, params)
+            parts.append((mirrored, np.zeros(len(mirrored)), params.noise_mirrored, MIRRORED))
+            surface = np.vstack([surface, mirrored])
+            surface_normals = np.vstack([surface_normals, mirrored_normals])
+        else:
+            symmetry = None
+    shell = surface + params.shell_offset * surface_normals
+    parts.append((shell, np.full(len(shell), params.shell_offset), params.noise_observed, SHELL))
+
+    lo, hi = surface.min(axis=0), surface.max(axis=0)
+    margin_box = params.box_margin * float((hi - lo).max())
+    tree = cKDTree(surface)
+    if free is not None:
+        exterior = _free_points(points, viewpoint, free, lo - margin_box, hi + margin_box, margin, plane, params)
+        parts.append((exterior, tree.query(exterior)[0], params.noise_free, FREE))
+    corners = np.array(np.meshgrid(*zip(lo - margin_box, hi + margin_box, strict=True), indexing="ij"))
+    box = np.vstack([corners.reshape(3, -1).T, _face_centres(lo - margin_box, hi + margin_box)])
+    parts.append((box, tree.query(box)[0], params.noise_free, BOX))
+
+    X = np.vstack([p[0] for p in parts])
+    y = np.concatenate([p[1] for p in parts])
+    noise = np.concatenate([np.full(len(p[0]), p[2]) for p in parts])
+    kind = np.concatenate([np.full(len(p[0]), p[3]) for p in parts])
+    return TrainingSet(X, y, noise, kind, surface, symmetry)
+
+
+def _subsample(points: np.ndarray, normals: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    if len(points) <= n:
+        return points, normals
+    keep = voxel_downsample(points, voxel_for_count(points, n))
+    return points[keep], normals[keep]
+
+
+def _mirror(points: np.ndarray, normals: np.ndarray, symmetry: Symmetry, free: FreeSpace, margin: float,
+            spacing: float, params: GPISParams) -> tuple[np.ndarray, np.ndarray]:
+    """Turned copies of the observed points, without those that land in seen-free space (appendages such as a
+    handle, which has no twin) or on top of an observed point (the turn maps the seen side onto itself)."""
+    turned = symmetry.apply(points)
+    keep = free.clearance(turned) <= margin
+    keep &= cKDTree(points).query(turned)[0] > 1.5 * spacing
+    turned, turned_normals = turned[keep], symmetry.apply_vectors(normals[keep])
+    return _subsample(turned, turned_normals, params.n_mirrored)
+
+
+def _free_points(points: np.ndarray, viewpoint: np.ndarray, free: FreeSpace, lo: np.ndarray, hi: np.ndarray,
+                 margin: float, plane: np.ndarray | None, params: GPISParams) -> np.ndarray:
+    """Up to ``n_free`` exterior points the camera saw to be empty: a lattice over the box and points along the
+    rays in front of the observed surface, kept only when clearly free and above the table."""
+    axes = [np.linspace(a, b, 9) for a, b in zip(lo, hi, strict=True)]
+    lattice = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    rays = viewpoint - points
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    extent = float((hi - lo).max())
+    along = np.vstack([points + s * extent * rays for s in (0.08, 0.2)])
+    candidates = np.vstack([lattice, along])
+    keep = free.clearance(candidates) > margin
+    if plane is not None:
+        keep &= candidates @ plane[:3] + plane[3] > margin
+    candidates = candidates[keep]
+    if len(candidates) > params.n_free:
+        candidates = candidates[voxel_downsample(candidates, voxel_for_count(candidates, params.n_free))]
+    return candidates
+
+
+def _face_centres(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    mid = 0.5 * (lo + hi)
+    out = []
+    for axis in range(3):
+        for bound in (lo, hi):
+            p = mid.copy()
+            p[axis] = bound[axis]
+            out.append(p)
+    return np.array(out)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# surface extraction
+# ----------------------------------------------------------------------------------------------------------
+
+def sparse_marching_cubes(field_at, lo: np.ndarray, hi: np.ndarray,
+                          params: GPISParams) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Zero level set of ``field_at`` ((q, 3) -> (q,) metres, negative inside) over the box [lo, hi] (3,).
+
+    The field is evaluated on a coarse grid (one vertex per ``block`` fine cells), then on the fine grid only in
+    blocks near a zero crossing (sign change, or |f| below the block's diagonal, which the signed-distance labels
+    make meaningful), grown by one block. Elsewhere the fine grid takes the coarse values, trilinearly.
+    Returns vertices (M, 3), faces (F, 3) outward, and grid sizes.
+    """
+    b = params.block
+    h = float((hi - lo).max()) / params.resolution
+    n_blocks = np.maximum(np.ceil((hi - lo) / (h * b)).astype(int), 1)
+    coarse_shape = tuple(n_blocks + 1)
+    coarse_idx = np.stack(np.meshgrid(*[np.arange(s) for s in coarse_shape], indexing="ij"), -1).reshape(-1, 3)
+    coarse = field_at(lo + coarse_idx * (h * b)).reshape(coarse_shape)
+
+    corners = np.stack([coarse[i:i + n_blocks[0], j:j + n_blocks[1], k:k + n_blocks[2]]
+                        for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    near = (corners.min(axis=0) < 0) & (corners.max(axis=0) > 0)
+    near |= np.abs(corners).min(axis=0) < np.sqrt(3.0) * h * b
+    active = binary_dilation(near, np.ones((3, 3, 3), bool))
+
+    fine_shape = tuple(n_blocks * b + 1)
+    cells = np.repeat(np.repeat(np.repeat(active, b, 0), b, 1), b, 2)
+    padded = np.pad(cells, 1)
+    needed = np.zeros(fine_shape, bool)
+    for i in (0, 1):
+        for j in (0, 1):
+            for k in (0, 1):
+                needed |= padded[i:i + fine_shape[0], j:j + fine_shape[1], k:k + fine_shape[2]]
+    fine_idx = np.argwhere(needed)
+    other = np.argwhere(~needed)
+    volume = np.empty(fine_shape)
+    volume[needed] = field_at(lo + fine_idx * h)
+    volume[~needed] = map_coordinates(coarse, (other / b).T, order=1)
+    if volume.min() >= 0 or volume.max() <= 0:
+        raise CloudError("the reconstruction found no surface: the cloud may be too sparse or too flat",
+                         "reconstruction_failed")
+    verts, faces, _, _ = marching_cubes(volume, level=0.0, spacing=(h, h, h), mask=cells_mask(cells, fine_shape),
+                                        allow_degenerate=False)
+    verts = verts + lo
+    faces = faces.astype(np.int64)
+    if _signed_volume(verts, faces) < 0:
+        faces = faces[:, ::-1].copy()
+    info = {"fine_cell_m": h, "coarse_shape": list(coarse_shape), "fine_shape": list(fine_shape),
+            "n_coarse_evaluations": int(coarse.size), "n_fine_evaluations": int(len(fine_idx))}
+    return verts, faces, info
+
+
+def cells_mask(cells: np.ndarray, fine_shape: tuple[int, ...]) -> np.ndarray:
+    """Marching-cubes mask over fine vertices: a vertex is processed when its cell (the one it is the low corner
+    of) is active."""
+    mask = np.zeros(fine_shape, bool)
+    mask[:-1, :-1, :-1] = cells
+    return mask
+
+
+def _signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    tri = vertices[faces]
+    return float(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0)
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals (M, 3) of a triangle mesh; outward for outward faces."""
+    tri = vertices[faces]
+    face_n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normals = np.zeros_like(vertices)
+    for c in range(3):
+        np.add.at(normals, faces[:, c], face_n)
+    return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
