@@ -1,9 +1,9 @@
 """What a single depth view says about empty space, and the symmetric completion it makes possible.
 
-The camera saw the observed points first along each ray: every point between the camera and the observed surface
-is free, and so is every point whose ray misses the object altogether (it reached the table or the background).
-Only the camera position is known (no intrinsics), so the view is rebuilt as a pinhole image on a plane facing the
-cloud, with pixels as large as the cloud's point spacing.
+The camera saw the observed points first along each ray: every point between the camera and the observed
+surface is free, and so is every point whose ray misses the object altogether (it reached the table or the
+background). Only the camera position is known (no intrinsics), so the view is rebuilt as a pinhole image on
+a plane facing the cloud, with pixels as large as the cloud's point spacing.
 
 Arrays: points (N, 3) metres in the cloud frame; viewpoint (3,) the camera position in that frame.
 """
@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 
 @dataclass(frozen=True)
 class FreeSpace:
-    """A depth image of the observed points seen from ``viewpoint``; ``depth`` is inf where the ray saw nothing."""
+    """A depth image of the observed points seen from ``viewpoint``; ``depth`` is inf where no ray hit."""
 
     viewpoint: np.ndarray  # (3,)
     axes: np.ndarray  # (3, 3) rows: optical axis e0, image axes e1, e2
@@ -27,9 +27,10 @@ class FreeSpace:
     depth: np.ndarray  # (H, W) nearest observed depth along e0 per pixel
 
     @classmethod
-    def from_view(cls, points: np.ndarray, viewpoint: np.ndarray, pixels_per_spacing: float = 1.0) -> FreeSpace:
-        """Build the depth image. Each point is splatted on its pixel and the 8 around it, so the silhouette is
-        grown by one pixel: free space is only claimed where the view leaves no doubt."""
+    def from_view(cls, points: np.ndarray, viewpoint: np.ndarray,
+                  pixels_per_spacing: float = 1.0) -> FreeSpace:
+        """Build the depth image. Each point is splatted on its pixel and the 8 around it, so the silhouette
+        is grown by one pixel: free space is only claimed where the view leaves no doubt."""
         c = np.asarray(viewpoint, np.float64)
         e0 = points.mean(axis=0) - c
         e0 /= np.linalg.norm(e0)
@@ -51,9 +52,9 @@ class FreeSpace:
         return cls(c, axes, origin, pixel, depth)
 
     def clearance(self, X: np.ndarray) -> np.ndarray:
-        """How far (metres along the optical axis) each point X (q, 3) lies in front of the observed surface on
-        its ray: > 0 is seen-free space, <= 0 is on or behind the surface (unknown). Rays that miss the object
-        give +inf; points behind the camera give -inf."""
+        """How far (metres along the optical axis) each point X (q, 3) lies in front of the observed surface
+        on its ray: > 0 is seen-free space, <= 0 is on or behind the surface (unknown). Rays that miss the
+        object give +inf; points behind the camera give -inf."""
         t, uv = _project(X, self.viewpoint, self.axes)
         ij = np.floor((uv - self.origin) / self.pixel).astype(int)
         inside = (ij >= 0).all(axis=1) & (ij < np.array(self.depth.shape)).all(axis=1)
@@ -74,7 +75,7 @@ def _project(X: np.ndarray, c: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray
 
 @dataclass(frozen=True)
 class Symmetry:
-    """A 180-degree turn about a vertical axis through ``centre`` (3,), with ``up`` (3,) the axis direction."""
+    """A 180-degree turn about the vertical axis through ``centre`` (3,); ``up`` (3,) is its direction."""
 
     centre: np.ndarray
     up: np.ndarray
@@ -94,12 +95,12 @@ class Symmetry:
 
 def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace, margin: float,
                   steps: int = 25) -> Symmetry:
-    """The vertical axis whose 180-degree turn of the observed points (N, 3) puts the fewest of them in seen-free
-    space (more than ``margin`` metres in front of the surface, or off the silhouette).
+    """The vertical axis whose 180-degree turn of the observed points (N, 3) puts the fewest of them in
+    seen-free space (more than ``margin`` metres in front of the surface, or off the silhouette).
 
-    A coarse grid over the horizontal plane, then a finer one around the best cell; among the candidates within
-    a small tolerance of the fewest violations the centre of mass is taken, so a flat optimum gives its middle.
-    Handles and other appendages simply count as violations and do not pull the axis.
+    A coarse grid over the horizontal plane, then a finer one around the best cell; among the candidates
+    within a small tolerance of the fewest violations the centre of mass is taken, so a flat optimum gives
+    its middle. Handles and other appendages simply count as violations and do not pull the axis.
     """
     up = up / np.linalg.norm(up)
     h1 = np.cross(up, np.eye(3)[np.argmin(np.abs(up))])
@@ -127,8 +128,9 @@ def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace, margin: f
 
 def _violations(points: np.ndarray, coords: np.ndarray, grid: np.ndarray, plane: np.ndarray, free: FreeSpace,
                 margin: float) -> np.ndarray:
-    """For each candidate centre (g, 2) in plane coordinates, how many turned points land in seen-free space."""
-    shift = 2.0 * (grid[:, None, :] - coords[None, :, :])  # (g, N, 2) horizontal displacement of each point
+    """For each candidate centre (g, 2) in plane coordinates, how many turned points land in seen-free
+    space."""
+    shift = 2.0 * (grid[:, None, :] - coords[None, :, :])  # (g, N, 2) horizontal displacement per point
     turned = points[None, :, :] + shift @ plane  # (g, N, 3)
     clear = free.clearance(turned.reshape(-1, 3)).reshape(len(grid), len(points))
     return (clear > margin).sum(axis=1)

@@ -30,13 +30,13 @@ def pairwise_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class GPIS:
-    """A fitted GPIS. ``lu`` factorises (K + diag(noise)); ``alpha`` = (K + diag(noise))^-1 y (eq. 2's Sigma Y)."""
+    """A fitted GPIS. ``lu`` factorises K + diag(noise); ``alpha`` = (K + diag(noise))^-1 y, eq. (2)'s Σ Y."""
 
     X: np.ndarray  # (n, 3) training points
     R: float  # kernel range: max distance between training points
     lu: tuple[np.ndarray, np.ndarray]
     alpha: np.ndarray  # (n,)
-    # Mean = sum_i alpha_i k(|x - x_i|); the r^2 and constant parts of k are a quadratic in x, summed once here.
+    # mean = sum_i alpha_i k(|x - x_i|): the r^2 and constant parts of k sum to a quadratic in x, kept here
     _sum_alpha: float
     _sum_alpha_x: np.ndarray  # (3,)
     _sum_alpha_x2: float

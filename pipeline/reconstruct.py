@@ -1,10 +1,10 @@
-"""Shape estimation from one partial view: GPIS training set, sparse grid, marching cubes (METHOD.md section 2).
+"""Shape estimation from one partial view: GPIS training set, sparse grid, marching cubes (METHOD.md, 2).
 
-The field h is trained as an approximate signed distance (metres, scaled): 0 on the surface, + outside, - inside.
-Training points: the observed surface; a symmetric completion of it (a 180-degree turn about a vertical axis,
-where the view says that is consistent); a shell pushed outwards along the normals; exterior points in space the
-camera saw to be empty; the corners and face centres of a box around it all. With a support plane the field is
-clipped at the table, f = max(h, -height), so the surface closes there.
+The field h is trained as an approximate signed distance (metres, scaled): 0 on the surface, positive outside,
+negative inside. Training points: the observed surface; a symmetric completion of it (a 180-degree turn about
+a vertical axis, where the view says that is consistent); a shell pushed outwards along the normals; exterior
+points in space the camera saw to be empty; the corners and face centres of a box around it all. With a
+support plane the field is clipped at the table, f = max(h, -height), so the surface closes there.
 
 All arrays are float64 metres in the cloud's frame unless stated.
 """
@@ -39,12 +39,13 @@ class GPISParams:
     noise_mirrored: float = 1e-3
     noise_free: float = 1e-3
     symmetry: bool = True  # complete the unseen back by symmetry (needs viewpoint and support plane)
-    max_symmetry_violations: float = 0.35  # skip the completion when more turned points than this land in free space
+    # skip the completion when a larger fraction of the turned points lands in seen-free space
+    max_symmetry_violations: float = 0.35
 
 
 @dataclass
 class Reconstruction:
-    """vertices (M, 3) metres; faces (F, 3) int64 outward; variance (M,) >= 0 (GP units); normals (M, 3) unit."""
+    """vertices (M, 3) metres; faces (F, 3) int64, outward; variance (M,) >= 0, GP units; normals (M, 3)."""
 
     vertices: np.ndarray
     faces: np.ndarray
@@ -55,8 +56,8 @@ class Reconstruction:
 
 @dataclass(frozen=True)
 class TrainingSet:
-    """GP training data in metres: points X (n, 3), labels y (n,) signed distances, noise (n,), and ``kind`` (n,)
-    in {0 observed, 1 mirrored, 2 shell, 3 free, 4 box}."""
+    """GP training data in metres: points X (n, 3), labels y (n,) signed distances, noise (n,), and ``kind``
+    (n,) in {0 observed, 1 mirrored, 2 shell, 3 free, 4 box}."""
 
     X: np.ndarray
     y: np.ndarray
@@ -71,7 +72,7 @@ OBSERVED, MIRRORED, SHELL, FREE, BOX = range(5)
 
 def reconstruct(cloud: Cloud, support_plane: np.ndarray | None = None, viewpoint: np.ndarray | None = None,
                 params: GPISParams | None = None) -> Reconstruction:
-    """Closed mesh of the object seen in a cleaned cloud (see ``pipeline.cloud.clean_cloud``), with GP variance.
+    """Closed mesh of the object in a cleaned cloud (``pipeline.cloud.clean_cloud``), with GP variance.
 
     support_plane: (4,) [nx, ny, nz, d], n up, n.x + d = 0 on the table; gives 'up' and closes the bottom.
     viewpoint: (3,) camera position; gives seen-free space and enables the symmetric completion.
@@ -167,7 +168,8 @@ def build_training_set(points: np.ndarray, normals: np.ndarray, plane: np.ndarra
     margin_box = params.box_margin * float((hi - lo).max())
     tree = cKDTree(surface)
     if free is not None:
-        exterior = _free_points(points, viewpoint, free, lo - margin_box, hi + margin_box, margin, plane, params)
+        exterior = _free_points(points, viewpoint, free, lo - margin_box, hi + margin_box, margin, plane,
+                                params)
         parts.append((exterior, tree.query(exterior)[0], params.noise_free, FREE))
     corners = np.array(np.meshgrid(*zip(lo - margin_box, hi + margin_box, strict=True), indexing="ij"))
     box = np.vstack([corners.reshape(3, -1).T, _face_centres(lo - margin_box, hi + margin_box)])
@@ -200,8 +202,8 @@ def _mirror(points: np.ndarray, normals: np.ndarray, symmetry: Symmetry, free: F
 
 def _free_points(points: np.ndarray, viewpoint: np.ndarray, free: FreeSpace, lo: np.ndarray, hi: np.ndarray,
                  margin: float, plane: np.ndarray | None, params: GPISParams) -> np.ndarray:
-    """Up to ``n_free`` exterior points the camera saw to be empty: a lattice over the box and points along the
-    rays in front of the observed surface, kept only when clearly free and above the table."""
+    """Up to ``n_free`` exterior points the camera saw to be empty: a lattice over the box and points along
+    the rays in front of the observed surface, kept only when clearly free and above the table."""
     axes = [np.linspace(a, b, 9) for a, b in zip(lo, hi, strict=True)]
     lattice = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     rays = viewpoint - points
@@ -237,16 +239,16 @@ def sparse_marching_cubes(field_at, lo: np.ndarray, hi: np.ndarray,
                           params: GPISParams) -> tuple[np.ndarray, np.ndarray, dict]:
     """Zero level set of ``field_at`` ((q, 3) -> (q,) metres, negative inside) over the box [lo, hi] (3,).
 
-    The field is evaluated on a coarse grid (one vertex per ``block`` fine cells), then on the fine grid only in
-    blocks near a zero crossing (sign change, or |f| below the block's diagonal, which the signed-distance labels
-    make meaningful), grown by one block. Elsewhere the fine grid takes the coarse values, trilinearly.
+    The field is evaluated on a coarse grid (one vertex per ``block`` fine cells), then on the fine grid only
+    in blocks near a zero crossing (sign change, or |f| below the block's diagonal, which the signed-distance
+    labels make meaningful), grown by one block. Elsewhere the fine grid takes the coarse values, trilinearly.
     Returns vertices (M, 3), faces (F, 3) outward, and grid sizes.
     """
     b = params.block
     h = float((hi - lo).max()) / params.resolution
     n_blocks = np.maximum(np.ceil((hi - lo) / (h * b)).astype(int), 1)
     coarse_shape = tuple(n_blocks + 1)
-    coarse_idx = np.stack(np.meshgrid(*[np.arange(s) for s in coarse_shape], indexing="ij"), -1).reshape(-1, 3)
+    coarse_idx = np.argwhere(np.ones(coarse_shape, bool))
     coarse = field_at(lo + coarse_idx * (h * b)).reshape(coarse_shape)
 
     corners = np.stack([coarse[i:i + n_blocks[0], j:j + n_blocks[1], k:k + n_blocks[2]]
@@ -271,8 +273,8 @@ def sparse_marching_cubes(field_at, lo: np.ndarray, hi: np.ndarray,
     if volume.min() >= 0 or volume.max() <= 0:
         raise CloudError("the reconstruction found no surface: the cloud may be too sparse or too flat",
                          "reconstruction_failed")
-    verts, faces, _, _ = marching_cubes(volume, level=0.0, spacing=(h, h, h), mask=cells_mask(cells, fine_shape),
-                                        allow_degenerate=False)
+    verts, faces, _, _ = marching_cubes(volume, level=0.0, spacing=(h, h, h),
+                                        mask=cells_mask(cells, fine_shape), allow_degenerate=False)
     verts = verts + lo
     faces = faces.astype(np.int64)
     if _signed_volume(verts, faces) < 0:
@@ -283,8 +285,8 @@ def sparse_marching_cubes(field_at, lo: np.ndarray, hi: np.ndarray,
 
 
 def cells_mask(cells: np.ndarray, fine_shape: tuple[int, ...]) -> np.ndarray:
-    """Marching-cubes mask over fine vertices: a vertex is processed when its cell (the one it is the low corner
-    of) is active."""
+    """Marching-cubes mask over fine vertices: a vertex is processed when its cell (the one it is the low
+    corner of) is active."""
     mask = np.zeros(fine_shape, bool)
     mask[:-1, :-1, :-1] = cells
     return mask
