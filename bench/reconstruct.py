@@ -1,0 +1,111 @@
+"""``tigrasp bench reconstruct``: GPIS accuracy (Chamfer distance to the true mesh) and speed on every view.
+
+Each rendered view is cleaned and reconstructed with what a robot would send: the table z = 0 as the support
+plane and the camera position from ``T_world_camera``. The true mesh is brought to the world frame with
+``T_world_object`` and compared by the dataset README's symmetric mean Chamfer distance. ``seconds`` is the
+wall time of clean_cloud + reconstruct (what a request pays); ``reconstruct_seconds`` the GPIS part alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--dataset", type=Path, default=None, help="dataset folder (default: data/dataset)")
+    parser.add_argument("--out", type=Path, required=True,
+                        help="JSON file to write; a Markdown table goes next to it (same name, .md)")
+    parser.add_argument("--objects", nargs="*", default=None, help="only these object names")
+
+
+def run(args: argparse.Namespace) -> int:
+    from bench.dataset import DEFAULT_DATASET, load_dataset
+
+    objects = load_dataset(args.dataset or DEFAULT_DATASET)
+    if args.objects:
+        objects = [o for o in objects if o.name in set(args.objects)]
+    report = bench_reconstruct(objects, progress=lambda line: print(line, flush=True))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=1))
+    markdown = args.out.with_suffix(".md")
+    markdown.write_text(to_markdown(report))
+    s = report["summary"]
+    print(f"median Chamfer {s['median_chamfer_mm']:.2f} mm (p90 {s['p90_chamfer_mm']:.2f}), "
+          f"median {s['median_seconds']:.3f} s (p90 {s['p90_seconds']:.3f}), "
+          f"peak RSS {s['peak_rss_mb']:.0f} MB")
+    print(f"wrote {args.out} and {markdown}")
+    return 0
+
+
+def bench_reconstruct(objects: list, progress=None) -> dict:
+    """Reconstruct every view of ``objects`` (DatasetObject list); return {"summary", "classes", "cases"}."""
+    import resource
+    import time
+
+    import numpy as np
+
+    from bench.dataset import chamfer_mm
+    from pipeline.cloud import Cloud, clean_cloud
+    from pipeline.reconstruct import reconstruct
+
+    cases = []
+    for obj in objects:
+        for view in obj.views():
+            start = time.perf_counter()
+            cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint,
+                                support_plane=view.support_plane)
+            t_rec = time.perf_counter()
+            result = reconstruct(cloud, support_plane=view.support_plane, viewpoint=view.viewpoint)
+            end = time.perf_counter()
+            T = view.T_world_object
+            true_vertices = obj.mesh.vertices @ T[:3, :3].T + T[:3, 3]
+            chamfer = chamfer_mm(result.vertices, result.faces, true_vertices, np.asarray(obj.mesh.faces))
+            case = {"object": obj.name, "class": obj.category, "view": view.name,
+                    "n_points": len(view.points),
+                    "n_vertices": len(result.vertices), "chamfer_mm": round(chamfer, 3),
+                    "seconds": round(end - start, 4), "reconstruct_seconds": round(end - t_rec, 4),
+                    "symmetric_completion": result.diagnostics["symmetry_centre"] is not None}
+            cases.append(case)
+            if progress:
+                progress(f"{obj.name} {view.name}: {chamfer:.2f} mm, {end - start:.3f} s, "
+                         f"{len(result.vertices)} vertices")
+    chamfers = np.array([c["chamfer_mm"] for c in cases])
+    seconds = np.array([c["seconds"] for c in cases])
+    summary = {
+        "median_chamfer_mm": float(np.median(chamfers)), "p90_chamfer_mm": float(np.percentile(chamfers, 90)),
+        "mean_chamfer_mm": float(chamfers.mean()),
+        "median_seconds": float(np.median(seconds)), "p90_seconds": float(np.percentile(seconds, 90)),
+        "median_reconstruct_seconds": float(np.median([c["reconstruct_seconds"] for c in cases])),
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "n_cases": len(cases),
+    }
+    classes = {}
+    for name in sorted({c["class"] for c in cases}):
+        sel = [c for c in cases if c["class"] == name]
+        classes[name] = {"n_cases": len(sel),
+                         "median_chamfer_mm": float(np.median([c["chamfer_mm"] for c in sel])),
+                         "median_seconds": float(np.median([c["seconds"] for c in sel]))}
+    return {"summary": summary, "classes": classes, "cases": cases}
+
+
+def to_markdown(report: dict) -> str:
+    """The report as Markdown: summary, per-class medians, then one row per view."""
+    s = report["summary"]
+    lines = [
+        "# GPIS reconstruction benchmark", "",
+        f"{s['n_cases']} views. Chamfer: median {s['median_chamfer_mm']:.2f} mm, "
+        f"p90 {s['p90_chamfer_mm']:.2f} mm, mean {s['mean_chamfer_mm']:.2f} mm. "
+        f"Seconds (clean + reconstruct): median {s['median_seconds']:.3f}, p90 {s['p90_seconds']:.3f}. "
+        f"Peak RSS {s['peak_rss_mb']:.0f} MB.", "",
+        "| class | views | median Chamfer (mm) | median seconds |", "|---|---:|---:|---:|",
+    ]
+    lines += [f"| {name} | {c['n_cases']} | {c['median_chamfer_mm']:.2f} | {c['median_seconds']:.3f} |"
+              for name, c in report["classes"].items()]
+    lines += ["", "| object | view | points | vertices | Chamfer (mm) | seconds | symmetric |",
+              "|---|---|---:|---:|---:|---:|---|"]
+    lines += [f"| {c['object']} | {c['view']} | {c['n_points']} | {c['n_vertices']} | "
+              f"{c['chamfer_mm']:.2f} | {c['seconds']:.3f} | {'yes' if c['symmetric_completion'] else 'no'} |"
+              for c in report["cases"]]
+    return "\n".join(lines) + "\n"
