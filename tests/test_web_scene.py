@@ -1,0 +1,191 @@
+"""Scene building from API data: API-shaped JSON and artifact bytes into arrays, nodes and camera framing."""
+
+import io
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+import viser
+
+from client import Job, ObjectInfo
+from web.glyphs import grasps_segments
+from web.picking import quaternion_to_matrix
+from web.review import job_label, timings_markdown
+from web.scene import (
+    SceneDataError,
+    by_category,
+    frame_camera,
+    mesh_arrays,
+    read_npy,
+    read_ply_mesh,
+    show_grasps,
+    show_mesh,
+)
+
+MUG = Path(__file__).resolve().parents[1] / "data" / "dataset" / "objects" / "ycb_025_mug.obj"
+
+
+@pytest.fixture(scope="module")
+def mug() -> trimesh.Trimesh:
+    return trimesh.load(MUG, process=False, force="mesh")
+
+
+@pytest.fixture(scope="module")
+def server():
+    s = viser.ViserServer(host="127.0.0.1", port=18731, verbose=False)
+    yield s
+    s.stop()
+
+
+def _object(oid: int, name: str, category: str) -> ObjectInfo:
+    return ObjectInfo.from_dict(
+        {
+            "id": oid,
+            "name": name,
+            "category": category,
+            "n_vertices": 3,
+            "n_faces": 1,
+            "bbox_min": [0, 0, 0],
+            "bbox_max": [1, 1, 1],
+            "area": 0.5,
+            "watertight": False,
+            "source": "mesh",
+            "tasks": [],
+            "created_at": "2026-01-01T00:00:00Z",
+        }
+    )
+
+
+def _job(result: dict | None, status: str = "succeeded") -> Job:
+    return Job.from_dict(
+        {
+            "id": 7,
+            "status": status,
+            "stage": "locomo",
+            "progress": 0.4,
+            "created_at": "t",
+            "started_at": "t",
+            "finished_at": None,
+            "timings": {"reconstruct": 0.91, "transfer": 0.2},
+            "error": None,
+            "result": result,
+        }
+    )
+
+
+def _result(n_grasps: int) -> dict:
+    grasps = []
+    for i in range(n_grasps):
+        R = np.eye(3)
+        grasps.append(
+            {
+                "rank": i,
+                "score": 1.0 - 0.1 * i,
+                "position": [0.0, 0.0, 0.05 + 0.01 * i],
+                "orientation": [0, 0, 0, 1],
+                "rotation": R.tolist(),
+                "width": 0.03,
+                "approach": [1, 0, 0],
+                "closing": [0, 1, 0],
+                "contacts": [[0, -0.015, 0.05], [0, 0.015, 0.05]],
+                "task_value": 0.8,
+                "uncertainty": 0.2,
+            }
+        )
+    return {
+        "reference_object_id": 1,
+        "task": "drink",
+        "frame_id": "base_link",
+        "units": "m",
+        "quaternion_order": "xyzw",
+        "gripper": {"name": "pg70", "max_width": 0.068, "convention": ""},
+        "grasps": grasps,
+        "stats": {"n_points": 500},
+    }
+
+
+def test_mesh_json_round_trip_and_errors(mug: trimesh.Trimesh) -> None:
+    V, F = mesh_arrays({"vertices": mug.vertices.tolist(), "faces": mug.faces.tolist()})
+    assert np.array_equal(V, mug.vertices) and np.array_equal(F, mug.faces)
+    with pytest.raises(SceneDataError) as err:
+        mesh_arrays({"vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "faces": [[0, 1, 3]]})
+    assert err.value.code == "bad_mesh"
+    with pytest.raises(SceneDataError):
+        mesh_arrays({"vertices": [[0, 0]], "faces": [[0, 0, 0]]})
+
+
+def test_artifacts_are_read_and_checked(mug: trimesh.Trimesh) -> None:
+    ply = trimesh.Trimesh(mug.vertices, mug.faces, process=False).export(file_type="ply")
+    V, F = read_ply_mesh(ply)
+    assert V.shape == mug.vertices.shape and np.array_equal(F, mug.faces)  # vertex order kept: values align
+    with pytest.raises(SceneDataError):
+        read_ply_mesh(b"not a ply file")
+    buf = io.BytesIO()
+    np.save(buf, np.linspace(0, 1, len(V)).astype(np.float32))
+    values = read_npy(buf.getvalue(), "utility.npy", (len(V),))
+    assert values.dtype == np.float64 and values[-1] == 1.0
+    with pytest.raises(SceneDataError) as err:
+        read_npy(buf.getvalue(), "utility.npy", (len(V) + 1,))
+    assert "expected" in str(err.value)
+    with pytest.raises(SceneDataError):
+        read_npy(b"garbage", "variance.npy", (None,))
+
+
+def test_objects_grouped_by_category() -> None:
+    groups = by_category(
+        [_object(1, "mug_b", "mug"), _object(2, "bottle", "bottle"), _object(3, "mug_a", "mug")]
+    )
+    assert list(groups) == ["bottle", "mug"]
+    assert [o.name for o in groups["mug"]] == ["mug_a", "mug_b"]
+
+
+def test_camera_framing_fits_the_object(mug: trimesh.Trimesh) -> None:
+    lo, hi = mug.bounds
+    fov = np.deg2rad(50.0)
+    position, look_at = frame_camera(lo, hi, fov)
+    assert np.allclose(look_at, 0.5 * (lo + hi))
+    assert position[2] > look_at[2]  # from above the table
+    # Every vertex is in front of the camera and inside the vertical field of view (half-angle fov/2).
+    axis = (look_at - position) / np.linalg.norm(look_at - position)
+    rays = mug.vertices - position
+    cos = rays @ axis / np.linalg.norm(rays, axis=1)
+    assert np.all(cos > np.cos(0.5 * fov))
+    # and it fills the view: not much further than needed.
+    assert np.arccos(cos.min()) > 0.25 * fov
+
+
+def test_show_mesh_sends_vertex_colours(server: viser.ViserServer, mug: trimesh.Trimesh) -> None:
+    colors = np.zeros((len(mug.vertices), 3), dtype=np.uint8)
+    colors[:, 0] = np.arange(len(colors)) % 256
+    handle = show_mesh(server.scene, "/object/mesh", mug.vertices, mug.faces, colors)
+    sent = trimesh.load(io.BytesIO(handle.glb_data), file_type="glb", force="mesh", process=False)
+    assert len(sent.vertices) == len(mug.vertices)
+    # The GLB is y-up; viser turns it back, so compare positions up to that fixed rotation.
+    assert np.allclose(np.sort(np.abs(sent.vertices).sum(0)), np.sort(np.abs(mug.vertices).sum(0)), rtol=1e-4)
+    assert np.array_equal(sent.visual.vertex_colors[:, :3], colors)
+
+
+def test_show_grasps_draws_glyphs_and_selected_label(server: viser.ViserServer) -> None:
+    job = _job(_result(3))
+    assert job_label(job) == "#7 succeeded - drink, 3 grasps"
+    show_grasps(server.scene, "/job/grasps", job.result, selected=2)
+    nodes = server.scene._handle_from_node_name
+    glyphs = nodes["/job/grasps/glyphs"]
+    expected, _ = grasps_segments(job.result.grasps, 0.034, selected=2)
+    assert np.allclose(glyphs.points, expected, atol=1e-6)
+    assert nodes["/job/grasps/label"].text == "#2  score 0.800"
+    show_grasps(server.scene, "/job/grasps", _job(_result(0)).result, selected=None)
+    assert "/job/grasps/glyphs" not in server.scene._handle_from_node_name  # the old glyphs went
+
+
+def test_job_list_labels_and_timings() -> None:
+    running = _job(None, status="running")
+    assert job_label(running) == "#7 running - locomo 40%"
+    table = timings_markdown(running.timings)
+    assert "| reconstruct | 0.910 |" in table and "**1.110**" in table
+    assert timings_markdown({}) == ""
+
+
+def test_quaternion_identity() -> None:
+    assert np.allclose(quaternion_to_matrix((1, 0, 0, 0)), np.eye(3))

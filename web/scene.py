@@ -1,0 +1,130 @@
+"""Scene building from API data: API-shaped dicts and artifact bytes in, numpy arrays and viser nodes out.
+
+Every ``show_*`` function draws into the scene it is given: the viewer always passes a client's own
+``client.scene``, so what one login sees never reaches another browser.
+"""
+
+from __future__ import annotations
+
+import io
+from collections import defaultdict
+from collections.abc import Sequence
+
+import numpy as np
+import trimesh
+import viser
+
+from client import ObjectInfo, Result
+from web.glyphs import finger_length_for, grasps_segments
+
+
+class SceneDataError(ValueError):
+    """API data that cannot be drawn (wrong shapes, unreadable artifact); .code names the problem."""
+
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+def mesh_arrays(mesh_json: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (V, 3) float64 metres, faces (F, 3) int64) from ``GET /v1/objects/{id}/mesh?format=json``."""
+    V = np.asarray(mesh_json.get("vertices", []), dtype=np.float64)
+    F = np.asarray(mesh_json.get("faces", []), dtype=np.int64)
+    if V.ndim != 2 or V.shape[1] != 3 or len(V) < 3:
+        raise SceneDataError("bad_mesh", f"mesh vertices must be (V>=3, 3), got shape {V.shape}")
+    if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
+        raise SceneDataError("bad_mesh", f"mesh faces must be (F>=1, 3), got shape {F.shape}")
+    if F.min() < 0 or F.max() >= len(V):
+        raise SceneDataError("bad_mesh", f"face indices must lie in [0, {len(V) - 1}]")
+    return V, F
+
+
+def read_ply_mesh(data: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, faces) of a PLY mesh artifact (``reconstruction.ply``), vertex order kept as stored."""
+    try:
+        mesh = trimesh.load(io.BytesIO(data), file_type="ply", process=False, force="mesh")
+    except Exception as exc:  # trimesh raises many types for corrupt files
+        raise SceneDataError("bad_artifact", f"reconstruction.ply is not a readable PLY mesh: {exc}") from exc
+    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+
+
+def read_npy(data: bytes, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
+    """A float64 array from ``.npy`` artifact bytes, checked against shape (None = any length)."""
+    try:
+        arr = np.load(io.BytesIO(data), allow_pickle=False)
+    except ValueError as exc:
+        raise SceneDataError("bad_artifact", f"{name} is not a plain .npy array: {exc}") from exc
+    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)):
+        raise SceneDataError("bad_artifact", f"{name} has shape {arr.shape}, expected {shape}")
+    return arr.astype(np.float64)
+
+
+def by_category(objects: Sequence[ObjectInfo]) -> dict[str, list[ObjectInfo]]:
+    """API Objects grouped by category, categories and names sorted."""
+    groups: dict[str, list[ObjectInfo]] = defaultdict(list)
+    for obj in objects:
+        groups[obj.category].append(obj)
+    return {c: sorted(groups[c], key=lambda o: o.name) for c in sorted(groups)}
+
+
+def frame_camera(
+    bbox_min: Sequence[float],
+    bbox_max: Sequence[float],
+    fov: float,
+    azimuth: float = np.deg2rad(-60.0),
+    elevation: float = np.deg2rad(25.0),
+    margin: float = 1.15,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(camera position (3,), look-at (3,)) so the box's bounding sphere fits a vertical field of view.
+
+    bbox_min, bbox_max: (3,) metres, z up. fov: vertical field of view, radians. The camera sits above the
+    object at the given azimuth/elevation, at the distance where the sphere (times margin) just fits.
+    """
+    lo, hi = np.asarray(bbox_min, dtype=np.float64), np.asarray(bbox_max, dtype=np.float64)
+    centre = 0.5 * (lo + hi)
+    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
+    distance = margin * radius / np.sin(0.5 * fov)
+    direction = np.array(
+        [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)]
+    )
+    return centre + distance * direction, centre
+
+
+def fresh_group(scene: viser.SceneApi, name: str) -> viser.FrameHandle:
+    """An empty group node: the old node of that name goes with all its children (adding a node of the same
+    name would replace the node itself but keep its children)."""
+    scene.remove_by_name(name)
+    return scene.add_frame(name, show_axes=False)
+
+
+def show_mesh(
+    scene: viser.SceneApi, name: str, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray
+) -> viser.GlbHandle:
+    """A mesh with per-vertex colours (V, 3) uint8 (viser's simple mesh has one colour: send it as GLB)."""
+    mesh = trimesh.Trimesh(vertices=vertices, faces=faces, vertex_colors=colors, process=False)
+    return scene.add_mesh_trimesh(name, mesh)
+
+
+def show_points(
+    scene: viser.SceneApi, name: str, points: np.ndarray, color: tuple[int, int, int], size: float
+) -> viser.PointCloudHandle:
+    """A point cloud (N, 3) of one colour; size in metres."""
+    return scene.add_point_cloud(
+        name, np.asarray(points, dtype=np.float32), color, point_size=size, point_shape="circle"
+    )
+
+
+def show_grasps(scene: viser.SceneApi, name: str, result: Result, selected: int | None) -> None:
+    """The ranked grasps of a Result as gripper glyphs, the selected one in red and labelled with its rank and
+    score (labels on all of them would hide the object; the list in the panel names the rest)."""
+    fresh_group(scene, name)
+    segs, colors = grasps_segments(result.grasps, finger_length_for(result.gripper), selected)
+    if len(segs) == 0:
+        return
+    scene.add_line_segments(f"{name}/glyphs", segs, colors, thickness=2.5, thickness_units="screen")
+    if selected is not None:
+        g = result.grasps[selected]
+        # At the end of the stem, behind the palm, where the label hides no surface.
+        scene.add_label(
+            f"{name}/label", f"#{g.rank}  score {g.score:.3f}", position=segs[5 * selected + 3, 1]
+        )
