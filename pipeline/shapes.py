@@ -1,0 +1,275 @@
+"""Meshes in: load any common format, turn a full cloud into a mesh, clean, and remesh to a working resolution.
+
+The working mesh is what the spectral step sees: one closed, connected surface of 2-5k vertices. It is built as
+the outer sheet of an offset of the stored surface (the iso-surface at distance delta of its unsigned distance
+field), so a handle modelled as a separate closed shell is joined to the body, tunnels narrower than 2 delta are
+closed, and inner walls stay (the cavity of a mug is outside the solid). Sparse barycentric maps carry values
+between the stored vertices and the working vertices both ways. Arrays are float64 metres.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from pipeline.cloud import Cloud, CloudError, read_cloud, validate_cloud
+from pipeline.meshmap import barycentric_map, mesh_area
+
+MESH_FORMATS = ("obj", "ply", "stl", "off", "glb")
+
+
+class MeshError(ValueError):
+    """A mesh that cannot be used; the message says what to fix. ``code`` is stable snake_case."""
+
+    def __init__(self, message: str, code: str = "invalid_mesh", details: dict | None = None) -> None:
+        super().__init__(message)
+        self.code = code
+        self.details = details or {}
+
+
+# ----------------------------------------------------------------------------------------------------------
+# loading
+# ----------------------------------------------------------------------------------------------------------
+
+def sniff_mesh_format(data: bytes, filename: str | None = None) -> str:
+    """The mesh format of some bytes: by content first, the file name's extension breaking ties."""
+    head = data[:512].lstrip()
+    if data[:4] == b"glTF":
+        return "glb"
+    if head[:3] == b"ply":
+        return "ply"
+    if head[:3] in (b"OFF", b"COF", b"NOF"):
+        return "off"
+    ext = Path(filename).suffix.lower().lstrip(".") if filename else ""
+    if len(data) >= 84 and len(data) == 84 + 50 * int.from_bytes(data[80:84], "little"):
+        return "stl"  # binary STL: the header's triangle count fixes the size exactly
+    if head[:5].lower() == b"solid" and b"facet" in data[:4096]:
+        return "stl"
+    if ext in MESH_FORMATS:
+        return ext
+    text = data[:4096].decode("ascii", errors="replace")
+    if any(line.startswith(("v ", "f ", "vn ", "o ", "g ")) for line in text.splitlines()):
+        return "obj"
+    raise MeshError("unrecognised mesh format; send .obj, .ply, .stl, .off or .glb", "unsupported_mesh_format")
+
+
+def _read(source: str | Path | bytes) -> bytes:
+    data = Path(source).read_bytes() if isinstance(source, str | Path) else bytes(source)
+    if not data:
+        raise MeshError("the mesh file is empty (0 bytes)", "empty_mesh")
+    return data
+
+
+def _scale(units: str) -> float:
+    if units not in ("m", "mm"):
+        raise MeshError(f"units must be 'm' or 'mm', got {units!r}", "invalid_units")
+    return 1e-3 if units == "mm" else 1.0
+
+
+def load_mesh(source: str | Path | bytes, filename: str | None = None,
+              units: str = "m") -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (n, 3) float64 metres and faces (m, 3) int64 of a mesh file (path or bytes).
+
+    Formats .obj .ply .stl .off .glb, sniffed by content (``filename`` helps). Raises MeshError with code in
+    {empty_mesh, unsupported_mesh_format, unreadable_mesh, no_faces, non_finite_vertices, invalid_units}.
+    """
+    import trimesh
+
+    scale = _scale(units)
+    data = _read(source)
+    kind = sniff_mesh_format(data, filename)
+    try:
+        loaded = trimesh.load(io.BytesIO(data), file_type=kind, force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types for broken files
+        raise MeshError(f"could not read the {kind} mesh: {exc}", "unreadable_mesh") from exc
+    faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))), np.int64).reshape(-1, 3)
+    vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), float).reshape(-1, 3) * scale
+    if len(faces) == 0:
+        raise MeshError(f"the {kind} file has no faces (a point cloud?)", "no_faces",
+                        {"n_vertices": len(vertices)})
+    if not np.isfinite(vertices).all():
+        raise MeshError("the mesh has NaN or infinite vertex coordinates", "non_finite_vertices")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise MeshError("faces index vertices that do not exist", "unreadable_mesh")
+    return vertices, faces
+
+
+def mesh_from_cloud(points: np.ndarray, normals: np.ndarray | None = None,
+                    depth: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """Screened Poisson surface (open3d) of a full cloud: vertices (n, 3), faces (m, 3), outward-oriented.
+
+    points: (N, 3) metres covering the whole object; normals: (N, 3) outward or None (estimated, then turned
+    away from the centroid). Surface the Poisson solve invents far from any point (low density) is cut away.
+    """
+    import open3d as o3d
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, float)))
+    if normals is None:
+        spacing = float(np.median(cKDTree(points).query(points, k=2)[0][:, 1]))
+        pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=6 * spacing, max_nn=30))
+        pcd.orient_normals_consistent_tangent_plane(12)
+        n = np.asarray(pcd.normals)
+        if np.einsum("ni,ni->", n, points - points.mean(axis=0)) < 0:
+            pcd.normals = o3d.utility.Vector3dVector(-n)
+    else:
+        pcd.normals = o3d.utility.Vector3dVector(np.asarray(normals, float))
+    mesh, density = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pcd, depth=depth)
+    density = np.asarray(density)
+    mesh.remove_vertices_by_mask(density < np.quantile(density, 0.02))
+    vertices, faces = np.asarray(mesh.vertices, float), np.asarray(mesh.triangles, np.int64)
+    if len(faces) == 0:
+        raise MeshError("screened Poisson produced no surface from this cloud", "reconstruction_failed")
+    return clean_mesh(vertices, faces)
+
+
+def load_object(source: str | Path | bytes, filename: str | None = None,
+                units: str = "m") -> tuple[np.ndarray, np.ndarray, str]:
+    """A reference object from a mesh file or a full point cloud file: (vertices, faces, "mesh" | "cloud")."""
+    data = _read(source)
+    try:
+        vertices, faces = load_mesh(data, filename, units)
+        return (*clean_mesh(vertices, faces), "mesh")
+    except MeshError as exc:
+        if exc.code not in ("no_faces", "unsupported_mesh_format"):
+            raise
+    try:
+        cloud = validate_cloud(read_cloud(data))
+    except CloudError as exc:
+        raise MeshError(f"neither a mesh nor a point cloud: {exc}", "unsupported_mesh_format") from exc
+    scale = _scale(units)
+    cloud = Cloud(cloud.points * scale, cloud.normals)
+    return (*mesh_from_cloud(cloud.points, cloud.normals), "cloud")
+
+
+# ----------------------------------------------------------------------------------------------------------
+# cleaning
+# ----------------------------------------------------------------------------------------------------------
+
+def clean_mesh(vertices: np.ndarray, faces: np.ndarray,
+               min_component_area: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
+    """Merge duplicate vertices, drop degenerate and duplicate faces, components with less than
+    ``min_component_area`` of the total area (scan debris; a handle shell is far larger), unreferenced vertices.
+    """
+    import trimesh
+
+    mesh = trimesh.Trimesh(np.asarray(vertices, float), np.asarray(faces, np.int64), process=False)
+    mesh.merge_vertices(digits_vertex=9)
+    mesh.update_faces(mesh.nondegenerate_faces(height=1e-12))
+    mesh.update_faces(mesh.unique_faces())
+    if len(mesh.faces) == 0:
+        raise MeshError("no usable (non-degenerate) faces in the mesh", "degenerate_mesh")
+    parts = mesh.split(only_watertight=False)
+    if len(parts) > 1:
+        total = mesh.area
+        keep = [p for p in parts if p.area >= min_component_area * total]
+        mesh = trimesh.util.concatenate(keep)
+    mesh.remove_unreferenced_vertices()
+    return np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# working mesh
+# ----------------------------------------------------------------------------------------------------------
+
+@dataclass
+class WorkingMesh:
+    """One closed, connected surface at working resolution, with maps to and from the stored mesh.
+
+    vertices (W, 3), faces (G, 3); to_working: sparse (W, S) so values_w = to_working @ values_stored;
+    to_stored: sparse (S, W) so values_stored = to_stored @ values_w. delta: the offset used (metres).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    to_working: sp.csr_matrix
+    to_stored: sp.csr_matrix
+    delta: float
+
+
+def offset_surface(vertices: np.ndarray, faces: np.ndarray, spacing: float,
+                   delta: float) -> tuple[np.ndarray, np.ndarray]:
+    """Outer sheet of {x : dist(x, surface) = delta}, by marching cubes on a grid of ``spacing`` metres.
+
+    The outside is the part of {dist > delta} connected to the grid's border, so voids inside the solid and the
+    inner sheet of the offset are not kept; the result is watertight and, for one object, connected.
+    """
+    from skimage.measure import marching_cubes
+
+    from pipeline.meshmap import closest_points
+
+    lo = vertices.min(axis=0) - 2 * delta - 2 * spacing
+    hi = vertices.max(axis=0) + 2 * delta + 2 * spacing
+    shape = np.ceil((hi - lo) / spacing).astype(int) + 1
+    axes = [lo[i] + spacing * np.arange(shape[i]) for i in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    # exact distances only near the surface; far grid points only need to know they are far
+    tree = cKDTree(vertices)
+    coarse, _ = tree.query(grid, distance_upper_bound=delta + 3 * spacing + _max_edge(vertices, faces))
+    dist = np.full(len(grid), np.inf)
+    near = np.isfinite(coarse)
+    dist[near] = closest_points(vertices, faces, grid[near])[2]
+    dist = dist.reshape(shape)
+    free = dist > delta
+    outside = _border_component(free)
+    # morphological opening of the outside: passages narrower than ~2 (delta + 2 spacing) through the solid
+    # (spurious scan tunnels) are filled, while real holes such as a mug's handle stay open
+    ball = ndimage.generate_binary_structure(3, 1)
+    eroded = _border_component(ndimage.binary_erosion(outside, ball, iterations=2, border_value=1))
+    outside = ndimage.binary_dilation(eroded, ball, iterations=2) & outside
+    phi = np.where(outside, np.minimum(dist, delta + 3 * spacing) - delta,
+                   -np.abs(np.minimum(dist, delta + 3 * spacing) - delta))
+    verts, tris, _, _ = marching_cubes(phi, level=0.0, spacing=(spacing,) * 3)
+    return verts + lo, tris[:, ::-1].astype(np.int64)  # skimage winds inward for phi > 0 outside
+
+
+def _border_component(mask: np.ndarray) -> np.ndarray:
+    """The voxels of a boolean grid connected to its corner voxel (which lies outside the object)."""
+    labels, _ = ndimage.label(mask)
+    return mask & (labels == labels[0, 0, 0]) if mask[0, 0, 0] else np.zeros_like(mask)
+
+
+def _max_edge(vertices: np.ndarray, faces: np.ndarray) -> float:
+    tri = vertices[faces]
+    return float(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max())
+
+
+def decimate(vertices: np.ndarray, faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """Quadric decimation (open3d) to about n_vertices, keeping the largest connected component."""
+    import open3d as o3d
+
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(faces))
+    if len(vertices) > n_vertices:
+        mesh = mesh.simplify_quadric_decimation(target_number_of_triangles=2 * n_vertices)
+    mesh.remove_degenerate_triangles()
+    mesh.remove_duplicated_triangles()
+    mesh.remove_unreferenced_vertices()
+    clusters, counts, _ = mesh.cluster_connected_triangles()
+    clusters = np.asarray(clusters)
+    if len(counts) > 1:
+        mesh.remove_triangles_by_mask(clusters != int(np.argmax(counts)))
+        mesh.remove_unreferenced_vertices()
+    return np.asarray(mesh.vertices, float), np.asarray(mesh.triangles, np.int64)
+
+
+def working_mesh(vertices: np.ndarray, faces: np.ndarray, n_vertices: int = 3000,
+                 delta: float | None = None) -> WorkingMesh:
+    """Closed, connected working remesh of a stored mesh (vertices (S, 3), faces) with maps both ways.
+
+    delta: offset in metres (default 2 % of the bounding-box diagonal, at least 2 mm): joins shells closer than
+    2 delta and closes tunnels narrower than that.
+    """
+    vertices = np.asarray(vertices, float)
+    faces = np.asarray(faces, np.int64)
+    diagonal = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    delta = max(0.02 * diagonal, 2e-3) if delta is None else float(delta)
+    area = mesh_area(vertices, faces)
+    spacing = min(np.sqrt(area / (3.0 * n_vertices)), 0.8 * delta)
+    ov, of = offset_surface(vertices, faces, spacing, delta)
+    wv, wf = decimate(ov, of, n_vertices)
+    return WorkingMesh(wv, wf, barycentric_map(vertices, faces, wv), barycentric_map(wv, wf, vertices), delta)

@@ -1,0 +1,331 @@
+"""Carry a task function from a reference mesh to a reconstructed partial object.
+
+Methods: ``icp`` (upright multi-yaw ICP with scales), ``cpd`` (non-rigid CPD from that alignment), ``fm`` (the
+paper's functional map: WKS, orientation term, ZoomOut) and ``default`` (what measures best: see
+``transfer_default``). Everything that depends on the reference alone lives in a ReferenceModel, computed once
+and stored as bytes (np.savez of arrays + JSON metadata; no pickle).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from pipeline import baselines as bl
+from pipeline import fmap
+from pipeline.meshmap import closest_points, vertex_normals
+from pipeline.shapes import MeshError, working_mesh
+
+FORMAT_VERSION = 1
+METHODS = ("default", "fm", "icp", "cpd")
+
+
+class TransferError(ValueError):
+    """Bad transfer input; ``code`` is stable snake_case."""
+
+    def __init__(self, message: str, code: str = "invalid_transfer", details: dict | None = None) -> None:
+        super().__init__(message)
+        self.code = code
+        self.details = details or {}
+
+
+@dataclass
+class ReferenceModel:
+    """Precomputation of one reference mesh (stored vertices (S, 3), faces (F, 3), object frame, metres).
+
+    frame_R, frame_t: the upright canonical frame (x_c = R x + t). samples (P, 3) / sample_normals: an area-
+    uniform surface sample in the canonical frame, sample_face (P,) / sample_bary (P, 3) locate it on the stored
+    mesh. working_*: the closed, connected working remesh (canonical frame) with maps to/from the stored
+    vertices; evals/evecs/mass: its unit-area LB spectrum; wks (W, n) its WKS; heights (W,) normalised.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    up: np.ndarray
+    frame_R: np.ndarray
+    frame_t: np.ndarray
+    samples: np.ndarray
+    sample_normals: np.ndarray
+    sample_face: np.ndarray
+    sample_bary: np.ndarray
+    working_vertices: np.ndarray
+    working_faces: np.ndarray
+    to_working: sp.csr_matrix
+    to_stored: sp.csr_matrix
+    evals: np.ndarray
+    evecs: np.ndarray
+    mass: np.ndarray
+    spectral_scale: float
+    wks: np.ndarray
+    heights: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def frame(self) -> bl.Frame:
+        return bl.Frame(self.frame_R, self.frame_t)
+
+    @property
+    def spectrum(self) -> fmap.Spectrum:
+        return fmap.Spectrum(self.working_vertices * self.spectral_scale, self.working_faces, self.evals,
+                             self.evecs, self.mass, self.spectral_scale)
+
+    def sample_values(self, values: np.ndarray) -> np.ndarray:
+        """Stored-vertex values (S,) read at the samples (P,)."""
+        return np.einsum("pk,pk...->p...", self.sample_bary, values[self.faces[self.sample_face]])
+
+    def to_bytes(self) -> bytes:
+        arrays, meta = {}, {"format_version": FORMAT_VERSION, "meta": self.meta, "sparse": []}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "meta":
+                continue
+            if sp.issparse(value):
+                csr = sp.csr_matrix(value)
+                arrays.update({f"{f.name}.data": csr.data, f"{f.name}.indices": csr.indices,
+                               f"{f.name}.indptr": csr.indptr, f"{f.name}.shape": np.array(csr.shape)})
+                meta["sparse"].append(f.name)
+            else:
+                arrays[f.name] = np.asarray(value)
+        arrays["__meta__"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+        buffer = io.BytesIO()
+        np.savez(buffer, **arrays)
+        return buffer.getvalue()
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> ReferenceModel:
+        try:
+            with np.load(io.BytesIO(data), allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+            meta = json.loads(arrays.pop("__meta__").tobytes().decode())
+        except Exception as exc:  # a corrupt or foreign blob
+            raise TransferError(f"not a stored reference model: {exc}", "invalid_reference_model") from exc
+        if meta.get("format_version") != FORMAT_VERSION:
+            raise TransferError(f"reference model format {meta.get('format_version')} is not "
+                                f"{FORMAT_VERSION}: prepare the reference again", "stale_reference_model")
+        kwargs: dict = {"meta": meta["meta"]}
+        for f in fields(cls):
+            if f.name == "meta":
+                continue
+            if f.name in meta["sparse"]:
+                shape = tuple(int(s) for s in arrays[f"{f.name}.shape"])
+                kwargs[f.name] = sp.csr_matrix((arrays[f"{f.name}.data"], arrays[f"{f.name}.indices"],
+                                                arrays[f"{f.name}.indptr"]), shape=shape)
+            else:
+                value = arrays[f.name]
+                kwargs[f.name] = float(value) if value.ndim == 0 else value
+        return cls(**kwargs)
+
+
+@dataclass
+class TransferResult:
+    """values (M,) in [0, 1] on the target's vertices; method; diagnostics (timings, alignment scores)."""
+
+    values: np.ndarray
+    method: str
+    diagnostics: dict = field(default_factory=dict)
+
+
+def prepare_reference(vertices: np.ndarray, faces: np.ndarray, up=(0, 0, 1), n_samples: int = 3000,
+                      n_working: int = 3000, fm_params: fmap.FMParams | None = None) -> ReferenceModel:
+    """Everything the transfer needs from the reference alone. vertices (S, 3), faces (F, 3) in the object frame
+    (metres); up (3,): the object's up axis in that frame. Raises MeshError for unusable meshes."""
+    t0 = time.perf_counter()
+    vertices = np.asarray(vertices, float)
+    faces = np.asarray(faces, np.int64)
+    up = np.asarray(up, float)
+    if up.shape != (3,) or not np.isfinite(up).all() or np.linalg.norm(up) < 1e-9:
+        raise MeshError(f"up must be a non-zero 3-vector, got {up.tolist()}", "invalid_up")
+    if len(faces) < 4:
+        raise MeshError("the reference mesh needs at least 4 faces", "degenerate_mesh")
+    up = up / np.linalg.norm(up)
+    frame = bl.Frame.upright(vertices, up)
+    canonical = frame.to_canonical(vertices)
+    samples, face, bary = _surface_sample(canonical, faces, n_samples)
+    normals = vertex_normals(canonical, faces)
+    sample_normals = (normals[faces[face]] * bary[:, :, None]).sum(1)
+    sample_normals /= np.maximum(np.linalg.norm(sample_normals, axis=1, keepdims=True), 1e-12)
+    t1 = time.perf_counter()
+    work = working_mesh(canonical, faces, n_working)
+    t2 = time.perf_counter()
+    params = fm_params or fmap.FMParams()
+    spec = fmap.spectrum(work.vertices, work.faces, params.k_spectrum)
+    t3 = time.perf_counter()
+    height = np.ptp(canonical[:, 2])
+    return ReferenceModel(
+        vertices=vertices, faces=faces, up=up, frame_R=frame.R, frame_t=frame.t, samples=samples,
+        sample_normals=sample_normals, sample_face=face, sample_bary=bary, working_vertices=work.vertices,
+        working_faces=work.faces, to_working=work.to_working, to_stored=work.to_stored, evals=spec.evals,
+        evecs=spec.evecs, mass=spec.mass, spectral_scale=spec.scale, wks=fmap.wks(spec, params.n_wks),
+        heights=np.clip(work.vertices[:, 2] / height, 0.0, 1.0),
+        meta={"n_stored": len(vertices), "n_working": len(work.vertices), "delta": work.delta,
+              "height": float(height), "seconds": {"samples": t1 - t0, "working_mesh": t2 - t1,
+                                                   "spectrum": t3 - t2}})
+
+
+def _surface_sample(vertices: np.ndarray, faces: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+    """n area-uniform points: (points (n, 3), face (n,), barycentric (n, 3)); deterministic."""
+    tri = vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    rng = np.random.default_rng(0)
+    face = rng.choice(len(faces), size=n, p=area / area.sum())
+    r1, r2 = rng.random((2, n))
+    s = np.sqrt(r1)
+    bary = np.stack([1 - s, s * (1 - r2), s * r2], axis=1)
+    return np.einsum("nk,nki->ni", bary, tri[face]), face, bary
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the request side
+# ----------------------------------------------------------------------------------------------------------
+
+@dataclass
+class Request:
+    """The target in its upright canonical frame: vertices (M, 3), faces, observed (N, 3) (at most ~600),
+    free_clearance(X canonical (q, 3)) -> (q,) metres in front of the observed surface, or None (no camera)."""
+
+    frame: bl.Frame
+    vertices: np.ndarray
+    faces: np.ndarray
+    observed: np.ndarray
+    free_clearance: object = None
+
+
+def prepare_request(target, observed_points: np.ndarray, support_plane=None, up=None,
+                    viewpoint=None, max_observed: int = 600) -> Request:
+    """Put the target (Reconstruction-like: vertices (M, 3), faces) and the observed points (N, 3, cloud frame)
+    upright. Gravity comes from support_plane [nx, ny, nz, d] (n up, the table at height -d), else from ``up``
+    (the base is then the lowest observed point), else the cloud frame's +z (REP 103 robot base frames)."""
+    from pipeline.cloud import voxel_downsample, voxel_for_count
+
+    vertices = np.asarray(target.vertices, float)
+    faces = np.asarray(target.faces, np.int64)
+    observed = np.asarray(observed_points, float)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) < 4 or len(faces) < 1:
+        raise TransferError("the target needs vertices (M, 3) and faces", "invalid_target")
+    if observed.ndim != 2 or observed.shape[1] != 3 or len(observed) < 3 or not np.isfinite(observed).all():
+        raise TransferError("observed_points must be a finite N x 3 array (N >= 3)", "invalid_observed_points")
+    base = None
+    if support_plane is not None:
+        plane = np.asarray(support_plane, float)
+        norm = np.linalg.norm(plane[:3])
+        up, base = plane[:3] / norm, -plane[3] / norm
+    up = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, float) / np.linalg.norm(up)
+    if base is None:
+        base = float((observed @ up).min())
+    frame = bl.Frame.upright(vertices, up, base)
+    free = None
+    if viewpoint is not None:
+        from pipeline.freespace import FreeSpace
+
+        space = FreeSpace.from_view(observed, np.asarray(viewpoint, float))
+
+        def free(X: np.ndarray) -> np.ndarray:
+            return space.clearance(frame.from_canonical(X))
+
+    if len(observed) > max_observed:
+        observed = observed[voxel_downsample(observed, voxel_for_count(observed, max_observed))]
+    return Request(frame, frame.to_canonical(vertices), faces, frame.to_canonical(observed), free)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# methods
+# ----------------------------------------------------------------------------------------------------------
+
+def transfer(reference: ReferenceModel, values: np.ndarray, target, observed_points: np.ndarray,
+             support_plane=None, method: str = "default", *, viewpoint=None, up=None,
+             scale: bool = True) -> TransferResult:
+    """Carry ``values`` (S,) on the reference's stored vertices to the target's vertices; (S, T) carries T task
+    functions at once with one alignment.
+
+    target: Reconstruction-like (vertices (M, 3), faces (F, 3)) in the cloud frame; observed_points (N, 3): the
+    observed cloud in that frame; support_plane (4,) or None; viewpoint (3,): the camera, which makes seen-free
+    space usable to choose between poses; up: gravity when there is no support plane; scale: estimate the
+    reference-to-target scale (class transfer; set False for the object itself). Returns values (M,) or (M, T)
+    in [0, 1].
+    """
+    if method not in METHODS:
+        raise TransferError(f"method must be one of {', '.join(METHODS)}, got {method!r}", "invalid_method")
+    values = np.asarray(values, float)
+    if values.ndim not in (1, 2) or len(values) != len(reference.vertices) or not np.isfinite(values).all():
+        raise TransferError(f"values must be finite, one entry (or one row, for several tasks at once) per "
+                            f"stored vertex ({len(reference.vertices)}), got shape {values.shape}", "invalid_values")
+    t0 = time.perf_counter()
+    request = prepare_request(target, observed_points, support_plane, up, viewpoint)
+    run = {"default": transfer_default, "fm": transfer_fm, "icp": transfer_icp, "cpd": transfer_cpd}[method]
+    g, diagnostics = run(reference, values, request, scale)
+    diagnostics["seconds"] = time.perf_counter() - t0
+    return TransferResult(np.clip(g, 0.0, 1.0), method, diagnostics)
+
+
+def _align(reference: ReferenceModel, request: Request, scale: bool) -> bl.Alignment:
+    return bl.align(reference.samples, reference.sample_normals, request.observed, request.vertices, scale,
+                    free_clearance=request.free_clearance)
+
+
+def read_through_pose(reference: ReferenceModel, values: np.ndarray, pose: bl.Pose,
+                      points: np.ndarray) -> np.ndarray:
+    """Values (q,) of the reference surface at the points (q, 3, request-canonical) carried by the pose."""
+    ref_canonical = reference.frame.to_canonical(reference.vertices)
+    face, bary, _ = closest_points(ref_canonical, reference.faces, pose.to_reference(points))
+    return np.einsum("qk,qk...->q...", bary, values[reference.faces[face]])
+
+
+def _alignment_diagnostics(alignment: bl.Alignment) -> dict:
+    pose = alignment.pose
+    return {"yaw_deg": float(np.degrees(pose.theta) % 360), "scale": pose.scale.tolist(),
+            "score": alignment.score, **{f"score_{k}": v for k, v in alignment.terms.items()}}
+
+
+def transfer_icp(reference: ReferenceModel, values: np.ndarray, request: Request, scale: bool) -> tuple:
+    alignment = _align(reference, request, scale)
+    g = read_through_pose(reference, values, alignment.pose, request.vertices)
+    return g, _alignment_diagnostics(alignment)
+
+
+def transfer_cpd(reference: ReferenceModel, values: np.ndarray, request: Request, scale: bool,
+                 alignment: bl.Alignment | None = None) -> tuple:
+    alignment = alignment or _align(reference, request, scale)
+    rng = np.random.default_rng(0)
+    src = rng.permutation(len(reference.samples))[:600]
+    tgt = request.vertices[rng.permutation(len(request.vertices))[:800]]
+    deformed = bl.cpd_deform(alignment.pose.to_request(reference.samples[src]), tgt)
+    g = _idw(deformed, reference.sample_values(values)[src], request.vertices)
+    return g, _alignment_diagnostics(alignment)
+
+
+def _idw(points: np.ndarray, point_values: np.ndarray, query: np.ndarray, k: int = 4) -> np.ndarray:
+    """Inverse-distance weighted values (q,) at query (q, 3) from k of the points (P, 3) with values (P,)."""
+    d, j = cKDTree(points).query(query, k=k)
+    w = 1.0 / np.maximum(d, 1e-6) ** 2
+    w /= w.sum(1, keepdims=True)
+    return np.einsum("qk,qk...->q...", w, point_values[j])
+
+
+def transfer_fm(reference: ReferenceModel, values: np.ndarray, request: Request, scale: bool,
+                params: fmap.FMParams | None = None) -> tuple:
+    """The paper's transfer: WKS descriptors, orientation term, ZoomOut, point-to-point map (scale-free)."""
+    from pipeline.meshmap import barycentric_map
+    from pipeline.shapes import decimate
+
+    params = params or fmap.FMParams()
+    t0 = time.perf_counter()
+    wv, wf = decimate(request.vertices, request.faces, len(reference.working_vertices))
+    target = fmap.spectrum(wv, wf, params.k_spectrum)
+    t1 = time.perf_counter()
+    step = params.wks_step
+    p2p, _ = fmap.functional_map(reference.spectrum, target, reference.wks[:, ::step],
+                                 fmap.wks(target, params.n_wks)[:, ::step], params)
+    g_work = (reference.to_working @ values)[p2p]
+    g = barycentric_map(wv, wf, request.vertices) @ g_work
+    return g, {"seconds_target_spectrum": t1 - t0, "seconds_map": time.perf_counter() - t1}
+
+
+def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Request, scale: bool) -> tuple:
+    """Upright multi-start ICP alignment chosen by its consistency with the observation."""
+    return transfer_icp(reference, values, request, scale)
