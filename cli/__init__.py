@@ -9,6 +9,7 @@ import sys
 # (command, module, help). A module defines add_arguments(parser) and run(args) -> int.
 COMMANDS: list[tuple[str, str, str]] = [
     ("reconstruct", "cli.reconstruct", "closed mesh (GPIS) from one partial point cloud"),
+    ("viewer", "cli.viewer", "browser viewer: log in, paint task functions, review grasp jobs"),
 ]
 
 # Grouped commands: `tigrasp bench NAME`, `tigrasp eval NAME`.

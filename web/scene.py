@@ -90,6 +90,14 @@ def frame_camera(
     return centre + distance * direction, centre
 
 
+def aim_camera(camera: viser.CameraHandle, bbox_min: Sequence[float], bbox_max: Sequence[float]) -> None:
+    """Point one client's camera at a box so that it fills the view (z up)."""
+    position, look_at = frame_camera(bbox_min, bbox_max, camera.fov)
+    camera.up_direction = (0.0, 0.0, 1.0)
+    camera.position = position  # viser moves look_at along with position, so set look_at after it
+    camera.look_at = look_at
+
+
 def fresh_group(scene: viser.SceneApi, name: str) -> viser.FrameHandle:
     """An empty group node: the old node of that name goes with all its children (adding a node of the same
     name would replace the node itself but keep its children)."""

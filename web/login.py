@@ -1,0 +1,94 @@
+"""Login panel: nothing but a key field until the API accepts the key, then the panels of that key's role.
+
+Story: a browser connects and sees only the key field; "Log in" asks the API what role the key has; on
+success the field goes and the role's panels are built in this client's own GUI and scene (annotator:
+browse + paint; reviewer: browse + review; admin: all; robot: browse). "Log out" clears this client's
+scene and GUI and shows the key field again.
+"""
+
+from __future__ import annotations
+
+import viser
+
+from client import ApiError, TigraspClient
+from web.browse import BrowsePanel
+from web.paint import PaintPanel
+from web.review import ReviewPanel
+from web.session import CAPABILITIES, Session
+
+TITLE = "### tigrasp viewer\nTask-informed grasping: reference objects, task functions and grasp reviews."
+
+
+def key_role(api: TigraspClient) -> str:
+    """The role of the client's key. API.md has no "who am I" route, so ask for an admin-only list: an
+    admin gets it, any other valid key gets 403 whose details name its role; an unknown key raises 401."""
+    try:
+        api.list_keys()
+    except ApiError as exc:
+        if exc.status == 403 and exc.details.get("role") in CAPABILITIES:
+            return str(exc.details["role"])
+        raise
+    return "admin"
+
+
+class LoginPanel:
+    """Owns one browser tab from connection to disconnection."""
+
+    def __init__(self, client: viser.ClientHandle, api_url: str) -> None:
+        self.client = client
+        self.api_url = api_url
+        self.session: Session | None = None
+        self.show_login()
+
+    def show_login(self, message: str = "") -> None:
+        gui = self.client.gui
+        gui.reset()
+        self.client.scene.reset()
+        gui.add_markdown(TITLE)
+        self.key = gui.add_text("API key", "", hint="the key an administrator gave you")
+        button = gui.add_button("Log in", icon=viser.Icon.LOGIN)
+        self.error = gui.add_markdown(message)
+        button.on_click(lambda _: self.log_in(self.key.value.strip()))
+
+    def log_in(self, key: str) -> None:
+        if not key:
+            self.error.content = "**Enter your API key.**"
+            return
+        api = TigraspClient(self.api_url, key, retries=1)
+        try:
+            role = key_role(api)
+        except (ApiError, OSError) as exc:
+            api.close()
+            reason = exc.message if isinstance(exc, ApiError) else f"the API at {self.api_url} did not answer"
+            self.error.content = f"**Login failed:** {reason}"
+            return
+        self.client.gui.reset()
+        self.session = Session(self.client, api, role)
+        self.build()
+
+    def build(self) -> None:
+        """The panels the session's role may use, in its own GUI."""
+        s = self.session
+        assert s is not None
+        gui = self.client.gui
+        gui.add_markdown(f"{TITLE}\n\nLogged in as **{s.role}**.")
+        gui.add_button("Log out", icon=viser.Icon.LOGOUT).on_click(lambda _: self.log_out())
+        try:
+            if s.can("browse"):
+                browse = BrowsePanel(s)
+                if s.can("paint"):
+                    PaintPanel(s, browse)
+            if s.can("review"):
+                ReviewPanel(s)
+        except ApiError as exc:
+            s.notify("The API refused a request", exc.message, error=True)
+
+    def log_out(self) -> None:
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+        self.show_login("Logged out.")
+
+    def disconnected(self) -> None:
+        if self.session is not None:
+            self.session.close()

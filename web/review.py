@@ -1,0 +1,241 @@
+"""Review panel: the live list of grasp jobs, one job's scene, and verdicts on its grasps.
+
+Story: a background thread polls the job list, so jobs appear as robots submit them; a running job's progress
+follows its Server-Sent Events stream. Selecting a finished job fetches its artifacts and draws, under
+``/job`` in this client's scene, the observed cloud, the reconstruction coloured by g, the variance or u, the
+graspable region, and the ranked grasps as gripper glyphs. The reviewer steps through the grasps and approves
+or rejects each with a comment (stored through the reviews API).
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from client import ApiError, Job
+from web.colormap import NEUTRAL, colorbar_html, viridis
+from web.scene import aim_camera, fresh_group, read_npy, read_ply_mesh, show_grasps, show_mesh, show_points
+from web.session import Quiet, Session
+
+FIELDS = {"u (utility)": "utility.npy", "g (task value)": "task_values.npy", "variance": "variance.npy"}
+POLL_SECONDS = 2.0
+NO_JOBS = "(no jobs yet)"
+
+
+def job_label(job: Job) -> str:
+    """How a job reads in the list: id, status, and for a result its task and grasp count."""
+    label = f"#{job.id} {job.status}"
+    if job.result is not None:
+        label += f" - {job.result.task}, {len(job.result.grasps)} grasps"
+    elif job.stage:
+        label += f" - {job.stage} {100 * job.progress:.0f}%"
+    return label
+
+
+def timings_markdown(timings: dict[str, float]) -> str:
+    """Stage timings as a Markdown table (seconds, in the order the pipeline ran them)."""
+    if not timings:
+        return ""
+    rows = "\n".join(f"| {stage} | {seconds:.3f} |" for stage, seconds in timings.items())
+    return f"| stage | s |\n|---|---:|\n{rows}\n| **total** | **{sum(timings.values()):.3f}** |"
+
+
+class ReviewPanel:
+    """The Jobs folder of a reviewer (or admin)."""
+
+    def __init__(self, session: Session) -> None:
+        self.session = session
+        self.quiet = Quiet()
+        self.jobs: dict[str, Job] = {}
+        self.job: Job | None = None
+        self.fields: dict[str, np.ndarray] = {}
+        self.vertices = np.zeros((0, 3))
+        self.faces = np.zeros((0, 3), dtype=np.int64)
+        self.index = 0
+        self.observed = np.zeros((0, 3))
+        self.following: int | None = None  # the job whose event stream is being read
+
+        gui = session.client.gui
+        with gui.add_folder("Review jobs"):
+            self.job_list = gui.add_dropdown("Job", [NO_JOBS])
+            self.progress = gui.add_progress_bar(0.0, animated=False)
+            self.state = gui.add_markdown("")
+            self.color_by = gui.add_dropdown("Colour by", list(FIELDS))
+            self.region = gui.add_checkbox("Highlight region u > epsilon", True)
+            self.epsilon = gui.add_slider("epsilon", 0.0, 1.0, 0.05, 0.5)
+            self.cloud = gui.add_checkbox("Observed cloud", True)
+            self.legend = gui.add_html("")
+            self.step = gui.add_button_group("Grasp", ["Previous", "Next"])
+            self.grasp_info = gui.add_markdown("")
+            self.comment = gui.add_text("Comment", "")
+            self.verdict = gui.add_button_group("Verdict on this grasp", ["Approve", "Reject"])
+            self.reviews = gui.add_markdown("")
+            self.timings = gui.add_markdown("")
+        self.job_list.on_update(lambda _: self.quiet or self.select(self.job_list.value))
+        for widget in (self.color_by, self.region, self.epsilon, self.cloud):
+            widget.on_update(lambda _: self.draw())
+        self.step.on_click(lambda _: self.move(-1 if self.step.value == "Previous" else 1))
+        self.verdict.on_click(
+            lambda _: self.review("approved" if self.verdict.value == "Approve" else "rejected")
+        )
+        self.refresh_jobs()
+        threading.Thread(target=self._poll, name=f"jobs-{session.client.client_id}", daemon=True).start()
+
+    # -- the live list ------------------------------------------------------------------------------------
+
+    def _poll(self) -> None:
+        while not self.session.closed.wait(POLL_SECONDS):
+            try:
+                self.refresh_jobs()
+            except (ApiError, OSError):  # the API restarting: try again on the next tick
+                continue
+
+    def refresh_jobs(self) -> None:
+        """Refill the job list (newest first), keeping the selection; show the newest job if none is shown,
+        and re-show the shown one when its status changed (it finished)."""
+        jobs = sorted(self.session.api.list_jobs(limit=50), key=lambda j: -j.id)
+        with self.session.lock:
+            self.jobs = {job_label(j): j for j in jobs}
+            options = list(self.jobs) or [NO_JOBS]
+            shown = self.job
+            current = next(
+                (lab for lab, j in self.jobs.items() if shown is not None and j.id == shown.id), None
+            )
+            if tuple(options) != self.job_list.options:
+                with self.quiet:
+                    self.job_list.options = options
+                    self.job_list.value = current or options[0]
+            if shown is None and self.jobs:
+                self.select(options[0])
+            elif shown is not None and current is not None and self.jobs[current].status != shown.status:
+                self.select(current)
+
+    def _follow(self, job_id: int) -> None:
+        """Read a running job's event stream into the progress bar; reload the job when it is done."""
+        try:
+            for event in self.session.api.events(job_id):
+                if self.session.closed.is_set() or self.following != job_id:
+                    return
+                if event.event == "stage":
+                    self.progress.value = 100.0 * float(event.data.get("progress", 0.0))
+                    self.state.content = f"Running: **{event.data.get('stage')}**"
+        except (ApiError, OSError) as exc:
+            self.state.content = f"Lost the event stream ({exc}); the list keeps polling."
+            return
+        if self.following == job_id:
+            self.following = None
+            self.select(next((lab for lab, j in self.jobs.items() if j.id == job_id), self.job_list.value))
+
+    # -- one job ------------------------------------------------------------------------------------------
+
+    def select(self, label: str) -> None:
+        """Show the job of that list label: progress while it runs, its whole scene once it has a result."""
+        listed = self.jobs.get(label)
+        if listed is None:
+            return
+        api = self.session.api
+        job = api.get_job(listed.id)
+        with self.session.lock:
+            self.job, self.index = job, 0
+            self.session.focus("/job")
+            self.timings.content = timings_markdown(job.timings)
+            self.progress.value = 100.0 * job.progress if not job.done else 100.0
+            if not job.done:
+                self.state.content = f"{job.status}: **{job.stage or 'waiting'}**"
+                fresh_group(self.session.client.scene, "/job/data")
+                if self.following != job.id:
+                    self.following = job.id
+                    threading.Thread(target=self._follow, args=(job.id,), daemon=True).start()
+                return
+            if job.status != "succeeded" or job.result is None:
+                message = (job.error or {}).get("message", job.status)
+                self.state.content = f"**{job.status}**: {message}"
+                fresh_group(self.session.client.scene, "/job/data")
+                return
+            self.vertices, self.faces = read_ply_mesh(api.get_artifact(job.id, "reconstruction.ply"))
+            n = len(self.vertices)
+            self.fields = {k: read_npy(api.get_artifact(job.id, k), k, (n,)) for k in FIELDS.values()}
+            observed = read_npy(api.get_artifact(job.id, "observed.npy"), "observed.npy", (None, None))
+            self.observed = observed[:, :3]
+            stats = job.result.stats
+            reason = f" ({stats['reason']})" if "reason" in stats else ""
+            self.state.content = (
+                f"**succeeded**: task *{job.result.task}*, {len(job.result.grasps)} grasps{reason}, "
+                f"{stats.get('n_points', len(self.observed))} points observed, frame `{job.result.frame_id}`"
+            )
+            self.draw()
+            aim_camera(self.session.client.camera, self.vertices.min(axis=0), self.vertices.max(axis=0))
+            self.show_reviews()
+
+    def draw(self) -> None:
+        """(Re)draw the job's scene with the current colouring, region, cloud and selected grasp."""
+        if self.job is None or self.job.result is None or not self.fields:
+            return
+        scene = self.session.client.scene
+        with self.session.lock:
+            fresh_group(scene, "/job/data")
+            name = self.color_by.value
+            values = self.fields[FIELDS[name]]
+            lo, hi = (0.0, 1.0) if name != "variance" else (float(values.min()), float(values.max()))
+            colors = viridis(values, lo, hi)
+            legend = colorbar_html(name, lo, hi, fmt="{:.2f}" if name != "variance" else "{:.2g}")
+            if self.region.value:
+                outside = self.fields["utility.npy"] <= float(self.epsilon.value)
+                colors[outside] = np.round(0.35 * colors[outside] + 0.65 * NEUTRAL).astype(np.uint8)
+                share = 100 * float(np.mean(~outside))
+                legend += (
+                    f"<div style='font-size:0.85em'>Region u > {self.epsilon.value:.2f}: {share:.0f} % "
+                    "of vertices in colour, the rest greyed</div>"
+                )
+            show_mesh(scene, "/job/data/reconstruction", self.vertices, self.faces, colors)
+            if self.cloud.value:
+                size = 0.004 * float(np.linalg.norm(np.ptp(self.vertices, axis=0)))
+                show_points(scene, "/job/data/observed", self.observed, (230, 80, 30), size)
+            self.legend.content = legend
+            self._draw_grasp()
+
+    def _draw_grasp(self) -> None:
+        assert self.job is not None and self.job.result is not None
+        grasps = self.job.result.grasps
+        show_grasps(
+            self.session.client.scene, "/job/data/grasps", self.job.result, self.index if grasps else None
+        )
+        if not grasps:
+            self.grasp_info.content = "No grasps to review."
+            return
+        g = grasps[self.index]
+        self.grasp_info.content = (
+            f"Grasp **{self.index + 1} of {len(grasps)}** (rank {g.rank}): score {g.score:.3f}, "
+            f"width {g.width * 1000:.1f} mm, task value {g.task_value:.2f}, uncertainty {g.uncertainty:.2f}"
+        )
+
+    def move(self, delta: int) -> None:
+        if self.job is None or self.job.result is None or not self.job.result.grasps:
+            return
+        self.index = (self.index + delta) % len(self.job.result.grasps)
+        self._draw_grasp()
+
+    def review(self, verdict: str) -> None:
+        """Store a verdict on the selected grasp through the API."""
+        if self.job is None or self.job.result is None or not self.job.result.grasps:
+            self.session.notify("Nothing to review", "Select a finished job with grasps first.", error=True)
+            return
+        rank = self.job.result.grasps[self.index].rank
+        try:
+            self.session.api.create_review(self.job.id, rank, verdict, self.comment.value)
+        except ApiError as exc:
+            self.session.notify("Review not stored", exc.message, error=True)
+            return
+        self.session.notify("Review stored", f"Job {self.job.id}, grasp {rank}: {verdict}.")
+        self.comment.value = ""
+        self.show_reviews()
+
+    def show_reviews(self) -> None:
+        assert self.job is not None
+        reviews = self.session.api.list_reviews(self.job.id)
+        lines = [
+            f"- grasp {r.rank}: **{r.verdict}** by {r.reviewer}" + (f": {r.comment}" if r.comment else "")
+            for r in reviews
+        ]
+        self.reviews.content = ("**Reviews**\n" + "\n".join(lines)) if lines else "No reviews yet."
