@@ -1,7 +1,9 @@
 """Gaussian-process implicit surface with the thin-plate kernel (paper II-B1, eq. 2).
 
 h(x) ~ GP(0, k), k(r) = 2 r^3 - 3 R r^2 + R^3, r = |x - x'|, R = the largest distance between training points.
-The kernel matrix is not positive definite in 3-D, so (K + S) is factorised once by LU, never by Cholesky.
+The kernel matrix is not positive definite in 3-D, so K + S is factorised once as P (L D L^T) P^T
+(Bunch-Kaufman, D with 1x1 and 2x2 blocks), never by Cholesky; the variance then needs one triangular solve
+per query block, half of what LU needs.
 
 Arrays: training points X (n, 3), labels y (n,), query points (q, 3), all in the same (normalised) units.
 """
@@ -11,10 +13,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import lu_factor, lu_solve
+from scipy.linalg import ldl, solve_triangular
 
-# Query points per kernel block: 4096 x n float64 stays within a few MB of cache-friendly memory.
-_CHUNK = 4096
+# Query points per block: the mean's elementwise passes run fastest while a 512 x n float64 block is in cache;
+# the variance's triangular solve (BLAS 3) prefers wide blocks.
+_MEAN_CHUNK = 512
+_VARIANCE_CHUNK = 4096
 
 
 def thin_plate_kernel(r: np.ndarray, R: float) -> np.ndarray:
@@ -30,11 +34,13 @@ def pairwise_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class GPIS:
-    """A fitted GPIS. ``lu`` factorises K + diag(noise); ``alpha`` = (K + diag(noise))^-1 y, eq. (2)'s Σ Y."""
+    """A fitted GPIS: K + diag(noise) = P L D L^T P^T; ``alpha`` = (K + diag(noise))^-1 y, eq. (2)'s Σ Y."""
 
     X: np.ndarray  # (n, 3) training points
     R: float  # kernel range: max distance between training points
-    lu: tuple[np.ndarray, np.ndarray]
+    L: np.ndarray  # (n, n) unit lower triangular, rows in ``perm`` order
+    perm: np.ndarray  # (n,)
+    d_inv: tuple[np.ndarray, np.ndarray]  # D^-1 as (diagonal (n,), first off-diagonal (n-1,))
     alpha: np.ndarray  # (n,)
     # mean = sum_i alpha_i k(|x - x_i|): the r^2 and constant parts of k sum to a quadratic in x, kept here
     _sum_alpha: float
@@ -49,19 +55,28 @@ class GPIS:
         R = float(D.max())
         K = thin_plate_kernel(D, R)
         K[np.diag_indices_from(K)] += noise
-        lu = lu_factor(K, overwrite_a=True, check_finite=False)
-        alpha = lu_solve(lu, np.asarray(y, np.float64), check_finite=False)
-        return cls(X, R, lu, alpha, float(alpha.sum()), alpha @ X, float(alpha @ (X * X).sum(1)))
+        lu, d, perm = ldl(K, lower=True, overwrite_a=True, check_finite=False)
+        L = np.ascontiguousarray(lu[perm])
+        d_inv = _block_diagonal_inverse(d)
+        w = solve_triangular(L, np.asarray(y, np.float64)[perm], lower=True, unit_diagonal=True,
+                             check_finite=False)
+        alpha = np.empty(len(X))
+        alpha[perm] = solve_triangular(L, _tridiagonal_dot(d_inv, w), lower=True, unit_diagonal=True,
+                                       trans="T", check_finite=False)
+        return cls(X, R, L, perm, d_inv, alpha, float(alpha.sum()), alpha @ X, float(alpha @ (X * X).sum(1)))
 
     def mean(self, Q: np.ndarray) -> np.ndarray:
         """Posterior mean h(x*) (q,) at query points Q (q, 3), eq. (2) first line."""
         Q = np.asarray(Q, np.float64)
         out = np.empty(len(Q))
         x2 = (self.X * self.X).sum(1)
-        for s in range(0, len(Q), _CHUNK):
-            q = Q[s: s + _CHUNK]
+        for s in range(0, len(Q), _MEAN_CHUNK):
+            q = Q[s: s + _MEAN_CHUNK]
             q2 = (q * q).sum(1)
-            r2 = q2[:, None] + x2[None, :] - 2.0 * (q @ self.X.T)
+            r2 = q @ self.X.T
+            r2 *= -2.0
+            r2 += q2[:, None]
+            r2 += x2[None, :]
             np.maximum(r2, 0.0, out=r2)
             r3 = np.sqrt(r2)
             r3 *= r2
@@ -70,11 +85,36 @@ class GPIS:
         return out
 
     def variance(self, Q: np.ndarray) -> np.ndarray:
-        """Posterior variance V(x*) (q,) >= 0 at query points Q (q, 3), eq. (2) second line."""
+        """Posterior variance V(x*) (q,) >= 0 at query points Q (q, 3), eq. (2) second line:
+        k(x*, x*) - k*^T (K + S)^-1 k* = R^3 - w^T D^-1 w with w = L^-1 P^T k*."""
         Q = np.asarray(Q, np.float64)
         out = np.empty(len(Q))
-        for s in range(0, len(Q), _CHUNK):
-            k = thin_plate_kernel(pairwise_distances(self.X, Q[s: s + _CHUNK]), self.R)  # (n, q)
-            w = lu_solve(self.lu, k, check_finite=False)
-            out[s: s + k.shape[1]] = self.R**3 - np.einsum("nq,nq->q", k, w)
+        Xp = self.X[self.perm]
+        for s in range(0, len(Q), _VARIANCE_CHUNK):
+            k = thin_plate_kernel(pairwise_distances(Xp, Q[s: s + _VARIANCE_CHUNK]), self.R)  # (n, q)
+            w = solve_triangular(self.L, k, lower=True, unit_diagonal=True, overwrite_b=True,
+                                 check_finite=False)
+            out[s: s + k.shape[1]] = self.R**3 - np.einsum("nq,nq->q", w, _tridiagonal_dot(self.d_inv, w))
         return np.maximum(out, 0.0)
+
+
+def _block_diagonal_inverse(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of LDL^T's block-diagonal D (n, n), 1x1 and 2x2 blocks, as (diagonal, off-diagonal)."""
+    a = np.diag(d).copy()
+    b = np.diag(d, 1).copy()
+    diag, off = 1.0 / a, np.zeros_like(b)
+    i = np.flatnonzero(b != 0)  # a 2x2 block [[a_i, b_i], [b_i, a_i+1]] starts at each such i
+    det = a[i] * a[i + 1] - b[i] ** 2
+    diag[i], diag[i + 1], off[i] = a[i + 1] / det, a[i] / det, -b[i] / det
+    return diag, off
+
+
+def _tridiagonal_dot(t: tuple[np.ndarray, np.ndarray], w: np.ndarray) -> np.ndarray:
+    """T @ w for a symmetric tridiagonal T = (diag (n,), offdiag (n-1,)); w (n,) or (n, q)."""
+    diag, off = t
+    if w.ndim == 2:
+        diag, off = diag[:, None], off[:, None]
+    out = diag * w
+    out[:-1] += off * w[1:]
+    out[1:] += off * w[:-1]
+    return out

@@ -35,6 +35,7 @@ class GPISParams:
     box_margin: float = 0.15  # box margin as a fraction of the surface's largest extent
     resolution: int = 48  # fine grid cells along the box's largest side
     block: int = 4  # coarse cell = block x block x block fine cells
+    near_blocks: float = 1.0  # refine a block whose corner |f| is below this many block edges
     noise_observed: float = 1e-5
     noise_mirrored: float = 1e-3
     noise_free: float = 1e-3
@@ -240,8 +241,9 @@ def sparse_marching_cubes(field_at, lo: np.ndarray, hi: np.ndarray,
     """Zero level set of ``field_at`` ((q, 3) -> (q,) metres, negative inside) over the box [lo, hi] (3,).
 
     The field is evaluated on a coarse grid (one vertex per ``block`` fine cells), then on the fine grid only
-    in blocks near a zero crossing (sign change, or |f| below the block's diagonal, which the signed-distance
-    labels make meaningful), grown by one block. Elsewhere the fine grid takes the coarse values, trilinearly.
+    in blocks near a zero crossing (sign change, or |f| at a corner below ``near_blocks`` block edges, which the
+    signed-distance labels make meaningful, so thin parts between corners are not missed), grown by one fine
+    cell. Elsewhere the fine grid takes the coarse values, trilinearly.
     Returns vertices (M, 3), faces (F, 3) outward, and grid sizes.
     """
     b = params.block
@@ -253,12 +255,12 @@ def sparse_marching_cubes(field_at, lo: np.ndarray, hi: np.ndarray,
 
     corners = np.stack([coarse[i:i + n_blocks[0], j:j + n_blocks[1], k:k + n_blocks[2]]
                         for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-    near = (corners.min(axis=0) < 0) & (corners.max(axis=0) > 0)
-    near |= np.abs(corners).min(axis=0) < np.sqrt(3.0) * h * b
-    active = binary_dilation(near, np.ones((3, 3, 3), bool))
+    active = (corners.min(axis=0) < 0) & (corners.max(axis=0) > 0)
+    active |= np.abs(corners).min(axis=0) < params.near_blocks * h * b
 
     fine_shape = tuple(n_blocks * b + 1)
     cells = np.repeat(np.repeat(np.repeat(active, b, 0), b, 1), b, 2)
+    cells = binary_dilation(cells, np.ones((3, 3, 3), bool))  # one fine cell of margin
     padded = np.pad(cells, 1)
     needed = np.zeros(fine_shape, bool)
     for i in (0, 1):
