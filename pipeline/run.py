@@ -1,0 +1,289 @@
+"""The whole method in one call: clean cloud -> GPIS -> transfer -> u -> region -> LoCoMo grasps.
+
+``plan_grasps(reference, task_values, cloud, params, progress)`` returns a ``Result``: the API.md Result (less
+``reference_object_id``, which the server fills), per-stage timings, and the artifacts as bytes. Finding no
+grasp is a valid answer with a reason in ``stats``; bad input raises an error with a ``code``.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from pipeline.cloud import Cloud, clean_cloud
+from pipeline.grippers import GRIPPERS, Gripper
+from pipeline.locomo import GraspSet, LocomoParams, plan
+from pipeline.reconstruct import Reconstruction, reconstruct
+from pipeline.region import REGION_MODES, graspable_region, normalised_variance, utility
+from pipeline.transfer import METHODS, ReferenceModel, prepare_reference, transfer
+
+Progress = Callable[[str, float], None]
+
+
+class PlanError(ValueError):
+    """Bad request parameters or task values; ``code`` is stable snake_case, the message says what to fix."""
+
+    def __init__(self, message: str, code: str = "invalid_params", details: dict | None = None) -> None:
+        super().__init__(message)
+        self.code = code
+        self.details = details or {}
+
+
+def _vector(value, n: int, name: str) -> tuple[float, ...] | None:
+    if value is None:
+        return None
+    try:
+        out = tuple(float(v) for v in value)
+    except (TypeError, ValueError) as exc:
+        raise PlanError(f"{name} must be a list of {n} numbers, got {value!r}", f"invalid_{name}") from exc
+    if len(out) != n or not all(math.isfinite(v) for v in out):
+        raise PlanError(f"{name} must be {n} finite numbers, got {value!r}", f"invalid_{name}")
+    return out
+
+
+@dataclass
+class PlanParams:
+    """Request parameters (API.md). support_plane: [nx, ny, nz, d] with n.x + d = 0 on the table, n up, in the
+    cloud's frame; viewpoint: the camera position in that frame. transfer: the transfer method (beyond the
+    API's list: the baselines of the paper's Table I are selectable)."""
+
+    k_u: float = 0.8
+    epsilon: float = 0.5
+    region: str = "uncertainty"
+    max_grasps: int = 20
+    gripper: str = "pg70"
+    support_plane: tuple[float, float, float, float] | None = None
+    viewpoint: tuple[float, float, float] | None = None
+    transfer: str = "default"
+
+    def __post_init__(self) -> None:
+        self.support_plane = _vector(self.support_plane, 4, "support_plane")
+        self.viewpoint = _vector(self.viewpoint, 3, "viewpoint")
+        if self.support_plane is not None and math.hypot(*self.support_plane[:3]) < 1e-9:
+            raise PlanError("support_plane's normal [nx, ny, nz] must not be zero", "invalid_support_plane")
+        for name, lo, hi, closed in (("k_u", 0.0, 1.0, True), ("epsilon", 0.0, 1.0, False)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) \
+                    or not (lo <= value <= hi if closed else lo <= value < hi):
+                bracket = "]" if closed else ")"
+                raise PlanError(f"{name} must be a number in [{lo}, {hi}{bracket}, got {value!r}",
+                                f"invalid_{name}", {name: value})
+        if self.region not in REGION_MODES:
+            raise PlanError(f"region must be one of {', '.join(REGION_MODES)}, got {self.region!r}",
+                            "invalid_region", {"region": self.region})
+        if isinstance(self.max_grasps, bool) or not isinstance(self.max_grasps, int) \
+                or not 1 <= self.max_grasps <= 100:
+            raise PlanError(f"max_grasps must be an integer in [1, 100], got {self.max_grasps!r}",
+                            "invalid_max_grasps")
+        if self.gripper not in GRIPPERS:
+            raise PlanError(f"gripper must be one of {', '.join(GRIPPERS)}, got {self.gripper!r}",
+                            "unknown_gripper", {"grippers": list(GRIPPERS)})
+        if self.transfer not in METHODS:
+            raise PlanError(f"transfer must be one of {', '.join(METHODS)}, got {self.transfer!r}",
+                            "invalid_transfer")
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> PlanParams:
+        """Parameters from a request's ``params`` object; unknown keys and bad values raise PlanError."""
+        d = dict(d or {})
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise PlanError(f"unknown parameter(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}",
+                            "unknown_param", {"unknown": unknown})
+        return cls(**d)
+
+    def to_dict(self) -> dict:
+        out = asdict(self)
+        for key in ("support_plane", "viewpoint"):
+            out[key] = None if out[key] is None else list(out[key])
+        return out
+
+
+@dataclass
+class Reference:
+    """A reference object: stored mesh (vertices (S, 3), faces (F, 3), its frame, metres), up axis, and the
+    precomputation (``model``), prepared on first use when None."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    model: ReferenceModel | None = None
+    name: str = ""
+    id: int | None = None
+
+    def prepared(self) -> ReferenceModel:
+        if self.model is None:
+            self.model = prepare_reference(self.vertices, self.faces, self.up)
+        return self.model
+
+
+@dataclass
+class Result:
+    """The outcome of one request; ``to_dict`` is the API.md Result, ``artifacts`` the files of a job."""
+
+    task: str | None
+    frame_id: str | None
+    gripper: Gripper
+    grasps: list[dict]
+    stats: dict
+    timings: dict
+    observed: np.ndarray  # (N, 3) the cleaned cloud
+    reconstruction: Reconstruction
+    g: np.ndarray  # (M,) transferred task function
+    u: np.ndarray  # (M,) utility, eq. (8)
+    region: np.ndarray  # (M,) bool
+    params: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"task": self.task, "frame_id": self.frame_id, "units": "m", "quaternion_order": "xyzw",
+                "gripper": self.gripper.to_dict(), "grasps": self.grasps, "stats": self.stats}
+
+    def artifacts(self) -> dict[str, bytes]:
+        """API.md artifact names -> file contents."""
+        mesh = self.reconstruction
+        return {"reconstruction.ply": coloured_ply(mesh.vertices, mesh.faces, self.u),
+                "task_values.npy": _npy(self.g), "variance.npy": _npy(self.reconstruction.variance),
+                "utility.npy": _npy(self.u), "observed.npy": _npy(self.observed)}
+
+
+def _npy(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, np.ascontiguousarray(array), allow_pickle=False)
+    return buffer.getvalue()
+
+
+def colour_map(values: np.ndarray) -> np.ndarray:
+    """RGB uint8 (M, 3) for values (M,) in [0, 1]: dark blue (0) -> teal -> yellow (1), viridis-like."""
+    stops = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], float)
+    t = np.clip(np.nan_to_num(np.asarray(values, float)), 0.0, 1.0) * (len(stops) - 1)
+    k = np.minimum(t.astype(int), len(stops) - 2)
+    w = (t - k)[:, None]
+    return np.round((1 - w) * stops[k] + w * stops[k + 1]).astype(np.uint8)
+
+
+def coloured_ply(vertices: np.ndarray, faces: np.ndarray, values: np.ndarray) -> bytes:
+    """Binary little-endian PLY of a mesh with per-vertex colours of values (M,) in [0, 1]."""
+    rgb = colour_map(values)
+    header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(vertices)}\n"
+              "property float x\nproperty float y\nproperty float z\n"
+              "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+              f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n").encode()
+    vertex = np.zeros(len(vertices), [("p", "<f4", 3), ("c", "u1", 3)])
+    vertex["p"], vertex["c"] = vertices, rgb
+    face = np.zeros(len(faces), [("n", "u1"), ("i", "<i4", 3)])
+    face["n"], face["i"] = 3, faces
+    return header + vertex.tobytes() + face.tobytes()
+
+
+def observed_mask(vertices: np.ndarray, observed: np.ndarray) -> np.ndarray:
+    """(M,) bool: reconstruction vertices (M, 3) within reach of an observed point (N, 3): 2.5 x the cloud's
+    median spacing, at least 5 mm."""
+    tree = cKDTree(observed)
+    spacing = float(np.median(tree.query(observed, k=2)[0][:, 1])) if len(observed) > 1 else 0.0
+    d, _ = tree.query(vertices, distance_upper_bound=max(0.005, 2.5 * spacing))
+    return np.isfinite(d)
+
+
+def area_fraction(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray) -> float:
+    """Share of the mesh area whose faces have all three vertices in mask (M,)."""
+    tri = vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    total = float(area.sum())
+    return float(area[mask[faces].all(axis=1)].sum() / total) if total > 0 else 0.0
+
+
+def grasp_dicts(grasps: GraspSet, g: np.ndarray, v_tilde: np.ndarray) -> list[dict]:
+    """API.md Grasp objects, best first; task_value and uncertainty are the contacts' mean g and v~."""
+    quats = Rotation.from_matrix(grasps.rotations).as_quat() if len(grasps) else np.zeros((0, 4))
+    out = []
+    for k in range(len(grasps)):
+        R, idx = grasps.rotations[k], grasps.contact_index[k]
+        out.append({"rank": k, "score": float(grasps.scores[k]), "position": grasps.positions[k].tolist(),
+                    "orientation": quats[k].tolist(), "rotation": R.tolist(),
+                    "width": float(grasps.widths[k]), "opening": float(grasps.openings[k]),
+                    "approach": R[:, 0].tolist(), "closing": R[:, 1].tolist(),
+                    "contacts": grasps.contacts[k].tolist(),
+                    "task_value": float(g[idx].mean()), "uncertainty": float(v_tilde[idx].mean())})
+    return out
+
+
+def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, params: PlanParams,
+                progress: Progress | None = None, *, task: str | None = None,
+                frame_id: str | None = None) -> Result:
+    """Task-informed grasps on a partial cloud.
+
+    reference: the class template; task_values: (S,) the task function on its stored vertices, in [0, 1];
+    cloud: the observed points (N, 3) in the robot's frame; progress(stage, fraction in [0, 1]) is called as
+    each stage starts. Raises PlanError (bad task values), CloudError (unusable cloud) and the transfer's
+    errors; finding no grasp is a Result with ``stats["reason"]``.
+    """
+    report = progress or (lambda stage, fraction: None)
+    timings: dict[str, float] = {}
+    start = time.perf_counter()
+
+    def stage(name: str, fraction: float) -> None:
+        report(name, fraction)
+        timings[name] = time.perf_counter()
+
+    task_values = np.asarray(task_values, float)
+    if task_values.shape != (len(reference.vertices),) or not np.isfinite(task_values).all() \
+            or task_values.min() < 0.0 or task_values.max() > 1.0:
+        raise PlanError(f"task_values must be {len(reference.vertices)} finite values in [0, 1], one per "
+                        f"stored vertex of the reference; got shape {task_values.shape}",
+                        "invalid_task_values")
+    gripper = GRIPPERS[params.gripper]
+    plane = None if params.support_plane is None else np.asarray(params.support_plane, float)
+    view = None if params.viewpoint is None else np.asarray(params.viewpoint, float)
+
+    stage("clean", 0.0)
+    cleaned = clean_cloud(cloud, viewpoint=view, support_plane=plane)
+    stage("reconstruct", 0.05)
+    recon = reconstruct(cleaned, support_plane=plane, viewpoint=view)
+    if reference.model is None:
+        stage("prepare_reference", 0.45)
+    model = reference.prepared()
+    stage("transfer", 0.55)
+    moved = transfer(model, task_values, recon, cleaned.points, plane, params.transfer, viewpoint=view)
+    stage("region", 0.8)
+    g = moved.values
+    u = utility(g, recon.variance, params.k_u)
+    seen = observed_mask(recon.vertices, cleaned.points)
+    region = graspable_region(params.region, g, u, params.epsilon, seen)
+    stage("grasps", 0.85)
+    weight = u if params.region == "uncertainty" else g
+    grasps = plan(recon.vertices, recon.normals, region, gripper, cleaned.points, plane, weight,
+                  params.max_grasps, LocomoParams())
+    end = time.perf_counter()
+    marks = list(timings.items()) + [("end", end)]
+    timings = {name: t_next - t for (name, t), (_, t_next) in zip(marks, marks[1:], strict=False)}
+    timings["total"] = end - start
+    report("done", 1.0)
+
+    v_tilde = normalised_variance(recon.variance)
+    stats = {"n_points": int(len(cloud.points)), "n_points_cleaned": int(len(cleaned.points)),
+             "n_reconstruction_vertices": int(len(recon.vertices)),
+             "graspable_fraction": area_fraction(recon.vertices, recon.faces, region),
+             "observed_fraction": area_fraction(recon.vertices, recon.faces, seen),
+             "n_region_vertices": int(region.sum()), "max_utility": float(u.max()) if len(u) else 0.0,
+             "n_grasps": len(grasps), "transfer_method": moved.method, "planner": grasps.diagnostics}
+    if len(grasps) == 0:
+        stats["reason_code"] = grasps.reason_code
+        stats["reason"] = (_empty_region_reason(params, g, u) if grasps.reason_code == "empty_region"
+                           else grasps.reason)
+    return Result(task, frame_id, gripper, grasp_dicts(grasps, g, v_tilde), stats, timings, cleaned.points,
+                  recon, g, u, region, params.to_dict())
+
+
+def _empty_region_reason(params: PlanParams, g: np.ndarray, u: np.ndarray) -> str:
+    value, name = (float(u.max()), "u") if params.region == "uncertainty" else (float(g.max()), "g")
+    where = " on the observed points" if params.region == "observed" else ""
+    return (f"the graspable region is empty: the largest {name}{where} is {value:.2f}, not above "
+            f"epsilon = {params.epsilon}; lower epsilon (or k_u), or observe the task's part of the object")
