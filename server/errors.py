@@ -1,0 +1,97 @@
+"""Error bodies per API.md: ``{"error": {"code", "message", "details"}}`` for every failure, never a trace."""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from sqlalchemy.exc import DataError, IntegrityError, OperationalError
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+log = logging.getLogger("tigrasp.server")
+
+_HTTP_CODES = {400: "bad_request", 401: "unauthorized", 403: "forbidden", 404: "not_found",
+               405: "method_not_allowed", 406: "not_acceptable", 409: "conflict", 413: "payload_too_large",
+               415: "unsupported_media_type", 422: "validation_error", 429: "too_many_requests",
+               503: "service_unavailable"}
+
+
+class ApiError(Exception):
+    """Raised anywhere in a request: becomes its status and error body."""
+
+    def __init__(self, status: int, code: str, message: str, details: dict[str, Any] | None = None,
+                 headers: dict[str, str] | None = None) -> None:
+        super().__init__(message)
+        self.status = status
+        self.code = code
+        self.message = message
+        self.details = details or {}
+        self.headers = headers
+
+
+def error_response(status: int, code: str, message: str, details: dict | None = None,
+                   headers: dict[str, str] | None = None) -> JSONResponse:
+    body = {"error": {"code": code, "message": message, "details": details or {}}}
+    return JSONResponse(body, status_code=status, headers=headers)
+
+
+def from_pipeline(exc: Exception, status: int = 422) -> ApiError:
+    """A pipeline error (CloudError, MeshError, TaskError, PlanError: ``code``, ``details``) for the API."""
+    code = getattr(exc, "code", "invalid_input")
+    if code == "too_many_points":
+        status = 413
+    elif code in ("unsupported_format", "unsupported_mesh_format"):
+        status = 415
+    return ApiError(status, code, str(exc), _jsonable(getattr(exc, "details", {}) or {}))
+
+
+def _jsonable(details: dict) -> dict:
+    return {str(k): v if isinstance(v, str | int | float | bool | type(None) | list) else str(v)
+            for k, v in details.items()}
+
+
+def _validation_details(exc: RequestValidationError) -> list[dict[str, Any]]:
+    return [{"loc": [str(p) for p in e.get("loc", ())], "msg": str(e.get("msg", "")),
+             "type": e.get("type", "")} for e in exc.errors()]
+
+
+def install_handlers(app: FastAPI) -> None:
+    @app.exception_handler(ApiError)
+    async def _api(_: Request, exc: ApiError) -> JSONResponse:
+        return error_response(exc.status, exc.code, exc.message, exc.details, exc.headers)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = _validation_details(exc)
+        if any(e["type"] == "json_invalid" for e in errors):
+            return error_response(400, "invalid_json", "the body is not valid JSON", {"errors": errors})
+        first = errors[0] if errors else {"loc": [], "msg": "invalid request"}
+        where = ".".join(first["loc"])
+        return error_response(422, "validation_error", f"{where}: {first['msg']}", {"errors": errors})
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(_: Request, exc: StarletteHTTPException) -> JSONResponse:
+        code = _HTTP_CODES.get(exc.status_code, "http_error")
+        return error_response(exc.status_code, code, str(exc.detail), headers=getattr(exc, "headers", None))
+
+    @app.exception_handler(IntegrityError)
+    async def _integrity(_: Request, exc: IntegrityError) -> JSONResponse:
+        return error_response(409, "conflict", "the change conflicts with stored data (a duplicate?)")
+
+    @app.exception_handler(DataError)
+    async def _data(_: Request, exc: DataError) -> JSONResponse:
+        return error_response(422, "invalid_value", "a value does not fit its field (too long or malformed)")
+
+    @app.exception_handler(OperationalError)
+    async def _operational(_: Request, exc: OperationalError) -> JSONResponse:
+        log.error("database unavailable: %s", exc)
+        return error_response(503, "database_unavailable", "the database is unavailable; retry shortly",
+                              headers={"Retry-After": "2"})
+
+    @app.exception_handler(Exception)
+    async def _unexpected(_: Request, exc: Exception) -> JSONResponse:
+        log.exception("unhandled error")
+        return error_response(500, "internal_error", "internal error; it has been logged")

@@ -1,0 +1,1 @@
+"""Grasp jobs: state in the database (store), the work (execute), runners (local pool, Celery), watchdog."""

@@ -1,0 +1,203 @@
+"""The work of one grasp job, in a worker process (local pool or Celery): claim, plan, store.
+
+Progress from ``plan_grasps`` is written to the job row (throttled) and doubles as a heartbeat; a heartbeat
+thread covers long stages. When a write finds the job no longer ours (cancelled, or given up for lost), the
+computation is abandoned at the next progress report.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
+
+from db.arrays import from_npy
+from db.models import Job, ReferenceCache, RefObject
+from db.session import Database, get_database
+from server.jobs import store
+from server.jobs.selection import rank_references
+from server.services import meshes, tasks
+
+log = logging.getLogger("tigrasp.jobs")
+
+
+class JobAborted(Exception):
+    """The job was cancelled or taken over while we worked on it."""
+
+
+class JobFailure(Exception):
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+class Reporter:
+    """Progress callback ``(stage, fraction)`` for plan_grasps; also records service-side stage times."""
+
+    def __init__(self, db: Database, job_id: int, attempt: int, min_interval: float = 0.25) -> None:
+        self.db, self.job_id, self.attempt, self.min_interval = db, job_id, attempt, min_interval
+        self.stage: str | None = None
+        self.last = 0.0
+        self.lost = threading.Event()
+
+    def __call__(self, stage: str, fraction: float) -> None:
+        if self.lost.is_set():
+            raise JobAborted
+        now = time.monotonic()
+        if stage != self.stage or now - self.last >= self.min_interval:
+            self.stage, self.last = stage, now
+            if not store.touch(self.db, self.job_id, self.attempt, stage, fraction):
+                self.lost.set()
+                raise JobAborted
+
+    def beat(self, interval: float, stop: threading.Event) -> None:
+        while not stop.wait(interval):
+            if not store.touch(self.db, self.job_id, self.attempt):
+                self.lost.set()
+                return
+
+
+def run_job(database_url: str, job_id: int, heartbeat_seconds: float = 5.0) -> str:
+    """Run a queued job to its end; returns its final status ("skipped" if another worker has it)."""
+    db = get_database(database_url)
+    attempt = store.claim(db, job_id, store.worker_id())
+    if attempt is None:
+        return "skipped"
+    reporter = Reporter(db, job_id, attempt)
+    stop = threading.Event()
+    beat = threading.Thread(target=reporter.beat, args=(heartbeat_seconds, stop), daemon=True)
+    beat.start()
+    timings: dict[str, float] = {}
+    try:
+        result, artifacts, reference_id, version = _plan(db, job_id, reporter, timings)
+        ok = store.finish(db, job_id, attempt, result, timings, artifacts, reference_id, version)
+        return "succeeded" if ok else "abandoned"
+    except JobAborted:
+        return "abandoned"
+    except Exception as exc:  # every failure ends the job with a reason, never leaves it running
+        code = getattr(exc, "code", None)
+        if not isinstance(code, str):
+            log.exception("job %s failed", job_id)
+            code, message = "internal_error", f"{type(exc).__name__}: {exc}"
+        else:
+            message = str(exc)
+        store.fail(db, job_id, attempt, code, message, timings)
+        return "failed"
+    finally:
+        stop.set()
+
+
+def _plan(db: Database, job_id: int, report: Reporter,
+          timings: dict[str, float]) -> tuple[dict, dict, int, int]:
+    from pipeline.cloud import Cloud
+    from pipeline.run import PlanParams, Reference, plan_grasps
+
+    t0 = time.perf_counter()
+    report("load", 0.0)
+    with db.session() as s:
+        job = s.get(Job, job_id)
+        queued_for = (job.started_at - job.created_at).total_seconds() if job.started_at else 0.0
+        timings["queue_wait"] = max(0.0, queued_for)
+        cloud_array = from_npy(job.cloud, "f", (None, None))
+        params = PlanParams.from_dict(dict(job.params))
+        cloud = Cloud(np.ascontiguousarray(cloud_array[:, :3]),
+                      np.ascontiguousarray(cloud_array[:, 3:6]) if cloud_array.shape[1] == 6 else None)
+        obj, version, selection = _choose_reference(s, job, cloud.points, report)
+        vertices, faces = meshes.mesh_arrays(obj)
+        g = tasks.vertex_values(version, len(vertices))
+        up, name, reference_id, mesh_hash = obj.up, obj.name, obj.id, obj.mesh_hash
+        task_version = version.version
+    timings["load"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    report("prepare_reference", 0.0)
+    model = reference_model(db, mesh_hash, vertices, faces, up)
+    timings["prepare_reference"] = time.perf_counter() - t0
+    reference = Reference(vertices=vertices, faces=faces, up=np.asarray(up, float), model=model, name=name)
+    t0 = time.perf_counter()
+    planned = plan_grasps(reference, g, cloud, params, progress=report)
+    timings["plan_grasps"] = time.perf_counter() - t0
+    timings.update({f"plan.{k}": float(v) for k, v in (planned.timings or {}).items()})
+    report("store", 1.0)
+    result = planned.to_dict()
+    result["reference_object_id"] = reference_id
+    result["task_version"] = task_version
+    if selection is not None:
+        result["selection"] = selection
+    return _finite(result), planned.artifacts(), reference_id, task_version
+
+
+def _choose_reference(s: Any, job: Job, points: np.ndarray,
+                      report: Reporter) -> tuple[RefObject, Any, dict | None]:
+    """The requested object and task version, or the best reference of the requested category."""
+    if job.object_id is not None:
+        obj = s.get(RefObject, job.object_id)
+        if obj is None:
+            raise JobFailure("object_not_found", f"reference object {job.object_id} was deleted")
+        try:
+            return obj, tasks.get_version(s, obj.id, job.task, job.task_version), None
+        except Exception as exc:
+            raise JobFailure("task_not_found", f"task {job.task!r} of object {obj.id} was deleted") from exc
+    report("select_reference", 0.0)
+    candidates = []
+    for obj in s.scalars(select(RefObject).where(RefObject.category == job.category).order_by(RefObject.id)):
+        versions = tasks.active_versions(s, obj.id, job.task)
+        if versions:
+            candidates.append((obj, versions[0]))
+    if not candidates:
+        raise JobFailure("no_reference", f"no reference of category {job.category!r} has task {job.task!r}")
+    scores = rank_references(points, [meshes.mesh_arrays(o) for o, _ in candidates])
+    best = int(np.argmin(scores))
+    selection = {
+        "method": "d2_shape_distribution",
+        "description": "the category's reference with this task whose distribution of distances between "
+                       "surface-point pairs (pose-invariant, size-aware) is nearest the cloud's (earth "
+                       "mover's distance, metres)",
+        "category": job.category,
+        "candidates": [{"object_id": o.id, "name": o.name, "distance": float(d)}
+                       for (o, _), d in sorted(zip(candidates, scores, strict=True), key=lambda c: c[1])],
+    }
+    return candidates[best][0], candidates[best][1], selection
+
+
+def reference_model(db: Database, mesh_hash: str, vertices: np.ndarray, faces: np.ndarray, up: list) -> Any:
+    """The reference's precomputation from the cache (by mesh hash), computed and stored on a miss."""
+    from pipeline.transfer import ReferenceModel, prepare_reference
+
+    with db.session() as s:
+        row = s.get(ReferenceCache, mesh_hash)
+        data = row.data if row is not None else None
+    if data is not None:
+        try:
+            return ReferenceModel.from_bytes(data)
+        except Exception:  # a cache written by another pipeline version: recompute
+            log.warning("cached reference model %s is unreadable; recomputing", mesh_hash[:12])
+    t0 = time.perf_counter()
+    model = prepare_reference(vertices, faces, up=tuple(up))
+    try:
+        with db.write() as s:
+            s.merge(ReferenceCache(mesh_hash=mesh_hash, data=model.to_bytes(),
+                                   seconds=time.perf_counter() - t0))
+    except IntegrityError:  # another worker stored it first
+        pass
+    return model
+
+
+def _finite(value: Any) -> Any:
+    """JSON-safe copy: numpy scalars/arrays to Python, non-finite floats to None."""
+    if isinstance(value, dict):
+        return {str(k): _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _finite(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

@@ -1,0 +1,143 @@
+"""The job runner interface and the embedded ``local`` runner (a spawn-based process pool, no broker).
+
+Workers are started with ``spawn`` (Open3D and OpenBLAS are not fork-safe once used) and pin their BLAS/OpenMP
+threads (threadpoolctl) so that N workers do not oversubscribe the cores.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import threading
+from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Protocol
+
+from server.settings import Settings
+
+log = logging.getLogger("tigrasp.jobs")
+
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
+                "VECLIB_MAXIMUM_THREADS")
+
+
+class QueueUnavailable(Exception):
+    """The queue refused a job (broker down)."""
+
+
+class Runner(Protocol):
+    kind: str
+
+    def start(self, on_lost: Callable[[], None]) -> None:
+        """Start; ``on_lost`` is called when the runner knows workers died (the watchdog then sweeps)."""
+
+    def submit(self, job_id: int) -> None:
+        """Hand a queued job to a worker; raises QueueUnavailable."""
+
+    def orphans(self, queued: list[int]) -> list[int]:
+        """Of these queued jobs, those that no worker will pick up unless submitted again."""
+
+    def healthy(self) -> bool: ...
+
+    def stop(self) -> None: ...
+
+
+def pin_threads(n: int) -> None:
+    """Limit BLAS/OpenMP threads of this process to ``n`` (libraries loaded now and later)."""
+    for var in _THREAD_VARS:
+        os.environ[var] = str(n)
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=n)
+
+
+def init_worker(blas_threads: int) -> None:
+    """Process start-up: pin threads, import the pipeline once (so the first job does not pay for it)."""
+    pin_threads(blas_threads)
+    import pipeline.run  # noqa: F401 (warm import: numpy, scipy, open3d, trimesh)
+
+    pin_threads(blas_threads)  # libraries loaded by that import
+
+
+def _run(database_url: str, job_id: int, heartbeat_seconds: float) -> str:
+    from server.jobs.execute import run_job
+
+    return run_job(database_url, job_id, heartbeat_seconds)
+
+
+class LocalRunner:
+    """A pool of ``settings.workers`` spawned processes inside the server."""
+
+    kind = "local"
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        self._pool: ProcessPoolExecutor | None = None
+        self._inflight: set[int] = set()
+        self._lock = threading.Lock()
+        self._on_lost: Callable[[], None] = lambda: None
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=self.settings.workers,
+                                   mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=init_worker, initargs=(self.settings.blas_threads,))
+
+    def start(self, on_lost: Callable[[], None]) -> None:
+        self._on_lost = on_lost
+        self._pool = self._new_pool()
+
+    def submit(self, job_id: int) -> None:
+        with self._lock:
+            if self._pool is None:
+                raise QueueUnavailable("the local runner is stopped")
+            try:
+                future = self._pool.submit(_run, self.settings.database_url, job_id,
+                                           self.settings.heartbeat_seconds)
+            except BrokenProcessPool:
+                log.warning("local pool broken: starting a new one")
+                self._pool = self._new_pool()
+                future = self._pool.submit(_run, self.settings.database_url, job_id,
+                                           self.settings.heartbeat_seconds)
+            self._inflight.add(job_id)
+            pool = self._pool
+        future.add_done_callback(lambda f, j=job_id, p=pool: self._done(j, f, p))
+
+    def _done(self, job_id: int, future: Future, pool: ProcessPoolExecutor) -> None:
+        with self._lock:
+            self._inflight.discard(job_id)
+        if future.cancelled():
+            return
+        exc = future.exception()
+        if isinstance(exc, BrokenProcessPool):
+            # A worker died (killed, out of memory): its job is running in the database with a dead pid.
+            log.warning("job %s: local worker process died", job_id)
+            with self._lock:
+                if self._pool is pool:  # the first failed future of that pool replaces it
+                    self._pool = self._new_pool()
+            threading.Thread(target=self._on_lost, daemon=True).start()
+        elif exc is not None:
+            log.error("job %s: runner error %r", job_id, exc)
+
+    def orphans(self, queued: list[int]) -> list[int]:
+        with self._lock:
+            return [j for j in queued if j not in self._inflight]
+
+    def healthy(self) -> bool:
+        return self._pool is not None
+
+    def stop(self) -> None:
+        """Let running jobs finish; jobs not started stay queued in the database for the next start."""
+        with self._lock:
+            pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def make_runner(settings: Settings) -> Runner:
+    if settings.queue == "celery":
+        from server.jobs.celery_app import CeleryRunner
+
+        return CeleryRunner(settings)
+    return LocalRunner(settings)

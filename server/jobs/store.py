@@ -1,0 +1,137 @@
+"""Job state transitions in the database, shared by every runner and worker.
+
+A worker *claims* a queued job (one atomic UPDATE, so two workers never run the same job) and gets the attempt
+number; every later write of that worker is conditioned on (status == running, attempts == its attempt), so a
+worker that was given up for lost, or whose job was cancelled, cannot overwrite the job's newer state.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+from datetime import datetime, timedelta
+from typing import Any
+
+import psutil
+from sqlalchemy import delete, func, select, update
+
+from db.models import Artifact, Job, utcnow
+from db.session import Database
+
+log = logging.getLogger("tigrasp.jobs")
+
+
+def worker_id() -> str:
+    """``host:pid`` of this process: lets the watchdog tell a dead local worker at once."""
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def claim(db: Database, job_id: int, worker: str) -> int | None:
+    """queued -> running for this worker; the attempt number, or None if the job is not queued any more."""
+    now = utcnow()
+    with db.write() as s:
+        done = s.execute(update(Job).where(Job.id == job_id, Job.status == "queued").values(
+            status="running", attempts=Job.attempts + 1, worker=worker, heartbeat_at=now,
+            started_at=func.coalesce(Job.started_at, now), stage="starting", progress=0.0))
+        if done.rowcount != 1:
+            return None
+        return int(s.scalar(select(Job.attempts).where(Job.id == job_id)))
+
+
+def _mine(job_id: int, attempt: int) -> Any:
+    return (Job.id == job_id) & (Job.status == "running") & (Job.attempts == attempt)
+
+
+def touch(db: Database, job_id: int, attempt: int, stage: str | None = None,
+          progress: float | None = None) -> bool:
+    """Heartbeat (and progress); False when the job is no longer this worker's (cancelled or taken over)."""
+    values: dict[str, Any] = {"heartbeat_at": utcnow()}
+    if stage is not None:
+        values["stage"] = stage[:64]
+    if progress is not None:
+        values["progress"] = float(min(max(progress, 0.0), 1.0))
+    with db.write() as s:
+        return s.execute(update(Job).where(_mine(job_id, attempt)).values(**values)).rowcount == 1
+
+
+def finish(db: Database, job_id: int, attempt: int, result: dict, timings: dict[str, float],
+           artifacts: dict[str, bytes], reference_object_id: int, task_version: int) -> bool:
+    with db.write() as s:
+        done = s.execute(update(Job).where(_mine(job_id, attempt)).values(
+            status="succeeded", stage="done", progress=1.0, finished_at=utcnow(), result=result,
+            timings=timings, reference_object_id=reference_object_id, task_version=task_version))
+        if done.rowcount != 1:
+            return False
+        s.execute(delete(Artifact).where(Artifact.job_id == job_id))
+        s.add_all([Artifact(job_id=job_id, name=name, data=data) for name, data in artifacts.items()])
+        return True
+
+
+def fail(db: Database, job_id: int, attempt: int, code: str, message: str, timings: dict[str, float]) -> bool:
+    with db.write() as s:
+        return s.execute(update(Job).where(_mine(job_id, attempt)).values(
+            status="failed", finished_at=utcnow(), error_code=code[:64], error_message=message[:4000],
+            timings=timings)).rowcount == 1
+
+
+def _worker_alive(worker: str | None) -> bool | None:
+    """True/False for a worker process on this host; None when it runs elsewhere (only heartbeats tell)."""
+    if not worker or ":" not in worker:
+        return None
+    host, pid = worker.rsplit(":", 1)
+    if host != socket.gethostname() or not pid.isdigit():
+        return None
+    try:
+        return psutil.Process(int(pid)).status() != psutil.STATUS_ZOMBIE
+    except psutil.Error:
+        return False
+
+
+def _aware(t: datetime | None) -> datetime | None:
+    return None if t is None or t.tzinfo else t.replace(tzinfo=utcnow().tzinfo)
+
+
+def recover(db: Database, stale_after: float) -> list[int]:
+    """Find running jobs whose worker is gone (dead local process, or no heartbeat for ``stale_after`` s):
+    requeue those with attempts left, fail the others with ``worker_lost``. Returns the requeued ids."""
+    now = utcnow()
+    with db.session() as s:
+        running = s.execute(select(Job.id, Job.attempts, Job.max_attempts, Job.worker, Job.heartbeat_at)
+                            .where(Job.status == "running")).all()
+    requeued = []
+    for job_id, attempts, max_attempts, worker, beat in running:
+        alive = _worker_alive(worker)
+        beat = _aware(beat)
+        silent = beat is None or now - beat > timedelta(seconds=stale_after)
+        lost = alive is False or (alive is None and silent)
+        if not lost:
+            continue
+        values: dict[str, Any]
+        if attempts < max_attempts:
+            values = {"status": "queued", "worker": None, "stage": "requeued", "progress": 0.0}
+        else:
+            values = {"status": "failed", "finished_at": now, "error_code": "worker_lost",
+                      "error_message": f"the worker {worker} stopped while running this job (attempt "
+                                       f"{attempts} of {max_attempts}); submit the request again"}
+        with db.write() as s:
+            changed = s.execute(update(Job).where(_mine(job_id, attempts), Job.worker == worker)
+                                .values(**values)).rowcount
+        if changed:
+            log.warning("job %s: worker %s lost -> %s", job_id, worker, values["status"])
+            if values["status"] == "queued":
+                requeued.append(job_id)
+    return requeued
+
+
+def queued_ids(db: Database) -> list[int]:
+    with db.session() as s:
+        return list(s.scalars(select(Job.id).where(Job.status == "queued").order_by(Job.id)))
+
+
+def cancel(db: Database, job_id: int) -> bool:
+    """queued|running -> cancelled; False when the job had already ended."""
+    with db.write() as s:
+        return s.execute(update(Job).where(Job.id == job_id, Job.status.in_(("queued", "running"))).values(
+            status="cancelled", finished_at=utcnow(), error_code="cancelled",
+            error_message="cancelled by request")).rowcount == 1

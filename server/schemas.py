@@ -1,0 +1,202 @@
+"""Pydantic schemas of the API (apart from the ORM models); field names and shapes as in API.md."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Annotated, Any, Literal
+
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+
+Role = Literal["admin", "annotator", "reviewer", "robot"]
+JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+TASK_NAME = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$"
+DbId = Annotated[int, Field(ge=1, le=2_147_483_647)]
+
+
+def _printable(text: str) -> str:
+    if "\x00" in text:
+        raise ValueError("text must not contain NUL characters")
+    return text
+
+
+def text_field(max_length: int, min_length: int = 0, **kwargs: Any) -> Any:
+    return Annotated[str, Field(min_length=min_length, max_length=max_length, **kwargs),
+                     AfterValidator(_printable)]
+
+
+Name = text_field(200, 1)
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+
+
+def iso(t: datetime | None) -> str | None:
+    """UTC ISO 8601 (SQLite hands back naive datetimes: they are UTC)."""
+    if t is None:
+        return None
+    return (t if t.tzinfo else t.replace(tzinfo=UTC)).isoformat()
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+# ---------------------------------------------------------------------------------------------------------
+# health and keys
+# ---------------------------------------------------------------------------------------------------------
+
+class Health(BaseModel):
+    status: Literal["ok"]
+    version: str
+    database: Literal["sqlite", "postgresql"]
+    queue: Literal["local", "celery"]
+
+
+class KeyIn(Strict):
+    name: Name  # type: ignore[valid-type]
+    role: Role
+
+
+class KeyOut(BaseModel):
+    id: int
+    name: str
+    role: Role
+    created_at: str
+
+
+class KeyCreated(KeyOut):
+    key: str = Field(description="the secret: shown this once, stored only as a hash")
+
+
+# ---------------------------------------------------------------------------------------------------------
+# objects and tasks
+# ---------------------------------------------------------------------------------------------------------
+
+class ObjectOut(BaseModel):
+    id: int
+    name: str
+    category: str
+    n_vertices: int
+    n_faces: int
+    bbox_min: list[float]
+    bbox_max: list[float]
+    area: float = Field(description="surface area, m^2")
+    watertight: bool
+    source: Literal["mesh", "cloud"]
+    tasks: list[str]
+    created_at: str
+
+
+class MeshJson(BaseModel):
+    vertices: list[list[float]]
+    faces: list[list[int]]
+
+
+class TaskIn(Strict):
+    points: Annotated[list[Vec3], Field(min_length=1, max_length=100,
+                                        description="annotated points, object frame, metres")]
+    values: Annotated[list[Annotated[float, Field(ge=0.0, le=1.0)]], Field(min_length=1, max_length=100)]
+    lengthscale: Annotated[float, Field(gt=0.0, le=10.0, allow_inf_nan=False)] | None = None
+    description: text_field(2000) = ""  # type: ignore[valid-type]
+
+
+class TaskOut(BaseModel):
+    object_id: int
+    task: str
+    version: int
+    points: list[list[float]]
+    values: list[float]
+    lengthscale: float
+    description: str
+    graspable_fraction: float = Field(description="share of the surface area with value > 0.5")
+    updated_at: str
+
+
+class TaskValues(BaseModel):
+    values: list[float]
+
+
+# ---------------------------------------------------------------------------------------------------------
+# grasp requests and jobs
+# ---------------------------------------------------------------------------------------------------------
+
+class CloudIn(Strict):
+    points: list[list[float]] = Field(description="N x 3, metres, 50 <= N <= 200,000")
+    normals: list[list[float]] | None = None
+
+
+class PlanParamsIn(BaseModel):
+    """The documented parameters; any other field is passed on to PlanParams.from_dict, which checks it."""
+
+    model_config = ConfigDict(extra="allow")
+
+    k_u: Finite | None = None
+    epsilon: Finite | None = None
+    region: Literal["uncertainty", "observed", "reconstruction"] | None = None
+    max_grasps: Annotated[int, Field(ge=1, le=1000)] | None = None
+    gripper: str | None = Field(None, max_length=64)
+    support_plane: Annotated[list[Finite], Field(min_length=4, max_length=4)] | None = Field(
+        None, description="[nx, ny, nz, d], n.x + d = 0, n up")
+    viewpoint: Vec3 | None = Field(None, description="camera position [x, y, z]")
+
+
+class GraspRequestFields(Strict):
+    """The request without the cloud (the ``request`` part of a multipart upload)."""
+
+    object_id: DbId | None = None
+    category: text_field(100, 1) | None = None  # type: ignore[valid-type]
+    task: Annotated[str, Field(pattern=TASK_NAME)]
+    frame_id: text_field(200) = ""  # type: ignore[valid-type]
+    params: PlanParamsIn = Field(default_factory=PlanParamsIn)
+
+
+class GraspRequestIn(GraspRequestFields):
+    cloud: CloudIn
+
+
+class JobLinks(BaseModel):
+    self: str
+    events: str
+
+
+class JobAccepted(BaseModel):
+    job_id: int
+    status: JobStatus
+    links: JobLinks
+
+
+class JobErrorOut(BaseModel):
+    code: str
+    message: str
+
+
+class JobOut(BaseModel):
+    id: int
+    status: JobStatus
+    stage: str | None
+    progress: float
+    created_at: str
+    started_at: str | None
+    finished_at: str | None
+    timings: dict[str, float]
+    error: JobErrorOut | None
+    result: dict[str, Any] | None
+
+
+# ---------------------------------------------------------------------------------------------------------
+# reviews
+# ---------------------------------------------------------------------------------------------------------
+
+class ReviewIn(Strict):
+    rank: Annotated[int, Field(ge=0, le=10_000)]
+    verdict: Literal["approved", "rejected"]
+    comment: text_field(2000) = ""  # type: ignore[valid-type]
+
+
+class ReviewOut(BaseModel):
+    id: int
+    job_id: int
+    rank: int
+    verdict: Literal["approved", "rejected"]
+    comment: str
+    reviewer: str
+    created_at: str
