@@ -185,7 +185,33 @@ def below_plane(rotations: np.ndarray, centres: np.ndarray, boxes: np.ndarray, p
     # height of centre + R c = n.centre + d + (R^T n) . c
     n_local = np.einsum("gij,i->gj", rotations, n)
     heights = (centres @ n + d)[:, None, None] + np.einsum("gbkj,gj->gbk", _corners(boxes), n_local)
-    return (heights < margin).reshape(len(centres), -1).any(axis=1)
+    return (heights < margin).any(axis=(1, 2))
+
+
+def blocked_pairs(centres: np.ndarray, closing: np.ndarray, openings: np.ndarray, gripper: Gripper,
+                  obstacles: np.ndarray, plane: np.ndarray | None, margin: float,
+                  table_margin: float) -> np.ndarray:
+    """(P,) True for contact pairs that collide at every approach angle, found once per pair.
+
+    Whatever the angle about the closing axis (P, 3), each finger box contains the cylinder of radius
+    min(tip, finger_width / 2) about that axis through the finger's slab: an obstacle point in it, or its
+    outer end below the support plane, rules the pair out. centres: (P, 3); openings: (P,).
+    """
+    half = 0.5 * openings[:, None]
+    rho = min(gripper.tip, 0.5 * gripper.finger_width) + margin
+    blocked = np.zeros(len(centres), bool)
+    if plane is not None:
+        n = plane[:3] / np.linalg.norm(plane[:3])
+        for sign in (-1.0, 1.0):
+            outer = centres + sign * closing * (half + gripper.finger_thickness)
+            blocked |= outer @ n + plane[3] / np.linalg.norm(plane[:3]) < table_margin
+    if len(obstacles):
+        d = obstacles[None] - centres[:, None]  # (P, K, 3)
+        y = np.einsum("pki,pi->pk", d, closing)
+        radial2 = np.einsum("pki,pki->pk", d, d) - y * y
+        slab = (np.abs(y) >= half - margin) & (np.abs(y) <= half + gripper.finger_thickness + margin)
+        blocked |= (slab & (radial2 <= rho * rho)).any(axis=1)
+    return blocked
 
 
 def hits_points(rotations: np.ndarray, centres: np.ndarray, boxes: np.ndarray,
@@ -305,17 +331,24 @@ def plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper: 
     plane = None if support_plane is None else np.asarray(support_plane, float)
     kept_pair: list[int] = []
     kept_rot = np.zeros((0, 3, 3))
-    n_table = n_cloud = n_checked = 0
+    n_table = n_cloud = n_checked = n_blocked = 0
     for start in range(0, len(best), p.pair_chunk):
         sl = slice(start, start + p.pair_chunk)
-        rot = grasp_rotations(b[sl] - a[sl], p.n_angles)  # (Pc, A, 3, 3)
-        n_pc = len(rot)
+        axes = (b[sl] - a[sl]) / widths[sl, None]
+        blocked = blocked_pairs(centres[sl], axes, openings[sl], gripper, obstacles, plane,
+                                p.collision_margin, p.table_margin)
+        n_blocked += int(blocked.sum())
+        rot = grasp_rotations(axes, p.n_angles)  # (Pc, A, 3, 3)
         boxes = gripper.boxes(openings[sl], p.approach_sweep, p.collision_margin)
-        free = np.ones((n_pc, p.n_angles), bool)
+        free = np.repeat(~blocked[:, None], p.n_angles, axis=1)
+        q_free, a_free = np.nonzero(free)
+        repeat = duplicates(centres[sl][q_free], rot[q_free, a_free], centres[kept_pair], kept_rot,
+                            p.nms_distance, p.nms_angle)
+        free[q_free[repeat], a_free[repeat]] = False
         if plane is not None:
-            low = below_plane(rot.reshape(-1, 3, 3), np.repeat(centres[sl], p.n_angles, axis=0),
-                              np.repeat(boxes, p.n_angles, axis=0), plane, p.table_margin)
-            free &= ~low.reshape(n_pc, p.n_angles)
+            q_free, a_free = np.nonzero(free)
+            low = below_plane(rot[q_free, a_free], centres[sl][q_free], boxes[q_free], plane, p.table_margin)
+            free[q_free[low], a_free[low]] = False
             n_table += int(low.sum())
         q_free, a_free = np.nonzero(free)
         hit = hits_points(rot[q_free, a_free], centres[sl][q_free], boxes[q_free], obstacles)
@@ -338,7 +371,8 @@ def plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper: 
                 break
         if len(kept_pair) == max_grasps:
             break
-    diag.update(n_poses=int(len(best) * p.n_angles), n_checked=n_checked, n_table_collisions=n_table,
+    diag.update(n_poses=int(len(best) * p.n_angles), n_checked=n_checked, n_blocked_pairs=n_blocked,
+                n_table_collisions=n_table,
                 n_cloud_collisions=n_cloud, seconds=time.perf_counter() - t0)
     if not kept_pair:
         return GraspSet.empty(
