@@ -10,14 +10,17 @@ import sys
 COMMANDS: list[tuple[str, str, str]] = [
     ("reconstruct", "cli.reconstruct", "closed mesh (GPIS) from one partial point cloud"),
     ("viewer", "cli.viewer", "browser viewer: log in, paint task functions, review grasp jobs"),
+    ("plan", "cli.plan", "task-informed grasps on one partial cloud (reference mesh + task definition)"),
 ]
 
 # Grouped commands: `tigrasp bench NAME`, `tigrasp eval NAME`.
 GROUPS: dict[str, list[tuple[str, str, str]]] = {
     "bench": [
         ("reconstruct", "bench.reconstruct", "GPIS speed and Chamfer distance on every dataset view"),
+        ("pipeline", "bench.pipeline", "end-to-end plan_grasps speed per stage on every test view"),
     ],
     "eval": [
+        ("grasps", "bench.grasps", "part success of top-1 / top-5 grasps, no-grasp rate, K_u sweep"),
     ],
 }
 

@@ -100,6 +100,16 @@ class PlanParams:
                             "unknown_param", {"unknown": unknown})
         return cls(**d)
 
+    @property
+    def plane(self) -> np.ndarray | None:
+        """support_plane as an array (4,), or None."""
+        return None if self.support_plane is None else np.asarray(self.support_plane, float)
+
+    @property
+    def camera(self) -> np.ndarray | None:
+        """viewpoint as an array (3,), or None."""
+        return None if self.viewpoint is None else np.asarray(self.viewpoint, float)
+
     def to_dict(self) -> dict:
         out = asdict(self)
         for key in ("support_plane", "viewpoint"):
@@ -240,34 +250,25 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
                         f"stored vertex of the reference; got shape {task_values.shape}",
                         "invalid_task_values")
     gripper = GRIPPERS[params.gripper]
-    plane = None if params.support_plane is None else np.asarray(params.support_plane, float)
-    view = None if params.viewpoint is None else np.asarray(params.viewpoint, float)
 
-    stage("clean", 0.0)
-    cleaned = clean_cloud(cloud, viewpoint=view, support_plane=plane)
-    stage("reconstruct", 0.05)
-    recon = reconstruct(cleaned, support_plane=plane, viewpoint=view)
+    cleaned, recon = observe(cloud, params, stage)
     if reference.model is None:
         stage("prepare_reference", 0.45)
     model = reference.prepared()
     stage("transfer", 0.55)
-    moved = transfer(model, task_values, recon, cleaned.points, plane, params.transfer, viewpoint=view)
+    moved = transfer(model, task_values, recon, cleaned.points, params.plane, params.transfer,
+                     viewpoint=params.camera)
     stage("region", 0.8)
     g = moved.values
-    u = utility(g, recon.variance, params.k_u)
-    seen = observed_mask(recon.vertices, cleaned.points)
-    region = graspable_region(params.region, g, u, params.epsilon, seen)
+    u, seen, region = task_region(recon, cleaned.points, g, params)
     stage("grasps", 0.85)
-    weight = u if params.region == "uncertainty" else g
-    grasps = plan(recon.vertices, recon.normals, region, gripper, cleaned.points, plane, weight,
-                  params.max_grasps, LocomoParams())
+    grasps = region_grasps(recon, cleaned.points, g, u, region, params)
     end = time.perf_counter()
     marks = list(timings.items()) + [("end", end)]
     timings = {name: t_next - t for (name, t), (_, t_next) in zip(marks, marks[1:], strict=False)}
     timings["total"] = end - start
     report("done", 1.0)
 
-    v_tilde = normalised_variance(recon.variance)
     stats = {"n_points": int(len(cloud.points)), "n_points_cleaned": int(len(cleaned.points)),
              "n_reconstruction_vertices": int(len(recon.vertices)),
              "graspable_fraction": area_fraction(recon.vertices, recon.faces, region),
@@ -278,8 +279,36 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
         stats["reason_code"] = grasps.reason_code
         stats["reason"] = (_empty_region_reason(params, g, u) if grasps.reason_code == "empty_region"
                            else grasps.reason)
-    return Result(task, frame_id, gripper, grasp_dicts(grasps, g, v_tilde), stats, timings, cleaned.points,
-                  recon, g, u, region, params.to_dict())
+    return Result(task, frame_id, gripper, grasp_dicts(grasps, g, normalised_variance(recon.variance)), stats,
+                  timings, cleaned.points, recon, g, u, region, params.to_dict())
+
+
+def observe(cloud: Cloud, params: PlanParams, stage: Progress | None = None) -> tuple[Cloud, Reconstruction]:
+    """The task-independent stages: the cleaned cloud and its GPIS reconstruction. stage(name, fraction) is
+    called as each starts."""
+    mark = stage or (lambda name, fraction: None)
+    mark("clean", 0.0)
+    cleaned = clean_cloud(cloud, viewpoint=params.camera, support_plane=params.plane)
+    mark("reconstruct", 0.05)
+    return cleaned, reconstruct(cleaned, support_plane=params.plane, viewpoint=params.camera)
+
+
+def task_region(recon: Reconstruction, observed: np.ndarray, g: np.ndarray,
+                params: PlanParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(u (M,) of eq. (8), observed mask (M,), graspable region (M,) bool) for g (M,) on the reconstruction;
+    observed: (N, 3) the cleaned cloud."""
+    u = utility(g, recon.variance, params.k_u)
+    seen = observed_mask(recon.vertices, observed)
+    return u, seen, graspable_region(params.region, g, u, params.epsilon, seen)
+
+
+def region_grasps(recon: Reconstruction, observed: np.ndarray, g: np.ndarray, u: np.ndarray,
+                  region: np.ndarray, params: PlanParams) -> GraspSet:
+    """LoCoMo grasps with contacts in the region, ranked with the utility u (or g when the region ignores
+    the uncertainty)."""
+    weight = u if params.region == "uncertainty" else g
+    return plan(recon.vertices, recon.normals, region, GRIPPERS[params.gripper], observed, params.plane,
+                weight, params.max_grasps, LocomoParams())
 
 
 def _empty_region_reason(params: PlanParams, g: np.ndarray, u: np.ndarray) -> str:

@@ -1,0 +1,85 @@
+"""Grasp requests made from the dataset: every test object's views with its class reference (class transfer),
+and the per-reference precomputation and task functions, prepared once."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from bench.dataset import DatasetObject, View, by_name
+from pipeline.run import PlanParams, Reference
+from pipeline.taskfn import task_function
+
+# the paper's Table II (simulation): grasps in the right part, per class
+PAPER_PART_SUCCESS = {"bottle": 96.1, "mug": 92.8, "fruit": 90.0}
+
+
+@dataclass
+class PreparedReference:
+    """A reference object with its precomputation done; task_values: task -> (S,) on the stored vertices."""
+
+    obj: DatasetObject
+    reference: Reference
+    task_values: dict[str, np.ndarray]
+    seconds: float  # the cold cost of prepare_reference
+
+
+@dataclass
+class Case:
+    """One test view of one test object, with the reference to transfer from and the tasks they share."""
+
+    obj: DatasetObject
+    view: View
+    reference: PreparedReference
+    tasks: list[str]
+
+
+def prepare(obj: DatasetObject) -> PreparedReference:
+    """Precompute a reference object and its task functions (the dataset's annotator definitions)."""
+    vertices, faces = np.asarray(obj.mesh.vertices, float), np.asarray(obj.mesh.faces, np.int64)
+    reference = Reference(vertices, faces, tuple(obj.up), name=obj.name)
+    start = time.perf_counter()
+    reference.prepared()
+    seconds = time.perf_counter() - start
+    values = {name: task_function(vertices, t.points, t.values, t.lengthscale)
+              for name, t in obj.tasks.items()}
+    return PreparedReference(obj, reference, values, seconds)
+
+
+def test_cases(objects: list[DatasetObject], limit: int | None = None) -> list[Case]:
+    """Every view of every test object (class transfer from its record's reference), up to ``limit`` views;
+    references are prepared once each."""
+    names = by_name(objects)
+    prepared: dict[str, PreparedReference] = {}
+    cases = []
+    for obj in objects:
+        if obj.role != "test" or not obj.reference or obj.reference not in names:
+            continue
+        for view in obj.views():
+            if limit is not None and len(cases) >= limit:
+                return cases
+            if obj.reference not in prepared:
+                prepared[obj.reference] = prepare(names[obj.reference])
+            ref = prepared[obj.reference]
+            tasks = [t for t in obj.tasks if t in ref.task_values]
+            if tasks:
+                cases.append(Case(obj, view, ref, tasks))
+    return cases
+
+
+def view_params(view: View, **overrides) -> PlanParams:
+    """Request parameters of a rendered view: the table and the camera, as a robot would send them."""
+    plane = None if view.support_plane is None else view.support_plane.tolist()
+    camera = None if view.viewpoint is None else view.viewpoint.tolist()
+    return PlanParams(support_plane=plane, viewpoint=camera, **overrides)
+
+
+def percentiles(values: list[float]) -> dict:
+    """median, p90, mean, min, max of a list of seconds (or anything)."""
+    a = np.asarray(values, float)
+    if len(a) == 0:
+        return {"n": 0}
+    return {"n": int(len(a)), "median": float(np.median(a)), "p90": float(np.percentile(a, 90)),
+            "mean": float(a.mean()), "min": float(a.min()), "max": float(a.max())}

@@ -1,0 +1,139 @@
+"""``tigrasp eval grasps``: are the grasps in the right part? Class transfer on every test view and task.
+
+Part success (dataset README): both finger contacts within 1 cm of a vertex of the task's true part.
+Top-1: the best grasp; top-5: the share of the (up to) five best grasps that succeed; a request with no grasp
+counts as a failure in both, and in the no-grasp rate. The K_u sweep (paper Fig. 5) repeats the region and
+grasp stages for K_u in [0, 1] on the same reconstruction and transfer (they do not depend on K_u).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from bench.dataset import DEFAULT_DATASET
+
+DEFAULT_SWEEP = "0,0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--dataset", type=Path, default=DEFAULT_DATASET, help="dataset folder")
+    parser.add_argument("--out", required=True, type=Path, help="JSON to write (and a Markdown table)")
+    parser.add_argument("--gripper", default="pg70", help="pg70 (the paper's), franka or wsg50")
+    parser.add_argument("--transfer", default="default", help="transfer method: default, fm, icp or cpd")
+    parser.add_argument("--k-u", type=float, default=0.8, help="K_u of the headline figures")
+    parser.add_argument("--epsilon", type=float, default=0.5)
+    parser.add_argument("--k-u-sweep", default=DEFAULT_SWEEP, help="comma-separated K_u values for Fig. 5")
+    parser.add_argument("--limit", type=int, help="only the first N test views (a quick look)")
+
+
+def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[float]) -> list[dict]:
+    """One row per task and K_u for a test view: top-1 / top-5 part success and the number of grasps."""
+    import dataclasses
+
+    import numpy as np
+
+    from bench.cases import view_params
+    from bench.dataset import part_success
+    from pipeline.cloud import Cloud
+    from pipeline.run import observe, region_grasps, task_region
+    from pipeline.transfer import transfer
+
+    params = view_params(case.view, gripper=gripper, transfer=method, epsilon=epsilon)
+    cleaned, recon = observe(Cloud(case.view.points), params)
+    values = np.stack([case.reference.task_values[t] for t in case.tasks], axis=1)
+    moved = transfer(case.reference.reference.prepared(), values, recon, cleaned.points, params.plane, method,
+                     viewpoint=params.camera)
+    g_all = moved.values.reshape(len(recon.vertices), -1)
+    true_vertices = np.asarray(case.obj.mesh.vertices)
+    rows = []
+    for t, task in enumerate(case.tasks):
+        g = g_all[:, t]
+        truth = case.obj.region(task)
+        for k_u in sweep:
+            p = dataclasses.replace(params, k_u=k_u)
+            u, _, region = task_region(recon, cleaned.points, g, p)
+            grasps = region_grasps(recon, cleaned.points, g, u, region, p)
+            contacts = case.view.to_object(grasps.contacts.reshape(-1, 3)).reshape(-1, 2, 3)
+            ok = part_success(contacts, true_vertices, truth)
+            rows.append({"object": case.obj.name, "class": case.obj.category, "view": case.view.name,
+                         "task": task, "k_u": k_u, "n_grasps": len(grasps),
+                         "top1": bool(ok[0]) if len(ok) else False,
+                         "top5": float(ok[:5].mean()) if len(ok) else 0.0,
+                         "reason_code": grasps.reason_code,
+                         "planner_seconds": grasps.diagnostics.get("seconds")})
+    return rows
+
+
+def summarise(rows: list[dict]) -> dict:
+    """Percentages over rows: top-1, top-5, no-grasp, top-1 among requests with a grasp; mean grasps found."""
+    import numpy as np
+
+    if not rows:
+        return {"n": 0}
+    top1 = np.array([r["top1"] for r in rows], float)
+    found = np.array([r["n_grasps"] > 0 for r in rows])
+    return {"n": len(rows), "top1": 100 * top1.mean(), "top5": 100 * np.mean([r["top5"] for r in rows]),
+            "no_grasp": 100 * (1 - found.mean()),
+            "top1_given_grasp": 100 * top1[found].mean() if found.any() else None,
+            "mean_grasps": float(np.mean([r["n_grasps"] for r in rows]))}
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import time
+
+    from bench.cases import PAPER_PART_SUCCESS, test_cases
+    from bench.dataset import load_dataset
+
+    sweep = sorted({round(float(k), 3) for k in args.k_u_sweep.split(",")} | {round(args.k_u, 3)})
+    start = time.perf_counter()
+    cases = test_cases(load_dataset(args.dataset), args.limit)
+    rows: list[dict] = []
+    for n, case in enumerate(cases, 1):
+        case_rows = evaluate_case(case, args.gripper, args.transfer, args.epsilon, sweep)
+        rows += case_rows
+        head = [r for r in case_rows if r["k_u"] == round(args.k_u, 3)]
+        print(f"[{n}/{len(cases)}] {case.obj.name} {case.view.name}: "
+              + ", ".join(f"{r['task']} {'ok' if r['top1'] else ('none' if not r['n_grasps'] else 'miss')}"
+                          for r in head), flush=True)
+    headline = [r for r in rows if r["k_u"] == round(args.k_u, 3)]
+    classes = sorted({r["class"] for r in headline})
+    report = {
+        "dataset": str(args.dataset), "gripper": args.gripper, "transfer": args.transfer, "k_u": args.k_u,
+        "epsilon": args.epsilon, "seconds": time.perf_counter() - start,
+        "overall": summarise(headline),
+        "per_class": {c: {**summarise([r for r in headline if r["class"] == c]),
+                          "paper_top1": PAPER_PART_SUCCESS.get(c)} for c in classes},
+        "per_object_task": {f"{o}/{t}": summarise([r for r in headline if (r["object"], r["task"]) == (o, t)])
+                            for o, t in sorted({(r["object"], r["task"]) for r in headline})},
+        "k_u_sweep": [{"k_u": k, **summarise([r for r in rows if r["k_u"] == k])} for k in sweep],
+        "paper": {"part_success": PAPER_PART_SUCCESS, "note": "Table II, simulation, PG-70; Fig. 5 for K_u"},
+        "targets": {"top1": 95.0, "no_grasp": 2.0},
+        "rows": rows,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=1))
+    markdown = to_markdown(report)
+    args.out.with_suffix(".md").write_text(markdown)
+    print(markdown)
+    return 0
+
+
+def _pct(value) -> str:
+    return "-" if value is None else f"{value:.1f}"
+
+
+def to_markdown(report: dict) -> str:
+    lines = [f"# Grasp part success (class transfer, {report['gripper']}, transfer {report['transfer']}, "
+             f"K_u = {report['k_u']}, epsilon = {report['epsilon']})", "",
+             "| class | requests | top-1 % | top-5 % | no grasp % | top-1 given a grasp % | paper top-1 % |",
+             "|---|---|---|---|---|---|---|"]
+    for name, s in [*report["per_class"].items(), ("overall", report["overall"])]:
+        lines.append(f"| {name} | {s['n']} | {_pct(s['top1'])} | {_pct(s['top5'])} | {_pct(s['no_grasp'])} | "
+                     f"{_pct(s['top1_given_grasp'])} | {_pct(s.get('paper_top1'))} |")
+    lines += ["", "## K_u sweep (paper Fig. 5)", "", "| K_u | top-1 % | no grasp % | mean grasps found |",
+              "|---|---|---|---|"]
+    lines += [f"| {s['k_u']} | {_pct(s['top1'])} | {_pct(s['no_grasp'])} | {s['mean_grasps']:.1f} |"
+              for s in report["k_u_sweep"]]
+    return "\n".join(lines) + "\n"

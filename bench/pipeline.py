@@ -1,0 +1,81 @@
+"""``tigrasp bench pipeline``: how long one grasp request takes, stage by stage, on every test view.
+
+Each test view is one request (class transfer, the first task the test object shares with its reference) with
+the reference precomputed, as in the service; the cold cost of preparing each reference is reported apart.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from bench.dataset import DEFAULT_DATASET
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--dataset", type=Path, default=DEFAULT_DATASET, help="dataset folder")
+    parser.add_argument("--out", required=True, type=Path, help="JSON to write (and a Markdown table)")
+    parser.add_argument("--gripper", default="pg70")
+    parser.add_argument("--all-tasks", action="store_true", help="one request per task, not per view")
+    parser.add_argument("--limit", type=int, help="only the first N test views")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import os
+    import platform
+    import resource
+    import time
+
+    from bench.cases import percentiles, test_cases, view_params
+    from bench.dataset import load_dataset
+    from pipeline.cloud import Cloud
+    from pipeline.run import plan_grasps
+
+    start = time.perf_counter()
+    cases = test_cases(load_dataset(args.dataset), args.limit)
+    requests = []
+    for case in cases:
+        params = view_params(case.view, gripper=args.gripper)
+        for task in case.tasks if args.all_tasks else case.tasks[:1]:
+            result = plan_grasps(case.reference.reference, case.reference.task_values[task],
+                                 Cloud(case.view.points), params, task=task)
+            requests.append({"object": case.obj.name, "view": case.view.name, "task": task,
+                             "reference": case.reference.obj.name, "n_points": len(case.view.points),
+                             "n_grasps": len(result.grasps), "timings": result.timings,
+                             "planner": result.stats["planner"]})
+            print(f"{case.obj.name} {case.view.name} {task}: {result.timings['total']:.2f} s, "
+                  f"{len(result.grasps)} grasps", flush=True)
+    stages = sorted({s for r in requests for s in r["timings"] if s != "total"})
+    references = {c.reference.obj.name: c.reference.seconds for c in cases}
+    report = {
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
+                    "python": platform.python_version()},
+        "n_requests": len(requests), "gripper": args.gripper,
+        "end_to_end": percentiles([r["timings"]["total"] for r in requests]),
+        "stages": {s: percentiles([r["timings"][s] for r in requests if s in r["timings"]]) for s in stages},
+        "reference_preparation_cold": {"per_reference": references,
+                                       **percentiles(list(references.values()))},
+        "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "target_median_s": 1.5, "paper_seconds": 25.0, "seconds": time.perf_counter() - start,
+        "requests": requests,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=1))
+    markdown = to_markdown(report)
+    args.out.with_suffix(".md").write_text(markdown)
+    print(markdown)
+    return 0
+
+
+def to_markdown(report: dict) -> str:
+    lines = [f"# Pipeline speed ({report['n_requests']} requests, {report['machine']['cpus']} CPUs, "
+             f"reference precomputed)", "", "| stage | median s | p90 s | max s |", "|---|---|---|---|"]
+    rows = [*report["stages"].items(), ("end to end", report["end_to_end"])]
+    lines += [f"| {name} | {s['median']:.3f} | {s['p90']:.3f} | {s['max']:.3f} |"
+              for name, s in rows if s["n"]]
+    cold = report["reference_preparation_cold"]
+    lines += ["", f"Reference preparation (cold, once per reference): median {cold['median']:.2f} s over "
+              f"{cold['n']}; peak memory {report['peak_memory_mb']:.0f} MB; target median end to end "
+              f"<= {report['target_median_s']} s (paper: about {report['paper_seconds']:.0f} s, 4 cores)."]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,172 @@
+"""``tigrasp plan``: task-informed grasps on one partial cloud, from a reference mesh and a task definition.
+
+The reference's precomputation is cached on disk ($TIGRASP_CACHE_DIR, default var/cache), keyed by the hash of
+the mesh file and its up axis, so a second run on the same reference skips it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+DEFAULT_CACHE = Path(__file__).resolve().parent.parent / "var" / "cache"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--reference", required=True, type=Path,
+                        help="reference mesh (.obj .ply .stl .off .glb) or full cloud, object frame, metres")
+    parser.add_argument("--task", required=True, type=Path,
+                        help='task JSON {"points", "values", "lengthscale"}, or a dataset record')
+    parser.add_argument("--task-name", help="which of a dataset record's tasks to use (e.g. pour)")
+    parser.add_argument("--cloud", required=True, type=Path,
+                        help="partial cloud (.npy .npz .ply .pcd .xyz .json; format read from content)")
+    parser.add_argument("--up", nargs=3, type=float, default=(0.0, 0.0, 1.0), metavar=("X", "Y", "Z"),
+                        help="the reference's up axis in its own frame")
+    parser.add_argument("--k-u", type=float, default=0.8, help="uncertainty gain K_u in [0, 1], eq. (8)")
+    parser.add_argument("--epsilon", type=float, default=0.5, help="region threshold on u (or g)")
+    parser.add_argument("--region", default="uncertainty",
+                        choices=("uncertainty", "observed", "reconstruction"))
+    parser.add_argument("--max-grasps", type=int, default=20)
+    parser.add_argument("--gripper", default="pg70", help="pg70 (default), franka or wsg50")
+    parser.add_argument("--transfer", default="default", help="transfer method: default, fm, icp or cpd")
+    parser.add_argument("--support-plane", nargs=4, type=float, metavar=("NX", "NY", "NZ", "D"),
+                        help="the table n.x + d = 0 in the cloud's frame, n pointing up")
+    parser.add_argument("--viewpoint", nargs=3, type=float, metavar=("X", "Y", "Z"),
+                        help="camera position in the cloud's frame (default: an .npz's T_world_camera)")
+    parser.add_argument("--frame-id", default="", help="the cloud's frame name, copied into the result")
+    parser.add_argument("--artifacts", type=Path, help="folder for reconstruction.ply, task_values.npy, ...")
+    parser.add_argument("--no-cache", action="store_true", help="do not read or write the reference cache")
+    parser.add_argument("--out", required=True, type=Path, help="result JSON to write")
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("TIGRASP_CACHE_DIR") or DEFAULT_CACHE)
+
+
+def reference_key(mesh_bytes: bytes, up) -> str:
+    """sha256 of the mesh file's bytes and the up axis: the cache key of a reference's precomputation."""
+    import hashlib
+
+    import numpy as np
+
+    from pipeline.transfer import FORMAT_VERSION
+
+    digest = hashlib.sha256(mesh_bytes)
+    digest.update(np.asarray(up, np.float64).tobytes())
+    digest.update(f"v{FORMAT_VERSION}".encode())
+    return digest.hexdigest()
+
+
+def load_reference(path: Path, up, use_cache: bool = True):
+    """(Reference, whether it came from the cache)."""
+    import numpy as np
+
+    from pipeline.run import Reference
+    from pipeline.shapes import load_object
+    from pipeline.transfer import ReferenceModel
+
+    data = path.read_bytes()
+    vertices, faces, _ = load_object(data, filename=path.name)
+    reference = Reference(vertices, faces, tuple(up), name=path.stem)
+    file = cache_dir() / f"reference-{reference_key(data, up)}.bin"
+    if use_cache and file.exists():
+        try:
+            model = ReferenceModel.from_bytes(file.read_bytes())
+            if len(model.vertices) == len(vertices) and np.allclose(model.vertices, vertices):
+                reference.model = model
+                return reference, True
+        except (ValueError, KeyError, OSError):
+            pass  # stale or damaged: prepare again and overwrite
+    model = reference.prepared()
+    if use_cache:
+        file.parent.mkdir(parents=True, exist_ok=True)
+        tmp = file.with_suffix(".tmp")
+        tmp.write_bytes(model.to_bytes())
+        tmp.replace(file)
+    return reference, False
+
+
+def read_task(path: Path, name: str | None) -> tuple[str, dict]:
+    """(task name, {"points", "values", "lengthscale"}) from a task JSON or a dataset record."""
+    import json
+
+    record = json.loads(path.read_text())
+    if "tasks" in record:
+        tasks = record["tasks"]
+        if name not in tasks:
+            raise ValueError(f"{path} holds tasks {', '.join(tasks)}: choose one with --task-name")
+        return name, tasks[name]
+    if "points" not in record or "values" not in record:
+        raise ValueError(f'{path} needs "points" and "values" (and optionally "lengthscale")')
+    return name or record.get("task") or path.stem, record
+
+
+def _camera_of(path: Path):
+    import io
+
+    import numpy as np
+
+    data = path.read_bytes()
+    if data[:4] != b"PK\x03\x04":
+        return None
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        return z["T_world_camera"][:3, 3].astype(float).tolist() if "T_world_camera" in z.files else None
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import time
+
+    from pipeline.cloud import CloudError, read_cloud
+    from pipeline.run import PlanError, PlanParams, plan_grasps
+    from pipeline.shapes import MeshError
+    from pipeline.taskfn import TaskError, task_function
+    from pipeline.transfer import TransferError
+
+    try:
+        params = PlanParams(k_u=args.k_u, epsilon=args.epsilon, region=args.region,
+                            max_grasps=args.max_grasps, gripper=args.gripper,
+                            support_plane=args.support_plane, transfer=args.transfer,
+                            viewpoint=args.viewpoint or _camera_of(args.cloud))
+        task_name, task = read_task(args.task, args.task_name)
+        t0 = time.perf_counter()
+        reference, cached = load_reference(args.reference, args.up, not args.no_cache)
+        t_reference = time.perf_counter() - t0
+        values = task_function(reference.vertices, task["points"], task["values"], task.get("lengthscale"))
+        cloud = read_cloud(args.cloud)
+        result = plan_grasps(reference, values, cloud, params, task=task_name, frame_id=args.frame_id,
+                             progress=lambda stage, fraction: print(f"  {fraction:4.0%} {stage}", flush=True))
+    except (PlanError, CloudError, MeshError, TaskError, TransferError) as exc:
+        print(f"error ({exc.code}): {exc}")
+        return 2
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}")
+        return 2
+    out = {**result.to_dict(), "timings": {"reference": t_reference, **result.timings},
+           "reference": {"name": reference.name, "cached": cached}, "params": result.params}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(out, indent=1))
+    if args.artifacts:
+        args.artifacts.mkdir(parents=True, exist_ok=True)
+        for name, data in result.artifacts().items():
+            (args.artifacts / name).write_bytes(data)
+    print_summary(out)
+    print(f"result: {args.out.resolve()}")
+    if args.artifacts:
+        print(f"artifacts: {args.artifacts.resolve()}")
+    return 0
+
+
+def print_summary(result: dict, top: int = 5) -> None:
+    stats, timings = result["stats"], result["timings"]
+    print(f"task {result['task']!r}: {stats['n_grasps']} grasps, graspable fraction "
+          f"{stats['graspable_fraction']:.2f}, {stats['n_reconstruction_vertices']} reconstruction vertices")
+    if not result["grasps"]:
+        print(f"no grasp: {stats['reason']}")
+    for g in result["grasps"][:top]:
+        p, a = g["position"], g["approach"]
+        print(f"  #{g['rank']} score {g['score']:.3f} width {1000 * g['width']:.1f} mm at "
+              f"({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) approach ({a[0]:.2f}, {a[1]:.2f}, {a[2]:.2f}) "
+              f"task value {g['task_value']:.2f}")
+    print("seconds: " + ", ".join(f"{k} {v:.3f}" for k, v in timings.items()))
