@@ -9,6 +9,8 @@ import sys
 # (command, module, help). A module defines add_arguments(parser) and run(args) -> int.
 COMMANDS: list[tuple[str, str, str]] = [
     ("reconstruct", "cli.reconstruct", "closed mesh (GPIS) from one partial point cloud"),
+    ("serve", "cli.serve", "the REST API with its job runner (loads the demo references when empty)"),
+    ("worker", "cli.worker", "Celery worker(s) taking grasp jobs from Redis"),
     ("viewer", "cli.viewer", "browser viewer: log in, paint task functions, review grasp jobs"),
     ("plan", "cli.plan", "task-informed grasps on one partial cloud (reference mesh + task definition)"),
 ]

@@ -112,15 +112,16 @@ def _plan(db: Database, job_id: int, report: Reporter,
         vertices, faces = meshes.mesh_arrays(obj)
         g = tasks.vertex_values(version, len(vertices))
         up, name, reference_id, mesh_hash = obj.up, obj.name, obj.id, obj.mesh_hash
+        task, frame_id = job.task, job.frame_id
         task_version = version.version
     timings["load"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     report("prepare_reference", 0.0)
     model = reference_model(db, mesh_hash, vertices, faces, up)
     timings["prepare_reference"] = time.perf_counter() - t0
-    reference = Reference(vertices=vertices, faces=faces, up=np.asarray(up, float), model=model, name=name)
+    reference = Reference(vertices, faces, up=tuple(up), model=model, name=name, id=reference_id)
     t0 = time.perf_counter()
-    planned = plan_grasps(reference, g, cloud, params, progress=report)
+    planned = plan_grasps(reference, g, cloud, params, progress=report, task=task, frame_id=frame_id)
     timings["plan_grasps"] = time.perf_counter() - t0
     timings.update({f"plan.{k}": float(v) for k, v in (planned.timings or {}).items()})
     report("store", 1.0)

@@ -87,6 +87,8 @@ class LocalRunner:
     def start(self, on_lost: Callable[[], None]) -> None:
         self._on_lost = on_lost
         self._pool = self._new_pool()
+        for _ in range(self.settings.workers):  # start (and import in) every worker now, not on first job
+            self._pool.submit(os.getpid)
 
     def submit(self, job_id: int) -> None:
         with self._lock:
