@@ -168,50 +168,56 @@ def grasp_rotations(closing: np.ndarray, n_angles: int) -> np.ndarray:
 # collision
 # ----------------------------------------------------------------------------------------------------------
 
-def _corners(boxes: np.ndarray) -> np.ndarray:
-    """Corners (G, B, 8, 3) of boxes (G, B, 2, 3) given by min/max corners."""
-    bits = np.array([[(k >> a) & 1 for a in range(3)] for k in range(8)])
-    return np.where(bits[None, None].astype(bool), boxes[:, :, 1, None, :], boxes[:, :, 0, None, :])
-
-
 def below_plane(rotations: np.ndarray, centres: np.ndarray, boxes: np.ndarray, plane: np.ndarray,
                 margin: float) -> np.ndarray:
     """(G,) True where a corner of a gripper box lies below ``margin`` above the plane [nx, ny, nz, d] (n up).
 
-    rotations: (G, 3, 3); centres: (G, 3); boxes: (G, B, 2, 3) in the grasp frame.
+    rotations: (G, 3, 3); centres: (G, 3); boxes: (G, B, 2, 3) in the grasp frame. A box's lowest corner
+    takes, per axis, whichever of its min or max coordinate lowers the height along m = R^T n.
     """
-    n = plane[:3] / np.linalg.norm(plane[:3])
-    d = plane[3] / np.linalg.norm(plane[:3])
-    # height of centre + R c = n.centre + d + (R^T n) . c
-    n_local = np.einsum("gij,i->gj", rotations, n)
-    heights = (centres @ n + d)[:, None, None] + np.einsum("gbkj,gj->gbk", _corners(boxes), n_local)
-    return (heights < margin).any(axis=(1, 2))
+    norm = np.linalg.norm(plane[:3])
+    n, d = plane[:3] / norm, plane[3] / norm
+    m = np.einsum("gij,i->gj", rotations, n)[:, None]  # (G, 1, 3)
+    lowest = np.minimum(boxes[:, :, 0] * m, boxes[:, :, 1] * m).sum(axis=2)  # (G, B)
+    return (centres @ n + d + lowest.min(axis=1)) < margin
 
 
 def blocked_pairs(centres: np.ndarray, closing: np.ndarray, openings: np.ndarray, gripper: Gripper,
-                  obstacles: np.ndarray, plane: np.ndarray | None, margin: float,
-                  table_margin: float) -> np.ndarray:
-    """(P,) True for contact pairs that collide at every approach angle, found once per pair.
+                  obstacles: np.ndarray, margin: float) -> np.ndarray:
+    """(P,) True for contact pairs whose fingers hit an obstacle point (K, 3) at every approach angle.
 
     Whatever the angle about the closing axis (P, 3), each finger box contains the cylinder of radius
-    min(tip, finger_width / 2) about that axis through the finger's slab: an obstacle point in it, or its
-    outer end below the support plane, rules the pair out. centres: (P, 3); openings: (P,).
+    min(tip, finger_width / 2) about that axis through the finger's slab, so one test per pair rules out all
+    its angles. centres: (P, 3); openings: (P,).
     """
+    if len(obstacles) == 0:
+        return np.zeros(len(centres), bool)
     half = 0.5 * openings[:, None]
     rho = min(gripper.tip, 0.5 * gripper.finger_width) + margin
-    blocked = np.zeros(len(centres), bool)
-    if plane is not None:
-        n = plane[:3] / np.linalg.norm(plane[:3])
-        for sign in (-1.0, 1.0):
-            outer = centres + sign * closing * (half + gripper.finger_thickness)
-            blocked |= outer @ n + plane[3] / np.linalg.norm(plane[:3]) < table_margin
-    if len(obstacles):
-        d = obstacles[None] - centres[:, None]  # (P, K, 3)
-        y = np.einsum("pki,pi->pk", d, closing)
-        radial2 = np.einsum("pki,pki->pk", d, d) - y * y
-        slab = (np.abs(y) >= half - margin) & (np.abs(y) <= half + gripper.finger_thickness + margin)
-        blocked |= (slab & (radial2 <= rho * rho)).any(axis=1)
-    return blocked
+    d = obstacles[None] - centres[:, None]  # (P, K, 3)
+    y = np.abs(np.einsum("pki,pi->pk", d, closing))
+    radial2 = np.einsum("pki,pki->pk", d, d) - y * y
+    slab = (y >= half - margin) & (y <= half + gripper.finger_thickness + margin)
+    return (slab & (radial2 <= rho * rho)).any(axis=1)
+
+
+def table_free(rotations_of, centres: np.ndarray, boxes: np.ndarray, plane: np.ndarray | None,
+               margin: float, n_angles: int, chunk: int = 1024) -> np.ndarray:
+    """(P, A) True where the pose of pair p at angle a stays above the support plane (all True without one).
+
+    rotations_of(slice) -> (Pc, A, 3, 3) rotations of those pairs; centres: (P, 3); boxes: (P, B, 2, 3).
+    """
+    free = np.ones((len(centres), n_angles), bool)
+    if plane is None:
+        return free
+    for start in range(0, len(centres), chunk):
+        sl = slice(start, start + chunk)
+        rot = rotations_of(sl)
+        n = len(rot)
+        low = below_plane(rot.reshape(-1, 3, 3), np.repeat(centres[sl], n_angles, axis=0),
+                          np.repeat(boxes[sl], n_angles, axis=0), plane, margin)
+        free[sl] = ~low.reshape(n, n_angles)
+    return free
 
 
 def hits_points(rotations: np.ndarray, centres: np.ndarray, boxes: np.ndarray,
@@ -317,44 +323,46 @@ def plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper: 
     flush = -np.einsum("pi,pi->p", normals[cand[i]], axis) * np.einsum("pi,pi->p", normals[cand[j]], axis)
     score = likelihood[i] * likelihood[j] * flush * np.sqrt(u[i] * u[j])
     best = distinct_pairs(0.5 * (a + b), axis, score, p.nms_distance / 2)
-    best = best[: max(1, -(-p.max_poses // p.n_angles))]
-    i, j, a, b, score, widths = i[best], j[best], a[best], b[best], score[best], widths[best]
-    centres = 0.5 * (a + b)
+    i, j, a, b, axis, score, widths = (x[best] for x in (i, j, a, b, axis, score, widths))
+    centres, openings = 0.5 * (a + b), gripper.opening(widths)
+    boxes = gripper.boxes(openings, p.approach_sweep, p.collision_margin)
+    plane = None if support_plane is None else np.asarray(support_plane, float)
+    above = table_free(lambda sl: grasp_rotations(axis[sl], p.n_angles), centres, boxes, plane,
+                       p.table_margin, p.n_angles)
+    # spend the collision budget (max_poses) on poses clear of the table, best pairs first
+    usable = np.flatnonzero(above.any(axis=1))
+    usable = usable[: np.searchsorted(np.cumsum(above[usable].sum(axis=1)), p.max_poses) + 1]
+    diag.update(n_distinct_pairs=int(len(best)), n_table_collisions=int((~above).sum()))
+    if len(usable) == 0:
+        return GraspSet.empty(f"every approach to the {len(best)} antipodal contact pairs goes through the "
+                              "support plane", "all_colliding", diag)
+    i, j, a, b, axis, score, widths, centres, openings, boxes, above = (
+        x[usable] for x in (i, j, a, b, axis, score, widths, centres, openings, boxes, above))
     inward = surface.mean(axis=0) - centres  # a pair's angles are tried from the outside in
     inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-9)
-    openings = gripper.opening(widths)
     # what the palm and fingers must not touch: the observed points and the reconstructed surface, thinned
     # together (they overlap on the seen side) to at most half the thickness of an inflated finger
     obstacles = np.concatenate([np.asarray(observed, float).reshape(-1, 3), surface])
     spacing = min(p.obstacle_spacing, 0.5 * gripper.finger_thickness + p.collision_margin)
     obstacles = obstacles[thin_candidates(obstacles, spacing, len(obstacles))]
-    plane = None if support_plane is None else np.asarray(support_plane, float)
     kept_pair: list[int] = []
     kept_rot = np.zeros((0, 3, 3))
-    n_table = n_cloud = n_checked = n_blocked = 0
-    for start in range(0, len(best), p.pair_chunk):
+    n_cloud = n_checked = n_blocked = 0
+    for start in range(0, len(usable), p.pair_chunk):
         sl = slice(start, start + p.pair_chunk)
-        axes = (b[sl] - a[sl]) / widths[sl, None]
-        blocked = blocked_pairs(centres[sl], axes, openings[sl], gripper, obstacles, plane,
-                                p.collision_margin, p.table_margin)
+        blocked = blocked_pairs(centres[sl], axis[sl], openings[sl], gripper, obstacles, p.collision_margin)
         n_blocked += int(blocked.sum())
-        rot = grasp_rotations(axes, p.n_angles)  # (Pc, A, 3, 3)
-        boxes = gripper.boxes(openings[sl], p.approach_sweep, p.collision_margin)
-        free = np.repeat(~blocked[:, None], p.n_angles, axis=1)
+        rot = grasp_rotations(axis[sl], p.n_angles)  # (Pc, A, 3, 3)
+        free = above[sl] & ~blocked[:, None]
         q_free, a_free = np.nonzero(free)
         repeat = duplicates(centres[sl][q_free], rot[q_free, a_free], centres[kept_pair], kept_rot,
                             p.nms_distance, p.nms_angle)
         free[q_free[repeat], a_free[repeat]] = False
-        if plane is not None:
-            q_free, a_free = np.nonzero(free)
-            low = below_plane(rot[q_free, a_free], centres[sl][q_free], boxes[q_free], plane, p.table_margin)
-            free[q_free[low], a_free[low]] = False
-            n_table += int(low.sum())
         q_free, a_free = np.nonzero(free)
-        hit = hits_points(rot[q_free, a_free], centres[sl][q_free], boxes[q_free], obstacles)
+        hit = hits_points(rot[q_free, a_free], centres[sl][q_free], boxes[sl][q_free], obstacles)
         n_cloud += int(hit.sum())
         free[q_free[hit], a_free[hit]] = False
-        n_checked += free.size
+        n_checked += int(above[sl].sum())
         alignment = np.einsum("paj,pj->pa", rot[..., 0], inward[sl])
         for q in np.flatnonzero(free.any(axis=1)):  # best pair first; its angles from the outside in
             for angle in np.argsort(-alignment[q]):
@@ -371,8 +379,7 @@ def plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper: 
                 break
         if len(kept_pair) == max_grasps:
             break
-    diag.update(n_poses=int(len(best) * p.n_angles), n_checked=n_checked, n_blocked_pairs=n_blocked,
-                n_table_collisions=n_table,
+    diag.update(n_poses=int(above.sum()), n_checked=n_checked, n_blocked_pairs=n_blocked,
                 n_cloud_collisions=n_cloud, seconds=time.perf_counter() - t0)
     if not kept_pair:
         return GraspSet.empty(

@@ -1,0 +1,163 @@
+"""plan_grasps end to end on a real dataset view (class transfer: mustard bottle -> bleach cleanser, pour),
+request parameter validation, the no-grasp answer, artifacts, and the CLI's reference cache."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from bench.dataset import by_name, load_dataset, part_success
+from pipeline.cloud import Cloud
+from pipeline.run import PlanError, PlanParams, Reference, plan_grasps
+from pipeline.taskfn import task_function
+
+API_RESULT_KEYS = {"task", "frame_id", "units", "quaternion_order", "gripper", "grasps", "stats"}
+API_GRASP_KEYS = {"rank", "score", "position", "orientation", "rotation", "width", "approach", "closing",
+                  "contacts", "task_value", "uncertainty"}
+
+
+@pytest.fixture(scope="module")
+def dataset():
+    return by_name(load_dataset())
+
+
+@pytest.fixture(scope="module")
+def reference(dataset):
+    obj = dataset["ycb_006_mustard_bottle"]
+    ref = Reference(np.asarray(obj.mesh.vertices), np.asarray(obj.mesh.faces), tuple(obj.up), name=obj.name)
+    ref.prepared()
+    return ref
+
+
+@pytest.fixture(scope="module")
+def pour(dataset, reference):
+    t = dataset["ycb_006_mustard_bottle"].tasks["pour"]
+    return task_function(reference.vertices, t.points, t.values, t.lengthscale)
+
+
+@pytest.fixture(scope="module")
+def view(dataset):
+    return dataset["ycb_021_bleach_cleanser"].views()[0]
+
+
+@pytest.fixture(scope="module")
+def planned(reference, pour, view):
+    stages: list[tuple[str, float]] = []
+    params = PlanParams(support_plane=[0, 0, 1, 0], viewpoint=view.viewpoint.tolist(), max_grasps=10)
+    result = plan_grasps(reference, pour, Cloud(view.points), params, lambda s, f: stages.append((s, f)),
+                         task="pour", frame_id="world")
+    return result, stages
+
+
+def test_result_follows_the_api(planned):
+    result, _ = planned
+    d = json.loads(json.dumps(result.to_dict()))  # JSON-serialisable as it is
+    assert set(d) == API_RESULT_KEYS
+    assert d["units"] == "m" and d["quaternion_order"] == "xyzw" and d["task"] == "pour"
+    assert d["gripper"]["name"] == "pg70" and d["gripper"]["max_width"] == pytest.approx(0.07)
+    assert 1 <= len(d["grasps"]) <= 10
+    assert [g["rank"] for g in d["grasps"]] == list(range(len(d["grasps"])))
+    for key in ("n_points", "n_reconstruction_vertices", "graspable_fraction"):
+        assert key in d["stats"]
+    assert 0.0 < d["stats"]["graspable_fraction"] < 1.0
+
+
+def test_grasp_poses_are_consistent(planned):
+    result, _ = planned
+    for g in result.grasps:
+        assert API_GRASP_KEYS <= set(g)
+        R = np.array(g["rotation"])
+        assert np.allclose(Rotation.from_quat(g["orientation"]).as_matrix(), R, atol=1e-9)
+        assert np.allclose(R[:, 0], g["approach"]) and np.allclose(R[:, 1], g["closing"])
+        c0, c1 = np.array(g["contacts"])
+        assert np.allclose(g["position"], 0.5 * (c0 + c1))
+        assert g["width"] == pytest.approx(np.linalg.norm(c1 - c0))
+        assert g["task_value"] > 0.5 and 0.0 <= g["uncertainty"] <= 1.0
+
+
+def test_top_grasp_is_on_the_pour_part(planned, dataset, view):
+    result, _ = planned
+    bleach = dataset["ycb_021_bleach_cleanser"]
+    contacts = view.to_object(np.array(result.grasps[0]["contacts"]))[None]
+    assert part_success(contacts, np.asarray(bleach.mesh.vertices), bleach.region("pour"))[0]
+
+
+def test_timings_and_progress(planned):
+    result, stages = planned
+    for stage in ("clean", "reconstruct", "transfer", "region", "grasps"):
+        assert result.timings[stage] >= 0.0
+    assert result.timings["total"] >= sum(v for k, v in result.timings.items() if k != "total") - 1e-6
+    fractions = [f for _, f in stages]
+    assert fractions == sorted(fractions) and stages[-1] == ("done", 1.0)
+
+
+def test_artifacts(planned):
+    result, _ = planned
+    files = result.artifacts()
+    assert set(files) == {"reconstruction.ply", "task_values.npy", "variance.npy", "utility.npy",
+                          "observed.npy"}
+    m = len(result.reconstruction.vertices)
+    for name in ("task_values.npy", "variance.npy", "utility.npy"):
+        assert np.load(io.BytesIO(files[name]), allow_pickle=False).shape == (m,)
+    assert np.load(io.BytesIO(files["observed.npy"]), allow_pickle=False).shape[1] == 3
+    mesh = trimesh.load(io.BytesIO(files["reconstruction.ply"]), file_type="ply", process=False)
+    assert len(mesh.vertices) == m and len(mesh.faces) == len(result.reconstruction.faces)
+    assert mesh.visual.vertex_colors.shape[0] == m
+
+
+def test_no_grasp_is_a_result_with_a_reason(reference, view):
+    params = PlanParams(support_plane=[0, 0, 1, 0], viewpoint=view.viewpoint.tolist())
+    result = plan_grasps(reference, np.zeros(len(reference.vertices)), Cloud(view.points), params)
+    assert result.grasps == []
+    assert result.stats["reason_code"] == "empty_region"
+    assert "epsilon" in result.stats["reason"]
+
+
+@pytest.mark.parametrize("params, code", [
+    ({"k_u": 1.5}, "invalid_k_u"),
+    ({"epsilon": 1.0}, "invalid_epsilon"),
+    ({"region": "everywhere"}, "invalid_region"),
+    ({"gripper": "robotiq"}, "unknown_gripper"),
+    ({"max_grasps": 0}, "invalid_max_grasps"),
+    ({"support_plane": [0, 0, 0, 0]}, "invalid_support_plane"),
+    ({"support_plane": [0, 0, 1]}, "invalid_support_plane"),
+    ({"viewpoint": ["a", 0, 0]}, "invalid_viewpoint"),
+    ({"k_u": 0.5, "ku": 0.5}, "unknown_param"),
+])
+def test_bad_params_raise_with_a_code(params, code):
+    with pytest.raises(PlanError) as err:
+        PlanParams.from_dict(params)
+    assert err.value.code == code
+
+
+def test_params_round_trip():
+    d = {"k_u": 0.7, "epsilon": 0.4, "region": "observed", "max_grasps": 5, "gripper": "wsg50",
+         "support_plane": [0, 0, 1, 0], "viewpoint": [0.4, 0, 0.5]}
+    assert {k: v for k, v in PlanParams.from_dict(d).to_dict().items() if k in d} == d
+
+
+def test_bad_task_values(reference, view):
+    with pytest.raises(PlanError) as err:
+        plan_grasps(reference, np.ones(3), Cloud(view.points), PlanParams())
+    assert err.value.code == "invalid_task_values"
+
+
+def test_cli_caches_the_reference(tmp_path, monkeypatch):
+    from cli.plan import load_reference, read_task
+
+    monkeypatch.setenv("TIGRASP_CACHE_DIR", str(tmp_path / "cache"))
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=0.04)
+    path = tmp_path / "sphere.obj"
+    mesh.export(path)
+    first, cached = load_reference(path, (0, 0, 1))
+    assert not cached and len(list((tmp_path / "cache").glob("reference-*.bin"))) == 1
+    second, cached = load_reference(path, (0, 0, 1))
+    assert cached and np.allclose(second.model.vertices, first.model.vertices)
+    task = tmp_path / "task.json"
+    task.write_text(json.dumps({"points": [[0, 0, 0.04]], "values": [1], "lengthscale": 0.02}))
+    assert read_task(task, None)[0] == "task"
