@@ -31,9 +31,11 @@ class GPISParams:
     n_surface: int = 400  # observed points used for training
     n_mirrored: int = 300  # at most this many symmetric-completion points
     n_free: int = 150  # at most this many seen-free exterior points
+    n_shell: int = 700  # at most this many outward shell points (from the observed + mirrored surface)
     shell_offset: float = 0.002  # outward shell distance
     box_margin: float = 0.15  # box margin as a fraction of the surface's largest extent
-    resolution: int = 48  # fine grid cells along the box's largest side
+    resolution: int = 48  # fine grid cells along the box's largest side ...
+    min_cell: float = 0.0  # ... but fine cells no smaller than this (metres)
     block: int = 4  # coarse cell = block x block x block fine cells
     near_blocks: float = 1.0  # refine a block whose corner |f| is below this many block edges
     noise_observed: float = 1e-5
@@ -162,7 +164,8 @@ def build_training_set(points: np.ndarray, normals: np.ndarray, plane: np.ndarra
             surface_normals = np.vstack([surface_normals, mirrored_normals])
         else:
             symmetry = None
-    shell = surface + params.shell_offset * surface_normals
+    shell_base, shell_normals = _subsample(surface, surface_normals, params.n_shell)
+    shell = shell_base + params.shell_offset * shell_normals
     parts.append((shell, np.full(len(shell), params.shell_offset), params.noise_observed, SHELL))
 
     lo, hi = surface.min(axis=0), surface.max(axis=0)
@@ -174,6 +177,8 @@ def build_training_set(points: np.ndarray, normals: np.ndarray, plane: np.ndarra
         parts.append((exterior, tree.query(exterior)[0], params.noise_free, FREE))
     corners = np.array(np.meshgrid(*zip(lo - margin_box, hi + margin_box, strict=True), indexing="ij"))
     box = np.vstack([corners.reshape(3, -1).T, _face_centres(lo - margin_box, hi + margin_box)])
+    if plane is not None:  # below the table the clip decides; a label there would only pull the bottom up
+        box = box[box @ plane[:3] + plane[3] > margin_box]
     parts.append((box, tree.query(box)[0], params.noise_free, BOX))
 
     X = np.vstack([p[0] for p in parts])
@@ -193,12 +198,15 @@ def _subsample(points: np.ndarray, normals: np.ndarray, n: int) -> tuple[np.ndar
 def _mirror(points: np.ndarray, normals: np.ndarray, symmetry: Symmetry, free: FreeSpace, margin: float,
             spacing: float, params: GPISParams) -> tuple[np.ndarray, np.ndarray]:
     """Turned copies of the observed points, without those that land in seen-free space (appendages such as a
-    handle, which has no twin) or on top of an observed point (the turn maps the seen side onto itself)."""
-    turned = symmetry.apply(points)
+    handle, which has no twin) or on an observed point facing the same way (where the turn maps the seen side
+    onto itself). A twin facing the other way is kept: that is the far side of a thin wall, as in a cup."""
+    turned, turned_normals = symmetry.apply(points), symmetry.apply_vectors(normals)
     keep = free.clearance(turned) <= margin
-    keep &= cKDTree(points).query(turned)[0] > 1.5 * spacing
-    turned, turned_normals = turned[keep], symmetry.apply_vectors(normals[keep])
-    return _subsample(turned, turned_normals, params.n_mirrored)
+    distance, index = cKDTree(points).query(turned, k=4, distance_upper_bound=1.5 * spacing)
+    near = np.isfinite(distance)
+    facing = np.einsum("nkj,nj->nk", normals[np.where(near, index, 0)], turned_normals) > 0.5
+    keep &= ~(near & facing).any(axis=1)
+    return _subsample(turned[keep], turned_normals[keep], params.n_mirrored)
 
 
 def _free_points(points: np.ndarray, viewpoint: np.ndarray, free: FreeSpace, lo: np.ndarray, hi: np.ndarray,
@@ -241,13 +249,13 @@ def sparse_marching_cubes(field_at, lo: np.ndarray, hi: np.ndarray,
     """Zero level set of ``field_at`` ((q, 3) -> (q,) metres, negative inside) over the box [lo, hi] (3,).
 
     The field is evaluated on a coarse grid (one vertex per ``block`` fine cells), then on the fine grid only
-    in blocks near a zero crossing (sign change, or |f| at a corner below ``near_blocks`` block edges, which the
-    signed-distance labels make meaningful, so thin parts between corners are not missed), grown by one fine
-    cell. Elsewhere the fine grid takes the coarse values, trilinearly.
+    in blocks near a zero crossing (sign change, or |f| at a corner below ``near_blocks`` block edges, which
+    the signed-distance labels make meaningful, so thin parts between corners are not missed), grown by one
+    fine cell. Elsewhere the fine grid takes the coarse values, trilinearly.
     Returns vertices (M, 3), faces (F, 3) outward, and grid sizes.
     """
     b = params.block
-    h = float((hi - lo).max()) / params.resolution
+    h = max(float((hi - lo).max()) / params.resolution, params.min_cell)
     n_blocks = np.maximum(np.ceil((hi - lo) / (h * b)).astype(int), 1)
     coarse_shape = tuple(n_blocks + 1)
     coarse_idx = np.argwhere(np.ones(coarse_shape, bool))
