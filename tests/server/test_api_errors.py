@@ -1,0 +1,142 @@
+"""Every 4xx of API.md answers with its error body and leaves the database as it was."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import httpx
+import numpy as np
+import pytest
+from conftest import PLAN, World
+from sqlalchemy import func, select
+from tigrasp_live import live_server
+
+from db.models import Base
+from db.session import Database
+
+LIMIT = 8 * 2**20  # a smaller body limit than the 64 MB default, so the oversize test stays light
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    url = f"sqlite:///{tmp_path_factory.mktemp('db') / 'errors.db'}"
+    with live_server(database_url=url, workers=1, max_body_bytes=LIMIT) as live:
+        world = World(live.url, live.admin_key)
+        world.db = Database(url)
+        yield world
+        world.db.dispose()
+
+
+def snapshot(db: Database) -> dict[str, int]:
+    with db.session() as s:
+        return {t.name: s.scalar(select(func.count()).select_from(t)) for t in Base.metadata.sorted_tables}
+
+
+def npy(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, array)
+    return buffer.getvalue()
+
+
+def grasp_multipart(cloud: bytes, request: dict) -> dict:
+    return {"files": {"cloud": ("cloud.bin", cloud, "application/octet-stream"),
+                      "request": (None, json.dumps(request), "application/json")}}
+
+
+def cases(world: World) -> list[tuple[str, str, str, dict, int, str]]:
+    """(label, method, path, httpx kwargs incl. headers, status, code)."""
+    robot = {"X-API-Key": world.keys["robot"].key}
+    annotator = {"X-API-Key": world.keys["annotator"].key}
+    oid = world.object.id
+    good = {"object_id": oid, "task": "pour", "params": PLAN}
+    cloud = world.cloud.tolist()
+    nan_cloud = world.cloud.copy()
+    nan_cloud[3, 1] = np.nan
+    mesh_file = {"file": ("x.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "text/plain")}
+    return [
+        ("no key", "GET", "/v1/objects", {}, 401, "missing_api_key"),
+        ("bad key", "GET", "/v1/objects", {"headers": {"X-API-Key": "tg_nope"}}, 401, "invalid_api_key"),
+        ("robot uploads", "POST", "/v1/objects",
+         {"headers": robot, "files": mesh_file, "data": {"name": "x", "category": "y"}}, 403, "forbidden"),
+        ("annotator plans", "POST", "/v1/grasp-requests",
+         {"headers": annotator, "json": {**good, "cloud": {"points": cloud}}}, 403, "forbidden"),
+        ("duplicate name", "POST", "/v1/objects",
+         {"headers": annotator, "files": mesh_file, "data": {"name": "cylinder", "category": "y"}},
+         409, "object_exists"),
+        ("unreadable mesh", "POST", "/v1/objects",
+         {"headers": annotator, "files": {"file": ("x.bin", bytes(range(256)) * 4, "application/x")},
+          "data": {"name": "junk", "category": "y"}}, 415, "unsupported_mesh_format"),
+        ("bad up", "POST", "/v1/objects",
+         {"headers": annotator, "files": mesh_file, "data": {"name": "z", "category": "y", "up": "0,0"}},
+         422, "invalid_up"),
+        ("too few points", "POST", "/v1/grasp-requests",
+         {"headers": robot, "json": {**good, "cloud": {"points": cloud[:49]}}}, 422, "too_few_points"),
+        ("too many points", "POST", "/v1/grasp-requests",
+         {"headers": robot, **grasp_multipart(npy(np.random.default_rng(0).random((200_001, 3))), good)},
+         413, "too_many_points"),
+        ("NaN", "POST", "/v1/grasp-requests",
+         {"headers": robot, **grasp_multipart(npy(nan_cloud), good)}, 422, "non_finite_points"),
+        ("NaN in JSON", "POST", "/v1/grasp-requests",
+         {"headers": {**robot, "Content-Type": "application/json"},
+          "content": json.dumps({**good, "cloud": {"points": nan_cloud.tolist()}})}, 422,
+         "non_finite_points"),
+        ("wrong cloud format", "POST", "/v1/grasp-requests",
+         {"headers": robot, **grasp_multipart(b"\xff\xfe" * 500, good)}, 415, "unsupported_format"),
+        ("wrong media type", "POST", "/v1/grasp-requests",
+         {"headers": {**robot, "Content-Type": "text/plain"}, "content": b"hello"}, 415,
+         "unsupported_media_type"),
+        ("malformed JSON", "POST", "/v1/grasp-requests",
+         {"headers": {**robot, "Content-Type": "application/json"}, "content": b"{nope"}, 400,
+         "invalid_json"),
+        ("unknown object", "POST", "/v1/grasp-requests",
+         {"headers": robot, "json": {**good, "object_id": 999_999, "cloud": {"points": cloud}}}, 404,
+         "object_not_found"),
+        ("unknown task", "POST", "/v1/grasp-requests",
+         {"headers": robot, "json": {**good, "task": "juggle", "cloud": {"points": cloud}}}, 404,
+         "task_not_found"),
+        ("unknown category", "POST", "/v1/grasp-requests",
+         {"headers": robot, "json": {"category": "piano", "task": "pour", "cloud": {"points": cloud}}}, 404,
+         "no_reference"),
+        ("object and category", "POST", "/v1/grasp-requests",
+         {"headers": robot, "json": {**good, "category": "bottle", "cloud": {"points": cloud}}}, 422,
+         "invalid_target"),
+        ("bad params", "POST", "/v1/grasp-requests",
+         {"headers": robot, "json": {**good, "params": {"k_u": 3.0}, "cloud": {"points": cloud}}}, 422,
+         "invalid_k_u"),
+        ("unknown gripper", "POST", "/v1/grasp-requests",
+         {"headers": robot, "json": {**good, "params": {"gripper": "hand"}, "cloud": {"points": cloud}}}, 422,
+         "unknown_gripper"),
+        ("wait too long", "POST", "/v1/grasp-requests?wait=61",
+         {"headers": robot, "json": {**good, "cloud": {"points": cloud}}}, 422, "validation_error"),
+        ("oversize body", "POST", "/v1/grasp-requests",
+         {"headers": {**robot, "Content-Type": "application/octet-stream"}, "content": b"0" * (LIMIT + 1)},
+         413, "payload_too_large"),
+        ("oversize chunked body", "POST", "/v1/grasp-requests",
+         {"headers": {**robot, "Content-Type": "application/json"},
+          "content": iter([b"[" + b"0," * (LIMIT // 2)] * 2)}, 413, "payload_too_large"),
+        ("task point far away", "PUT", f"/v1/objects/{oid}/tasks/lift",
+         {"headers": annotator, "json": {"points": [[0, 0, 0.05], [0.5, 0, 0]], "values": [1, 0]}}, 422,
+         "point_off_surface"),
+        ("task value > 1", "PUT", f"/v1/objects/{oid}/tasks/lift",
+         {"headers": annotator, "json": {"points": [[0.03, 0, 0.05]], "values": [2]}}, 422,
+         "validation_error"),
+        ("task on unknown object", "PUT", "/v1/objects/999999/tasks/lift",
+         {"headers": annotator, "json": {"points": [[0.03, 0, 0.05]], "values": [1]}}, 404,
+         "object_not_found"),
+        ("unknown job", "GET", "/v1/jobs/999999", {"headers": robot}, 404, "job_not_found"),
+        ("unknown route", "GET", "/v1/nothing", {"headers": robot}, 404, "not_found"),
+    ]
+
+
+def test_every_4xx_has_its_error_body_and_changes_nothing(world: World) -> None:
+    before = snapshot(world.db)
+    with httpx.Client(base_url=world.url, timeout=60) as http:
+        for label, method, path, kwargs, status, code in cases(world):
+            response = http.request(method, path, **kwargs)
+            assert response.status_code == status, (label, response.text[:300])
+            body = response.json()
+            assert set(body) == {"error"} and set(body["error"]) == {"code", "message", "details"}, label
+            assert body["error"]["code"] == code, (label, body)
+            assert body["error"]["message"] and "Traceback" not in response.text, label
+            assert snapshot(world.db) == before, label
