@@ -17,7 +17,7 @@ def cylinder() -> trimesh.Trimesh:
     return mesh
 
 
-def partial_view(n: int = 250, seed: int = 0) -> np.ndarray:
+def partial_view(n: int = 150, seed: int = 0) -> np.ndarray:
     """Points (n, 3) of the cylinder's side facing +x and its top, as a camera at +x would see them."""
     rng = np.random.default_rng(seed)
     theta = rng.uniform(-0.45 * np.pi, 0.45 * np.pi, n)

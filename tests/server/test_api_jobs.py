@@ -1,0 +1,104 @@
+"""The local runner under load and after crashes: concurrent requests all complete; a killed worker's job, and
+jobs left running by a dead server, are retried or failed with a reason."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import pytest
+from conftest import PLAN, World
+from sqlalchemy import select
+from tigrasp_live import live_server
+
+from client import TigraspClient
+from db.arrays import to_npy
+from db.models import Job
+from db.session import Database
+from server.jobs.store import worker_id
+
+FAST = {"watch_seconds": 0.5, "stale_after_seconds": 30.0}
+
+
+@pytest.fixture(scope="module")
+def db_url(tmp_path_factory) -> str:
+    return f"sqlite:///{tmp_path_factory.mktemp('db') / 'jobs.db'}"
+
+
+@pytest.fixture(scope="module")
+def world(db_url):
+    with live_server(database_url=db_url, workers=2, **FAST) as live:
+        yield World(live.url, live.admin_key)
+
+
+def test_twenty_concurrent_requests_all_complete(world: World) -> None:
+    def one(i: int) -> str:
+        with TigraspClient(world.url, world.keys["robot"].key) as robot:
+            job = robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN,
+                                       frame_id=f"request-{i}")
+            job = robot.wait(job.id, timeout=240)
+            assert job.result is None or job.result.frame_id == f"request-{i}"
+            return job.status
+
+    with ThreadPoolExecutor(20) as pool:
+        statuses = list(pool.map(one, range(20)))
+    assert statuses == ["succeeded"] * 20
+
+
+def _running_worker_pid(db: Database, job_id: int, timeout: float = 60) -> int:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with db.session() as s:
+            job = s.get(Job, job_id)
+            if job.status == "running" and job.worker:
+                return int(job.worker.rsplit(":", 1)[1])
+        time.sleep(0.02)
+    raise AssertionError(f"job {job_id} never ran")
+
+
+def test_a_killed_worker_process_job_is_retried(world: World, db_url: str) -> None:
+    db = Database(db_url)
+    job = world.robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN)
+    os.kill(_running_worker_pid(db, job.id), signal.SIGKILL)
+    final = world.robot.wait(job.id, timeout=180)
+    assert final.status == "succeeded"
+    with db.session() as s:
+        assert s.get(Job, job.id).attempts == 2
+    db.dispose()
+
+
+def _dead_worker() -> str:
+    """``host:pid`` of a process that has exited (what a crashed worker leaves behind)."""
+    proc = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True)
+    return worker_id().rsplit(":", 1)[0] + ":" + proc.stdout.strip()
+
+
+def test_jobs_left_running_by_a_dead_server_are_recovered(tmp_path) -> None:
+    url = f"sqlite:///{tmp_path / 'restart.db'}"
+    with live_server(database_url=url, workers=1, **FAST) as live:
+        world = World(live.url, live.admin_key)
+    db = Database(url)
+    ids = []
+    with db.write() as s:  # as a crash leaves them: running, claimed by a process that is gone
+        for attempts in (1, 2):
+            job = Job(owner_key_id=world.keys["robot"].id, request_hash=f"crash-{attempts}",
+                      object_id=world.object.id, task="pour", task_version=world.task.version,
+                      params=PLAN, cloud=to_npy(world.cloud), status="running", attempts=attempts,
+                      max_attempts=2, worker=_dead_worker())
+            s.add(job)
+            s.flush()
+            ids.append(job.id)
+    with live_server(database_url=url, workers=1, **FAST) as live:
+        robot = TigraspClient(live.url, world.keys["robot"].key)
+        retried, exhausted = [robot.wait(i, timeout=180) for i in ids]
+    assert retried.status == "succeeded" and retried.result.grasps
+    assert exhausted.status == "failed" and exhausted.error["code"] == "worker_lost"
+    assert "submit the request again" in exhausted.error["message"]
+    with db.session() as s:
+        assert s.scalars(select(Job.status).where(Job.status == "running")).all() == []
+    db.dispose()
