@@ -44,6 +44,8 @@ class GPISParams:
     symmetry: bool = True  # complete the unseen back by symmetry (needs viewpoint and support plane)
     # skip the completion when a larger fraction of the turned points lands in seen-free space
     max_symmetry_violations: float = 0.35
+    # a turned point violates seen-free space when this many point spacings (at least 2 mm) in front of it
+    symmetry_margin: float = 1.0
 
 
 @dataclass
@@ -156,9 +158,11 @@ def build_training_set(points: np.ndarray, normals: np.ndarray, plane: np.ndarra
     parts = [(surface, np.zeros(len(surface)), params.noise_observed, OBSERVED)]
     symmetry = None
     if params.symmetry and free is not None and plane is not None:
-        symmetry = find_symmetry(points, plane[:3], free, margin)
+        symmetry_margin = max(params.symmetry_margin * spacing, 0.002)
+        symmetry = find_symmetry(points, plane[:3], free, symmetry_margin)
         if symmetry.violations <= params.max_symmetry_violations:
-            mirrored, mirrored_normals = _mirror(points, normals, symmetry, free, margin, spacing, params)
+            mirrored, mirrored_normals = _mirror(points, normals, symmetry, free, symmetry_margin, spacing,
+                                                 params)
             parts.append((mirrored, np.zeros(len(mirrored)), params.noise_mirrored, MIRRORED))
             surface = np.vstack([surface, mirrored])
             surface_normals = np.vstack([surface_normals, mirrored_normals])
