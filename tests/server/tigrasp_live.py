@@ -1,19 +1,15 @@
-"""A real tigrasp server on a free local port (uvicorn in a thread), for tests over HTTP."""
+"""Real tigrasp servers for tests over HTTP (server.embedded), and a fresh PostgreSQL schema per module."""
 
 from __future__ import annotations
 
-import socket
-import threading
-import time
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-import uvicorn
 from sqlalchemy import create_engine, text
 
-from server.app import create_app
+from server.embedded import serve_in_thread
 from server.settings import Settings
 
 PG_BASE = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
@@ -25,35 +21,15 @@ class Live:
     url: str
     admin_key: str
     settings: Settings
-    app: object
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @contextmanager
 def live_server(**overrides: object) -> Iterator[Live]:
+    """A server with a fresh admin key (TIGRASP_ADMIN_KEY) and the given settings."""
     admin = "test-admin-" + uuid.uuid4().hex
     settings = Settings(admin_key=admin, **overrides)
-    app = create_app(settings)
-    port = free_port()
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning",
-                                           lifespan="on"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 60
-    while not server.started:
-        if not thread.is_alive() or time.monotonic() > deadline:
-            raise RuntimeError("the test server did not start")
-        time.sleep(0.05)
-    try:
-        yield Live(f"http://127.0.0.1:{port}", admin, settings, app)
-    finally:
-        server.should_exit = True
-        thread.join(timeout=60)
+    with serve_in_thread(settings) as url:
+        yield Live(url, admin, settings)
 
 
 @contextmanager
