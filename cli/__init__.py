@@ -20,6 +20,7 @@ GROUPS: dict[str, list[tuple[str, str, str]]] = {
     "bench": [
         ("reconstruct", "bench.reconstruct", "GPIS speed and Chamfer distance on every dataset view"),
         ("pipeline", "bench.pipeline", "end-to-end plan_grasps speed per stage on every test view"),
+        ("service", "bench.service", "REST service req/s and latency for 1, 4, 16 clients; overhead"),
     ],
     "eval": [
         ("grasps", "bench.grasps", "part success of top-1 / top-5 grasps, no-grasp rate, K_u sweep"),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -16,6 +17,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, help="local runner processes (TIGRASP_WORKERS, default 2)")
     parser.add_argument("--demo", action=argparse.BooleanOptionalAction, default=True,
                         help="load the dataset's reference objects and tasks into an empty database")
+    parser.add_argument("--dataset", help="dataset folder for --demo (default data/dataset)")
     parser.add_argument("--precompute", action="store_true",
                         help="with --demo: also precompute the references' spectral data at once")
     parser.add_argument("--log-level", default="info")
@@ -29,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     from db.session import Database
     from server.app import create_app
     from server.auth import create_key
-    from server.seed import load_demo
+    from server.seed import DATASET, load_demo
     from server.settings import Settings
 
     for flag, var in (("database_url", "TIGRASP_DATABASE_URL"), ("queue", "TIGRASP_QUEUE"),
@@ -45,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
         _, secret = create_key(db, "admin (first start)", "admin")
         print(f"tigrasp: admin key (shown once, store it): {secret}", flush=True)
     if args.demo:
-        stored = load_demo(db, precompute=args.precompute)
+        stored = load_demo(db, Path(args.dataset) if args.dataset else DATASET, precompute=args.precompute)
         if stored:
             print(f"tigrasp: loaded demo references: {', '.join(stored)}", flush=True)
     db.dispose()
