@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 DATASET ?= data/dataset
 OUT ?= results
 
-.PHONY: setup run test lint bench eval sim
+.PHONY: setup run test lint bench eval
 
 setup:
 	@bash scripts/setup.sh
@@ -22,3 +22,10 @@ lint: setup
 bench: setup
 	@mkdir -p $(OUT)
 	$(VENV)/bin/tigrasp bench reconstruct --dataset $(DATASET) --out $(OUT)/bench_reconstruct.json
+	$(VENV)/bin/tigrasp bench pipeline --dataset $(DATASET) --out $(OUT)/bench_pipeline.json
+	$(VENV)/bin/tigrasp bench service --out $(OUT)/bench_service.json
+
+eval: setup
+	@mkdir -p $(OUT)
+	$(VENV)/bin/tigrasp eval transfer --dataset $(DATASET) --out $(OUT)/eval_transfer.json
+	$(VENV)/bin/tigrasp eval grasps --dataset $(DATASET) --out $(OUT)/eval_grasps.json
