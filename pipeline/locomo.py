@@ -6,9 +6,11 @@ Antipodal pairs (i, j) within the stroke, approach angles sampled about each gra
 open fingers against the observed cloud, the reconstruction and the support plane, ranking by score, and
 suppression of near duplicates. Poses use the API.md grasp frame (x approach, y closing, z = x × y). Metres.
 
-Beyond the paper: the pair score l_i l_j is weighted by the task utility of both contacts (sqrt(u_i u_j)), so
-that of two equally good fits the one deeper inside the task region ranks first; the support plane is a
-collision body (the public code ignored the table); the fingers' straight approach is swept for collisions.
+Beyond the paper: the pair score l_i l_j is weighted by the task utility of both contacts (sqrt(u_i u_j)),
+so that of two equally good fits the one deeper inside the task region ranks first, and optionally by how well
+the data back each contact (a contact on observed surface beats one on surface the reconstruction invented);
+the support plane is a collision body (the public code ignored the table); the fingers' straight approach is
+swept for collisions.
 """
 
 from __future__ import annotations
@@ -281,14 +283,16 @@ def duplicates(positions: np.ndarray, rotations: np.ndarray, kept_positions: np.
 # ----------------------------------------------------------------------------------------------------------
 
 def plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper: Gripper, observed: np.ndarray,
-         support_plane: np.ndarray | None = None, utility: np.ndarray | None = None, max_grasps: int = 20,
+         support_plane: np.ndarray | None = None, utility: np.ndarray | None = None,
+         support: np.ndarray | None = None, max_grasps: int = 20,
          params: LocomoParams | None = None) -> GraspSet:
     """Ranked collision-free parallel-jaw grasps with both contacts in the region.
 
     surface, normals: (M, 3) the object's surface samples (the reconstruction's vertices) and outward unit
     normals; region: (M,) bool, where contacts may lie; observed: (N, 3) the observed cloud, which (with the
     surface itself) the palm and open fingers must not touch; support_plane: [nx, ny, nz, d] (n up) or None;
-    utility: (M,) in [0, 1] (u of eq. 8) weighting the score, or None for none.
+    utility: (M,) in [0, 1] (u of eq. 8): the score is weighted by sqrt(u_i u_j); support: (M,) in (0, 1],
+    how much each surface point is backed by observed data: the score is weighted by s_i s_j. None = 1.
     """
     import time
 
@@ -316,12 +320,13 @@ def plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper: 
             f"{1000 * gripper.max_width:.0f} mm stroke", "no_antipodal_pairs", diag)
 
     u = np.ones(len(cand)) if utility is None else np.clip(np.asarray(utility, float)[cand], 0.0, 1.0)
+    backed = np.ones(len(cand)) if support is None else np.clip(np.asarray(support, float)[cand], 0.0, 1.0)
     i, j = pairs[:, 0], pairs[:, 1]
     a, b = surface[cand[i]], surface[cand[j]]
     axis = (b - a) / widths[:, None]
     # pads flush with the surface: the cosines between each contact normal and the closing line
     flush = -np.einsum("pi,pi->p", normals[cand[i]], axis) * np.einsum("pi,pi->p", normals[cand[j]], axis)
-    score = likelihood[i] * likelihood[j] * flush * np.sqrt(u[i] * u[j])
+    score = likelihood[i] * likelihood[j] * flush * np.sqrt(u[i] * u[j]) * backed[i] * backed[j]
     best = distinct_pairs(0.5 * (a + b), axis, score, p.nms_distance / 2)
     i, j, a, b, axis, score, widths = (x[best] for x in (i, j, a, b, axis, score, widths))
     centres, openings = 0.5 * (a + b), gripper.opening(widths)

@@ -202,6 +202,16 @@ def observed_mask(vertices: np.ndarray, observed: np.ndarray) -> np.ndarray:
     return np.isfinite(d)
 
 
+def observation_support(vertices: np.ndarray, observed: np.ndarray, scale: float = 0.0075,
+                        floor: float = 0.05) -> np.ndarray:
+    """(M,) in [floor, 1]: exp(-d^2 / 2 scale^2), d = distance from each vertex (M, 3) to the observed cloud
+    (N, 3). Beyond the paper: the GP variance of the thin-plate GPIS is a weak guide to invented surface
+    (inner walls of hollow objects lie close to data yet are wrong), the distance to the data is a direct one;
+    the floor keeps the unseen back of a convex object graspable when nothing better exists."""
+    d, _ = cKDTree(observed).query(vertices)
+    return np.maximum(np.exp(-0.5 * (d / scale) ** 2), floor)
+
+
 def area_fraction(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray) -> float:
     """Share of the mesh area whose faces have all three vertices in mask (M,)."""
     tri = vertices[faces]
@@ -305,10 +315,10 @@ def task_region(recon: Reconstruction, observed: np.ndarray, g: np.ndarray,
 def region_grasps(recon: Reconstruction, observed: np.ndarray, g: np.ndarray, u: np.ndarray,
                   region: np.ndarray, params: PlanParams) -> GraspSet:
     """LoCoMo grasps with contacts in the region, ranked with the utility u (or g when the region ignores
-    the uncertainty)."""
+    the uncertainty) and the observation support of each contact."""
     weight = u if params.region == "uncertainty" else g
     return plan(recon.vertices, recon.normals, region, GRIPPERS[params.gripper], observed, params.plane,
-                weight, params.max_grasps, LocomoParams())
+                weight, observation_support(recon.vertices, observed), params.max_grasps, LocomoParams())
 
 
 def _empty_region_reason(params: PlanParams, g: np.ndarray, u: np.ndarray) -> str:
