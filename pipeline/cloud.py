@@ -99,7 +99,8 @@ def _read_npz(data: bytes) -> Cloud:
     except Exception as exc:
         raise CloudError(f"could not read the .npz archive: {exc}", "unreadable_cloud") from exc
     if "points" not in archive.files:
-        raise CloudError(f".npz archive needs a 'points' array; it has {archive.files}", "invalid_cloud_shape")
+        raise CloudError(f".npz archive needs a 'points' array; it has {archive.files}",
+                         "invalid_cloud_shape")
     normals = archive["normals"] if "normals" in archive.files else None
     return _from_array(archive["points"], normals)
 
@@ -122,7 +123,8 @@ def _read_json(data: bytes) -> Cloud:
         raise CloudError("JSON points must be a list of [x, y, z] numbers", "invalid_cloud_shape") from exc
     if normals_array is not None and normals_array.shape != array.shape:
         raise CloudError(
-            f"normals must have the shape of points: {normals_array.shape} vs {array.shape}", "invalid_cloud_shape"
+            f"normals must have the shape of points: {normals_array.shape} vs {array.shape}",
+            "invalid_cloud_shape",
         )
     return _from_array(array, normals_array)
 
@@ -132,7 +134,8 @@ def _read_xyz(data: bytes) -> Cloud:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise CloudError(
-            "unrecognised cloud format: expected .npy, .npz, .ply, .pcd, .xyz text or JSON", "unsupported_format"
+            "unrecognised cloud format: expected .npy, .npz, .ply, .pcd, .xyz text or JSON",
+            "unsupported_format",
         ) from exc
     rows = [line.replace(",", " ").split() for line in text.splitlines()]
     rows = [r for r in rows if r and not r[0].startswith("#")]
@@ -140,7 +143,8 @@ def _read_xyz(data: bytes) -> Cloud:
         array = np.array([[float(v) for v in r] for r in rows], dtype=np.float64)
     except ValueError as exc:
         raise CloudError(
-            "unrecognised cloud format: expected .npy, .npz, .ply, .pcd, .xyz text or JSON", "unsupported_format"
+            "unrecognised cloud format: expected .npy, .npz, .ply, .pcd, .xyz text or JSON",
+            "unsupported_format",
         ) from exc
     if array.ndim != 2 or array.shape[1] < 3:
         raise CloudError("an .xyz cloud needs at least 3 numbers per line, the same count on each line",
@@ -318,7 +322,8 @@ def validate_cloud(cloud: Cloud) -> Cloud:
                          "non_finite_points", {"index": first, "count": int(bad.sum())})
     if cloud.normals is not None:
         if cloud.normals.shape != points.shape:
-            raise CloudError(f"normals must be N x 3 like points, got {cloud.normals.shape}", "invalid_cloud_shape")
+            raise CloudError(f"normals must be N x 3 like points, got {cloud.normals.shape}",
+                             "invalid_cloud_shape")
         if not np.isfinite(cloud.normals).all():
             raise CloudError("normals contain NaN or infinite values", "non_finite_points")
     spread = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
@@ -345,9 +350,9 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
 
     points: (N, 3) metres; voxel: edge length in metres. Deterministic for a given input.
     """
-    keys = np.floor(points / voxel).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.ravel()
+    origin = points.min(axis=0)
+    keys = _voxel_keys(points, voxel, origin, points.max(axis=0) - origin)
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
     centroids = np.zeros((len(counts), 3))
     np.add.at(centroids, inverse, points)
     centroids /= counts[:, None]
@@ -358,18 +363,29 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     return np.sort(order[first])
 
 
+def _voxel_keys(points: np.ndarray, voxel: float, origin: np.ndarray, extent: np.ndarray) -> np.ndarray:
+    """One int64 per point (N,) naming its voxel: a flat index, so np.unique sorts scalars, not rows.
+    origin, extent: (3,) the cloud's minimum corner and size, computed once by the caller."""
+    dims = np.floor(extent / voxel).astype(np.int64) + 1
+    cells = ((points - origin) * (1.0 / voxel)).astype(np.int64)
+    return (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+
+
 def voxel_for_count(points: np.ndarray, target: int) -> float:
     """The voxel size (metres) that leaves about ``target`` points of a surface cloud (N, 3)."""
-    lo, hi = 1e-4, float(np.ptp(points, axis=0).max()) or 1.0
+    origin = points.min(axis=0)
+    extent = points.max(axis=0) - origin
+    lo, hi = 1e-4, float(extent.max()) or 1.0
     for _ in range(18):  # bisection on a log scale; the count falls monotonically with the voxel size
         mid = np.sqrt(lo * hi)
-        count = len(np.unique(np.floor(points / mid).astype(np.int64), axis=0))
+        count = len(np.unique(_voxel_keys(points, mid, origin, extent)))
         lo, hi = (mid, hi) if count > target else (lo, mid)
     return float(hi)
 
 
 def estimate_normals(points: np.ndarray, k: int = 16, viewpoint: np.ndarray | None = None) -> np.ndarray:
-    """Unit normals (N, 3) by local PCA, oriented towards ``viewpoint`` (3,) if given, else away from the centroid.
+    """Unit normals (N, 3) by local PCA, oriented towards ``viewpoint`` (3,) if given, else away from the
+    centroid.
 
     points: (N, 3) metres.
     """
@@ -387,13 +403,18 @@ def estimate_normals(points: np.ndarray, k: int = 16, viewpoint: np.ndarray | No
     return normals
 
 
+def _take(points: np.ndarray, normals: np.ndarray | None,
+          index: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    return points[index], None if normals is None else normals[index]
+
+
 def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | None = None,
                 support_plane: np.ndarray | None = None) -> Cloud:
     """Validated, outlier-free, downsampled cloud with outward normals.
 
     target_points: working size after voxel downsampling (the GPIS cost grows with it).
-    support_plane: (4,) [nx, ny, nz, d], n pointing up; points on or below the table (within 3 mm) are dropped,
-    since they belong to the table, not the object.
+    support_plane: (4,) [nx, ny, nz, d], n pointing up; points on or below the table (within 3 mm) are
+    dropped, since they belong to the table, not the object.
     """
     points = validate_cloud(cloud).points
     normals = cloud.normals
@@ -405,16 +426,19 @@ def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | 
         normals = None if normals is None else normals[above]
         if len(points) < MIN_POINTS:
             raise CloudError(
-                f"only {len(points)} points lie above the support plane; check support_plane's sign and offset",
+                f"only {len(points)} points lie above the support plane; "
+                "check support_plane's sign and offset",
                 "too_few_points", {"n_points": int(len(points))},
             )
-    keep = remove_outliers(points)
-    points = points[keep]
-    normals = None if normals is None else normals[keep]
+    # Outliers are judged on a cloud thinned to a few times the working size: the same statistic, far less
+    # neighbour search on dense sensor clouds.
+    if len(points) > 4 * target_points:
+        thin = voxel_downsample(points, voxel_for_count(points, 4 * target_points))
+        points, normals = _take(points, normals, thin)
+    points, normals = _take(points, normals, np.flatnonzero(remove_outliers(points)))
     if len(points) > target_points:
         chosen = voxel_downsample(points, voxel_for_count(points, target_points))
-        points = points[chosen]
-        normals = None if normals is None else normals[chosen]
+        points, normals = _take(points, normals, chosen)
     if normals is None:
         normals = estimate_normals(points, viewpoint=viewpoint)
     else:
