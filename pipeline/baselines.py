@@ -81,11 +81,11 @@ class Pose:
 
 @dataclass
 class AlignParams:
-    n_yaws: int = 24
-    coarse_iterations: int = 10
-    fine_iterations: int = 20
+    n_yaws: int = 36  # coarse starts in all, shared among the scale starts
+    coarse_iterations: int = 8
+    fine_iterations: int = 15
     n_keep: int = 4  # starts refined after the coarse pass
-    n_coarse_points: int = 200
+    n_coarse_points: int = 120
     trim: float = 0.015  # metres: pairs further apart do not pull (partial overlap, outliers)
     reconstruction_weight: float = 0.1  # the reconstruction's unseen part is a guess: it pulls less
     log_scale_sigma: float = 0.7  # prior on log s around its start
@@ -94,61 +94,66 @@ class AlignParams:
     free_margin: float = 0.004
 
 
-def _pairs_point_to_plane(pose: Pose, q: np.ndarray, ref_tree: cKDTree, ref_points: np.ndarray,
-                          ref_normals: np.ndarray, trim: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Residuals (n,) and Jacobian rows (n, 5) over (theta, tx, ty, log s_xy, log s_z) of n_p . (A(q) - p),
-    for the points q (Q, 3) whose nearest reference sample lies within ``trim``: the mask (Q,) says which."""
-    w = pose.to_reference(q)
-    d, j = ref_tree.query(w)
-    keep = d < trim
-    w, p, n = w[keep], ref_points[j[keep]], ref_normals[j[keep]]
-    s = pose.scale
-    c, si = np.cos(pose.theta), np.sin(pose.theta)
-    # dA/dtheta: derivative of Rz(-theta) u, divided by S; u = q - t
-    u = q[keep] - np.array([pose.t[0], pose.t[1], 0.0])
-    dv = np.stack([-si * u[:, 0] + c * u[:, 1], -c * u[:, 0] - si * u[:, 1], 0 * u[:, 0]], axis=1)
-    d_theta = dv / s
-    d_tx = -np.array([c, -si, 0.0]) / s
-    d_ty = -np.array([si, c, 0.0]) / s
-    d_sxy = -np.stack([w[:, 0], w[:, 1], 0 * w[:, 0]], axis=1)
-    d_sz = -np.stack([0 * w[:, 0], 0 * w[:, 0], w[:, 2]], axis=1)
-    J = np.stack([(n * d_theta).sum(1), n @ d_tx, n @ d_ty, (n * d_sxy).sum(1), (n * d_sz).sum(1)], axis=1)
-    return ((w - p) * n).sum(1), J, keep
+def _residuals(theta: np.ndarray, t: np.ndarray, log_s: np.ndarray, q: np.ndarray, ref_tree: cKDTree,
+               ref_points: np.ndarray, ref_normals: np.ndarray, trim: float) -> tuple[np.ndarray, ...]:
+    """For S poses at once (theta (S,), t (S, 2), log_s (S, 2)) and points q (Q, 3): the point-to-plane
+    residuals n_p . (A(q) - p) (S, Q) against each point's nearest reference sample p, their Jacobian
+    (S, Q, 5) over (theta, tx, ty, log s_xy, log s_z), and the mask (S, Q) of pairs closer than ``trim``."""
+    c, si = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    scale = np.exp(log_s)[:, [0, 0, 1]][:, None, :]  # (S, 1, 3)
+    u0, u1, u2 = q[None, :, 0] - t[:, None, 0], q[None, :, 1] - t[:, None, 1], np.broadcast_to(q[:, 2], c.shape[:1] + q[:, 2].shape)
+    v = np.stack([c * u0 + si * u1, -si * u0 + c * u1, u2], axis=-1)  # Rz(-theta) (q - t)
+    w = v / scale
+    d, j = ref_tree.query(w.reshape(-1, 3))
+    d, j = d.reshape(w.shape[:2]), j.reshape(w.shape[:2])
+    p, n = ref_points[j], ref_normals[j]
+    zero = np.zeros_like(u0)
+    d_theta = np.stack([-si * u0 + c * u1, -c * u0 - si * u1, zero], axis=-1) / scale
+    d_tx = -np.stack([c + zero, -si + zero, zero], axis=-1) / scale
+    d_ty = -np.stack([si + zero, c + zero, zero], axis=-1) / scale
+    J = np.stack([(n * d_theta).sum(-1), (n * d_tx).sum(-1), (n * d_ty).sum(-1),
+                  -(n[..., 0] * w[..., 0] + n[..., 1] * w[..., 1]), -n[..., 2] * w[..., 2]], axis=-1)
+    return ((w - p) * n).sum(-1), J, d < trim
 
 
-def icp(pose: Pose, observed: np.ndarray, reconstruction: np.ndarray, ref_tree: cKDTree, ref_points: np.ndarray,
-        ref_normals: np.ndarray, iterations: int, params: AlignParams, scale: bool,
-        log_s0: np.ndarray) -> Pose:
-    """Gauss-Newton point-to-plane ICP of the request's points (canonical) onto the reference samples.
+def icp(poses: list[Pose], observed: np.ndarray, reconstruction: np.ndarray, ref_tree: cKDTree,
+        ref_points: np.ndarray, ref_normals: np.ndarray, iterations: int, params: AlignParams, scale: bool,
+        log_s0: np.ndarray) -> list[Pose]:
+    """Gauss-Newton point-to-plane ICP of the request's points (canonical) onto the reference samples, for
+    several starting poses at once (one batched nearest-neighbour query per iteration).
 
     Observed points pull with weight 1, reconstruction vertices with ``reconstruction_weight``; pairs further
-    apart than ``trim`` are dropped; the scales have a Gaussian prior around ``log_s0``.
+    apart than ``trim`` are dropped; the scales have a Gaussian prior around log_s0 (S, 2) and towards equal
+    scales (anisotropy_sigma); without ``scale`` they stay fixed.
     """
     n_obs, n_rec = len(observed), max(len(reconstruction), 1)
     points = np.vstack([observed, reconstruction])
     weights = np.concatenate([np.full(n_obs, 1.0 / n_obs),
                               np.full(len(reconstruction), params.reconstruction_weight / n_rec)])
+    theta = np.array([p.theta for p in poses], float)
+    t = np.array([p.t for p in poses], float)
+    log_s = np.array([p.log_s for p in poses], float)
+    log_s0 = np.broadcast_to(log_s0, log_s.shape)
+    a = np.array([-1.0, 1.0])
     for it in range(iterations):
         trim = params.trim * (2.0 if it < iterations // 3 else 1.0)
-        r, J, keep = _pairs_point_to_plane(pose, points, ref_tree, ref_points, ref_normals, trim)
-        wk = weights[keep]
-        H = J.T @ (J * wk[:, None])
-        g = J.T @ (wk * r)
-        scale_h = max(float(np.trace(H)), 1e-12) * 1e-3  # Levenberg damping relative to the data term
-        H = H + scale_h * np.eye(5)
+        r, J, keep = _residuals(theta, t, log_s, points, ref_tree, ref_points, ref_normals, trim)
+        wk = weights[None, :] * keep
+        H = np.einsum("sqk,sql->skl", J * wk[..., None], J)
+        g = np.einsum("sqk,sq->sk", J, wk * r)
+        damping = np.maximum(np.trace(H, axis1=1, axis2=2), 1e-12) * 1e-3  # Levenberg, relative to the data
+        H = H + damping[:, None, None] * np.eye(5)
         if scale:
-            lam = float(wk.sum()) * 1e-4  # prior strength in the units of squared residuals (1 cm)
-            ds = pose.log_s - log_s0
-            H[3:, 3:] += lam * np.eye(2) / params.log_scale_sigma**2
-            g[3:] += lam * ds / params.log_scale_sigma**2
-            a = np.array([-1.0, 1.0])
-            H[3:, 3:] += lam * np.outer(a, a) / params.anisotropy_sigma**2
-            g[3:] += lam * a * (a @ pose.log_s) / params.anisotropy_sigma**2
+            lam = wk.sum(1) * 1e-4  # prior strength in units of squared residuals of 1 cm
+            prior = np.eye(2) / params.log_scale_sigma**2 + np.outer(a, a) / params.anisotropy_sigma**2
+            H[:, 3:, 3:] += lam[:, None, None] * prior
+            g[:, 3:] += lam[:, None] * ((log_s - log_s0) / params.log_scale_sigma**2
+                                        + np.outer(log_s @ a, a) / params.anisotropy_sigma**2)
         else:
-            H[3:, 3:] += 1e12 * np.eye(2)
-        step = -np.linalg.solve(H, g)
-        pose = Pose(pose.theta + step[0], pose.t + step[1:3], pose.log_s + step[3:])
-    return pose
+            H[:, 3:, 3:] += 1e12 * np.eye(2)
+        step = -np.linalg.solve(H, g[..., None])[..., 0]
+        theta, t, log_s = theta + step[:, 0], t + step[:, 1:3], log_s + step[:, 3:]
+    return [Pose(float(theta[i]), t[i].copy(), log_s[i].copy()) for i in range(len(poses))]
 
 
 @dataclass
@@ -161,8 +166,7 @@ class Alignment:
     candidates: list[tuple[float, Pose]]
 
 
-def score_pose(pose: Pose, observed: np.ndarray, ref_tree: cKDTree, ref_points: np.ndarray,
-               rec_tree: cKDTree | None, free_clearance, params: AlignParams) -> tuple[float, dict]:
+def score_pose(pose: Pose, observed: np.ndarray, ref_points: np.ndarray, rec_tree: cKDTree | None, free_clearance, params: AlignParams) -> tuple[float, dict]:
     """How well the posed reference explains the request (metres; lower is better).
 
     observed: truncated mean distance of the observed points to the reference; reconstruction: truncated mean
@@ -170,9 +174,13 @@ def score_pose(pose: Pose, observed: np.ndarray, ref_tree: cKDTree, ref_points: 
     free: the fraction of the reference that lies in space the camera saw empty (a handle turned to the
     camera's side would have been seen). free_clearance(X (q, 3) request-canonical) -> (q,) or None.
     """
-    s = float(np.cbrt(np.prod(pose.scale)))
-    d_obs = np.minimum(ref_tree.query(pose.to_reference(observed))[0] * s, params.trim).mean()
-    posed = pose.to_request(ref_points)
+    return score_points(pose.to_request(ref_points), observed, rec_tree, free_clearance, params)
+
+
+def score_points(posed: np.ndarray, observed: np.ndarray, rec_tree: cKDTree | None, free_clearance,
+                 params: AlignParams) -> tuple[float, dict]:
+    """score_pose for reference samples already placed in the request's canonical frame (posed (P, 3))."""
+    d_obs = np.minimum(cKDTree(posed).query(observed)[0], params.trim).mean()
     d_rec = 0.0 if rec_tree is None else np.minimum(rec_tree.query(posed)[0], params.trim).mean()
     free = 0.0 if free_clearance is None else float((free_clearance(posed) > params.free_margin).mean())
     score = d_obs + params.reconstruction_weight * d_rec + params.free_weight * free
@@ -181,7 +189,8 @@ def score_pose(pose: Pose, observed: np.ndarray, ref_tree: cKDTree, ref_points: 
 
 def initial_log_scales(ref_points: np.ndarray, observed: np.ndarray) -> list[np.ndarray]:
     """Starting (log s_xy, log s_z): the observed horizontal extent against the reference's, with the height
-    ratio (when the top was seen) or without it (a view that misses the top says nothing of the height).
+    ratio (when the top was seen) or without it (a view that misses the top says nothing of the height), or the
+    height ratio for both.
 
     The reconstruction is not used: a GP surface swells behind the seen part and would inflate the scale.
     """
@@ -191,8 +200,10 @@ def initial_log_scales(ref_points: np.ndarray, observed: np.ndarray) -> list[np.
     lo, hi = np.log(1 / 3), np.log(3)
     log_xy = float(np.clip(np.log(extent(observed) / extent(ref_points)), lo, hi))
     log_z = float(np.clip(np.log(observed[:, 2].max() / ref_points[:, 2].max()), lo, hi))
-    starts = [np.array([log_xy, log_z]), np.array([log_xy, log_xy])]
-    return starts if abs(log_z - log_xy) > 0.05 else starts[:1]
+    if abs(log_z - log_xy) < 0.05:
+        return [np.array([log_xy, log_z])]
+    # a view of one side only (a slab) under-reports the width: the height ratio for both is the third start
+    return [np.array([log_xy, log_z]), np.array([log_xy, log_xy]), np.array([log_z, log_z])]
 
 
 def align(ref_points: np.ndarray, ref_normals: np.ndarray, observed: np.ndarray, reconstruction: np.ndarray,
@@ -213,28 +224,24 @@ def align(ref_points: np.ndarray, ref_normals: np.ndarray, observed: np.ndarray,
     if len(reconstruction):  # the reconstruction's middle is nearer the object's axis than the visible side's
         centre = 0.5 * (reconstruction[:, :2].min(0) + reconstruction[:, :2].max(0))
     n_yaws = params.n_yaws // len(starts)  # the same budget whatever the number of scale starts
-    scored = []
-    for log_s0 in starts:
-        for theta in np.arange(n_yaws) * 2 * np.pi / n_yaws:
-            pose = Pose(float(theta), centre.copy(), log_s0.copy())
-            pose = icp(pose, sub_obs, sub_rec, ref_tree, ref_points, ref_normals, params.coarse_iterations,
-                       params, scale, log_s0)
-            score = score_pose(pose, sub_obs, ref_tree, ref_sub, rec_tree, free_clearance, params)[0]
-            scored.append((score, pose, log_s0))
-    scored.sort(key=lambda c: c[0])
-    finals = []
-    for _, pose, log_s0 in scored[:params.n_keep]:
-        pose = icp(pose, observed, sub_rec, ref_tree, ref_points, ref_normals, params.fine_iterations, params,
-                   scale, log_s0)
-        score, terms = score_pose(pose, observed, ref_tree, ref_sub, rec_tree, free_clearance, params)
-        finals.append((score, pose, terms))
+    yaws = np.arange(n_yaws) * 2 * np.pi / n_yaws
+    poses = [Pose(float(th), centre.copy(), s0.copy()) for s0 in starts for th in yaws]
+    priors = np.array([p.log_s for p in poses])
+    poses = icp(poses, sub_obs, sub_rec, ref_tree, ref_points, ref_normals, params.coarse_iterations, params,
+                scale, priors)
+    scores = [score_pose(p, sub_obs, ref_sub, rec_tree, free_clearance, params)[0] for p in poses]
+    best = np.argsort(scores)[:params.n_keep]
+    poses = icp([poses[i] for i in best], observed, sub_rec, ref_tree, ref_points, ref_normals,
+                params.fine_iterations, params, scale, priors[best])
+    finals = [(*score_pose(p, observed, ref_points, rec_tree, free_clearance, params), p) for p in poses]
+    finals = [(score, pose, terms) for score, terms, pose in finals]
     finals.sort(key=lambda c: c[0])
     best = finals[0]
     return Alignment(best[1], best[0], best[2], [(s, p) for s, p, _ in finals])
 
 
 def cpd_deform(source: np.ndarray, target: np.ndarray, alpha: float = 2.0, beta: float = 0.3, w: float = 0.1,
-               iterations: int = 40) -> np.ndarray:
+               iterations: int = 30) -> np.ndarray:
     """Coherent Point Drift (pycpd, non-rigid) of source (M, 3) onto target (N, 3), both already aligned.
 
     Coordinates are scaled to unit RMS radius first, so ``beta`` (the width of the motion-coherence kernel) is a

@@ -30,15 +30,16 @@ class Spectrum:
 
 @dataclass
 class FMParams:
-    k: int = 40  # basis size of the fitted map
-    k_zoomout: int = 80  # ZoomOut grows the map to this size
-    k_spectrum: int = 100
+    k: int = 30  # basis size of the fitted map
+    k_zoomout: int = 60  # ZoomOut grows the map to this size
+    k_spectrum: int = 60
     n_wks: int = 100
     wks_step: int = 5  # every 5th WKS band feeds the commutativity and orientation operators
     w_descr: float = 1.0
     w_lap: float = 1e-2
     w_dcomm: float = 1e-1
     w_orient: float = 1e-1  # orientation-preserving term: tells a mug from its mirror image
+    orient_reversing: bool = False  # True asks for a mirror map (a target that is a mirrored copy)
 
 
 def spectrum(vertices: np.ndarray, faces: np.ndarray, k: int = 100) -> Spectrum:
@@ -90,7 +91,7 @@ def functional_map(source: Spectrum, target: Spectrum, descr_source: np.ndarray,
     model = FunctionalMapping(_trimesh(source), _trimesh(target))
     model.add_descriptors(descr_source, descr_target, normalize=True)
     model.fit(K=(k, k), w_descr=params.w_descr, w_lap=params.w_lap, w_dcomm=params.w_dcomm,
-              w_orient=params.w_orient, optinit="zeros")
+              w_orient=params.w_orient, orient_reversing=params.orient_reversing, optinit="zeros")
     k_zo = min(params.k_zoomout, len(source.evals), len(target.evals))
     C = model.FM_12
     if k_zo > k:

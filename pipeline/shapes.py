@@ -225,7 +225,7 @@ def offset_surface(vertices: np.ndarray, faces: np.ndarray, spacing: float,
     phi = np.where(outside, np.minimum(dist, delta + 3 * spacing) - delta,
                    -np.abs(np.minimum(dist, delta + 3 * spacing) - delta))
     verts, tris, _, _ = marching_cubes(phi, level=0.0, spacing=(spacing,) * 3)
-    return verts + lo, tris[:, ::-1].astype(np.int64)  # skimage winds inward for phi > 0 outside
+    return verts + lo, tris.astype(np.int64)  # skimage winds outward (towards rising phi)
 
 
 def _border_component(mask: np.ndarray) -> np.ndarray:

@@ -239,7 +239,7 @@ def prepare_request(target, observed_points: np.ndarray, support_plane=None, up=
 
 def transfer(reference: ReferenceModel, values: np.ndarray, target, observed_points: np.ndarray,
              support_plane=None, method: str = "default", *, viewpoint=None, up=None,
-             scale: bool = True) -> TransferResult:
+             scale: bool = True, cache: dict | None = None) -> TransferResult:
     """Carry ``values`` (S,) on the reference's stored vertices to the target's vertices; (S, T) carries T task
     functions at once with one alignment.
 
@@ -247,7 +247,9 @@ def transfer(reference: ReferenceModel, values: np.ndarray, target, observed_poi
     observed cloud in that frame; support_plane (4,) or None; viewpoint (3,): the camera, which makes seen-free
     space usable to choose between poses; up: gravity when there is no support plane; scale: estimate the
     reference-to-target scale (class transfer; set False for the object itself). Returns values (M,) or (M, T)
-    in [0, 1].
+    in [0, 1]. cache: a dict kept by the caller for one target and observation: the upright request, the
+    alignments (per reference and scale mode) and the target's spectrum are computed once and shared by the
+    methods (an evaluation runs four methods on one view).
     """
     if method not in METHODS:
         raise TransferError(f"method must be one of {', '.join(METHODS)}, got {method!r}", "invalid_method")
@@ -256,16 +258,21 @@ def transfer(reference: ReferenceModel, values: np.ndarray, target, observed_poi
         raise TransferError(f"values must be finite, one entry (or one row, for several tasks at once) per "
                             f"stored vertex ({len(reference.vertices)}), got shape {values.shape}", "invalid_values")
     t0 = time.perf_counter()
-    request = prepare_request(target, observed_points, support_plane, up, viewpoint)
+    cache = {} if cache is None else cache
+    if "request" not in cache:
+        cache["request"] = prepare_request(target, observed_points, support_plane, up, viewpoint)
     run = {"default": transfer_default, "fm": transfer_fm, "icp": transfer_icp, "cpd": transfer_cpd}[method]
-    g, diagnostics = run(reference, values, request, scale)
+    g, diagnostics = run(reference, values, cache["request"], scale, cache)
     diagnostics["seconds"] = time.perf_counter() - t0
     return TransferResult(np.clip(g, 0.0, 1.0), method, diagnostics)
 
 
-def _align(reference: ReferenceModel, request: Request, scale: bool) -> bl.Alignment:
-    return bl.align(reference.samples, reference.sample_normals, request.observed, request.vertices, scale,
-                    free_clearance=request.free_clearance)
+def _align(reference: ReferenceModel, request: Request, scale: bool, cache: dict) -> bl.Alignment:
+    key = ("alignment", id(reference), scale)
+    if key not in cache:
+        cache[key] = bl.align(reference.samples, reference.sample_normals, request.observed, request.vertices,
+                              scale, free_clearance=request.free_clearance)
+    return cache[key]
 
 
 def read_through_pose(reference: ReferenceModel, values: np.ndarray, pose: bl.Pose,
@@ -282,18 +289,19 @@ def _alignment_diagnostics(alignment: bl.Alignment) -> dict:
             "score": alignment.score, **{f"score_{k}": v for k, v in alignment.terms.items()}}
 
 
-def transfer_icp(reference: ReferenceModel, values: np.ndarray, request: Request, scale: bool) -> tuple:
-    alignment = _align(reference, request, scale)
+def transfer_icp(reference: ReferenceModel, values: np.ndarray, request: Request, scale: bool,
+                 cache: dict) -> tuple:
+    alignment = _align(reference, request, scale, cache)
     g = read_through_pose(reference, values, alignment.pose, request.vertices)
     return g, _alignment_diagnostics(alignment)
 
 
 def transfer_cpd(reference: ReferenceModel, values: np.ndarray, request: Request, scale: bool,
-                 alignment: bl.Alignment | None = None) -> tuple:
-    alignment = alignment or _align(reference, request, scale)
+                 cache: dict) -> tuple:
+    alignment = _align(reference, request, scale, cache)
     rng = np.random.default_rng(0)
-    src = rng.permutation(len(reference.samples))[:600]
-    tgt = request.vertices[rng.permutation(len(request.vertices))[:800]]
+    src = rng.permutation(len(reference.samples))[:400]
+    tgt = request.vertices[rng.permutation(len(request.vertices))[:500]]
     deformed = bl.cpd_deform(alignment.pose.to_request(reference.samples[src]), tgt)
     g = _idw(deformed, reference.sample_values(values)[src], request.vertices)
     return g, _alignment_diagnostics(alignment)
@@ -308,24 +316,49 @@ def _idw(points: np.ndarray, point_values: np.ndarray, query: np.ndarray, k: int
 
 
 def transfer_fm(reference: ReferenceModel, values: np.ndarray, request: Request, scale: bool,
-                params: fmap.FMParams | None = None) -> tuple:
+                cache: dict) -> tuple:
     """The paper's transfer: WKS descriptors, orientation term, ZoomOut, point-to-point map (scale-free)."""
     from pipeline.meshmap import barycentric_map
     from pipeline.shapes import decimate
 
-    params = params or fmap.FMParams()
+    params = fmap.FMParams()
     t0 = time.perf_counter()
-    wv, wf = decimate(request.vertices, request.faces, len(reference.working_vertices))
-    target = fmap.spectrum(wv, wf, params.k_spectrum)
+    if "target_spectrum" not in cache:
+        wv, wf = decimate(request.vertices, request.faces, len(reference.working_vertices))
+        target = fmap.spectrum(wv, wf, params.k_spectrum)
+        cache["target_spectrum"] = (target, fmap.wks(target, params.n_wks),
+                                    barycentric_map(wv, wf, request.vertices))
+    target, target_wks, to_vertices = cache["target_spectrum"]
     t1 = time.perf_counter()
     step = params.wks_step
-    p2p, _ = fmap.functional_map(reference.spectrum, target, reference.wks[:, ::step],
-                                 fmap.wks(target, params.n_wks)[:, ::step], params)
-    g_work = (reference.to_working @ values)[p2p]
-    g = barycentric_map(wv, wf, request.vertices) @ g_work
+    p2p, _ = fmap.functional_map(reference.spectrum, target, reference.wks[:, ::step], target_wks[:, ::step],
+                                 params)
+    g = to_vertices @ (reference.to_working @ values)[p2p]
     return g, {"seconds_target_spectrum": t1 - t0, "seconds_map": time.perf_counter() - t1}
 
 
-def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Request, scale: bool) -> tuple:
-    """Upright multi-start ICP alignment chosen by its consistency with the observation."""
-    return transfer_icp(reference, values, request, scale)
+def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Request, scale: bool,
+                     cache: dict) -> tuple:
+    """Upright multi-start ICP (scales for class transfer), then, between two objects, the cylinder warp along
+    gravity; the warped candidate is kept when it explains the request better (score_pose)."""
+    from pipeline.warp import fit_warp
+
+    alignment = _align(reference, request, scale, cache)
+    diagnostics = _alignment_diagnostics(alignment)
+    pose = alignment.pose
+    stored = pose.to_request(reference.frame.to_canonical(reference.vertices))
+    if scale:
+        posed = pose.to_request(reference.samples)
+        normals = pose.normals_to_request(reference.sample_normals)
+        rng = np.random.default_rng(0)
+        rec = request.vertices[rng.permutation(len(request.vertices))[:600]]
+        warp = fit_warp(posed, normals, pose.t, request.observed, rec)
+        warped = warp.apply(posed)
+        score, terms = bl.score_points(warped, request.observed, cKDTree(request.vertices),
+                                       request.free_clearance, bl.AlignParams())
+        diagnostics.update({"warp_score": score, "warp_a": warp.a.tolist(), "warp_b": warp.b.tolist()})
+        if score < alignment.score:
+            stored = warp.apply(stored)
+            diagnostics["warped"] = True
+    face, bary, _ = closest_points(stored, reference.faces, request.vertices)
+    return np.einsum("qk,qk...->q...", bary, values[reference.faces[face]]), diagnostics

@@ -1,0 +1,179 @@
+"""``tigrasp eval transfer``: task-function transfer accuracy (function MAE) of every method, and the paper's
+Table I partiality study.
+
+For every test object's views (and the bleach cleanser's cuts) the cloud is cleaned and reconstructed once, as
+a robot's request would be (views: table z = 0 and the camera; cuts: object frame, up = object z, no camera);
+then each class task is transferred with every method from the class reference (``class``) and from the object
+itself (``self``), and scored by the dataset README: MAE on the observed points and over all true vertices.
+One alignment is shared by the methods of one view and mode (``transfer(cache=...)``); ``seconds`` of a case
+is what its method added, so ``default`` (run first) carries the alignment's cost, as a request would.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+METHODS = ("default", "fm", "icp", "cpd")
+MODES = ("self", "class")
+TABLE_TASKS = ("open", "pour")  # the paper's Table I averages these two
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--dataset", type=Path, default=None, help="dataset folder (default: data/dataset)")
+    parser.add_argument("--out", type=Path, required=True,
+                        help="JSON file to write; the Markdown tables go next to it (same name, .md)")
+    parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of " +
+                        ", ".join(METHODS))
+    parser.add_argument("--modes", default=",".join(MODES), help="self, class or both")
+    parser.add_argument("--objects", nargs="*", default=None, help="only these test objects")
+
+
+def run(args: argparse.Namespace) -> int:
+    from bench.dataset import DEFAULT_DATASET, load_dataset
+
+    methods = [m for m in args.methods.split(",") if m]
+    modes = [m for m in args.modes.split(",") if m]
+    unknown = sorted(set(methods) - set(METHODS)) + sorted(set(modes) - set(MODES))
+    if unknown:
+        print(f"unknown method or mode: {', '.join(unknown)}")
+        return 2
+    from threadpoolctl import threadpool_limits
+
+    objects = load_dataset(args.dataset or DEFAULT_DATASET)
+    with threadpool_limits(limits=1):  # as a worker does: BLAS threads oversubscribe busy cores badly
+        report = evaluate(objects, methods, modes, args.objects, progress=lambda line: print(line, flush=True))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=1))
+    markdown = args.out.with_suffix(".md")
+    markdown.write_text(to_markdown(report))
+    print(to_markdown(report))
+    print(f"wrote {args.out} and {markdown}")
+    return 0
+
+
+def evaluate(objects: list, methods: list[str], modes: list[str], only: list[str] | None = None,
+             progress=None) -> dict:
+    """Run the study on DatasetObjects; returns {"summary", "table1", "cases", "views"}."""
+    import numpy as np
+
+    from bench.dataset import by_name, chamfer_mm, function_mae
+    from pipeline.cloud import Cloud, clean_cloud
+    from pipeline.reconstruct import reconstruct
+    from pipeline.shapes import load_mesh
+    from pipeline.transfer import prepare_reference, transfer
+
+    named = by_name(objects)
+    models: dict = {}
+
+    def model(name: str):
+        if name not in models:
+            obj = named[name]
+            models[name] = prepare_reference(*load_mesh(obj.mesh_path), up=obj.up)
+        return models[name]
+
+    tests = [o for o in objects if o.role == "test" and o.reference and (not only or o.name in only)]
+    cases, views = [], []
+    for obj in tests:
+        true_vertices = np.asarray(obj.mesh.vertices)
+        for view in obj.views() + obj.cuts():
+            is_cut = view.T_world_camera is None
+            start = time.perf_counter()
+            cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint, support_plane=view.support_plane)
+            recon = reconstruct(cloud, view.support_plane, view.viewpoint)
+            seconds_recon = time.perf_counter() - start
+            observed_object = view.to_object(view.points)
+            recon_object = view.to_object(recon.vertices)
+            up = None if view.support_plane is not None else np.array([0.0, 0.0, 1.0])
+            views.append({"object": obj.name, "view": view.index, "n_points": len(view.points),
+                          "chamfer_mm": chamfer_mm(recon_object, recon.faces, true_vertices, obj.mesh.faces),
+                          "reconstruct_seconds": seconds_recon})
+            cache: dict = {}  # shared by every method and mode of this view
+            for mode in modes:
+                ref = obj if mode == "self" else named[obj.reference]
+                tasks = [t for t in obj.tasks if t in ref.tasks]
+                values = np.stack([ref.function(t) for t in tasks], axis=1)
+                for method in methods:
+                    result = transfer(model(ref.name), values, recon, cloud.points, view.support_plane, method,
+                                      viewpoint=view.viewpoint, up=up, scale=mode == "class", cache=cache)
+                    for i, task in enumerate(tasks):
+                        mae, mae_full = function_mae(observed_object, recon_object, result.values[:, i],
+                                                     true_vertices, obj.function(task))
+                        cases.append({"object": obj.name, "view": view.index, "task": task, "method": method,
+                                      "mode": mode, "mae": mae, "mae_full": mae_full,
+                                      "seconds": result.diagnostics["seconds"], "cut": is_cut})
+                    if progress:
+                        done = cases[-len(tasks):]
+                        progress(f"{obj.name} {view.name} {mode} {method}: MAE "
+                                 + " ".join(f"{c['task']}={c['mae']:.3f}" for c in done)
+                                 + f" ({result.diagnostics['seconds']:.2f} s)")
+    return {"summary": summarise(cases, views), "table1": table1(cases, views, named), "cases": cases,
+            "views": views}
+
+
+def _median(xs: list[float]) -> float | None:
+    import numpy as np
+
+    return float(np.median(xs)) if xs else None
+
+
+def summarise(cases: list[dict], views: list[dict]) -> dict:
+    """Medians per (mode, method) on views, on cuts with >= 40 % of the points and on the smallest cut."""
+    out: dict = {"n_cases": len(cases), "n_views": len(views)}
+    for mode in MODES:
+        for method in METHODS:
+            sel = [c for c in cases if c["mode"] == mode and c["method"] == method]
+            if not sel:
+                continue
+            on_views = [c for c in sel if not c["cut"]]
+            out[f"{mode}/{method}"] = {
+                "median_mae_views": _median([c["mae"] for c in on_views]),
+                "median_mae_full_views": _median([c["mae_full"] for c in on_views]),
+                "median_mae_cuts": _median([c["mae"] for c in sel if c["cut"]]),
+                "median_mae_all": _median([c["mae"] for c in sel]),
+                "median_seconds": _median(sorted({(c["object"], c["view"]): c["seconds"]
+                                                  for c in sel}.values())),
+            }
+    return out
+
+
+def table1(cases: list[dict], views: list[dict], named: dict) -> list[dict]:
+    """The paper's Table I rows: per cut, % of points, Chamfer (mm), class-transfer MAE of open and pour
+    (mean) for every method."""
+    rows = []
+    for obj_name in sorted({c["object"] for c in cases if c["cut"]}):
+        record = named[obj_name].record
+        fractions = {Path(c["file"]).stem.split("__")[-1]: c["fraction_of_points"] for c in record["cuts"]}
+        for cut in sorted(fractions, key=lambda n: (n[3], n[4])):
+            chamfer = next(v["chamfer_mm"] for v in views if v["object"] == obj_name and v["view"] == cut)
+            row = {"object": obj_name, "cut": cut, "fraction_of_points": fractions[cut], "chamfer_mm": chamfer}
+            for method in METHODS:
+                sel = [c["mae"] for c in cases if c["object"] == obj_name and c["view"] == cut
+                       and c["mode"] == "class" and c["method"] == method and c["task"] in TABLE_TASKS]
+                if sel:
+                    row[method] = sum(sel) / len(sel)
+            rows.append(row)
+    return rows
+
+
+def to_markdown(report: dict) -> str:
+    def fmt(x) -> str:
+        return "-" if x is None else f"{x:.3f}"
+
+    lines = ["## Function MAE (median over views x tasks; observed points / all true vertices)", "",
+             "| mode | method | views | views (full) | cuts | median s |", "|---|---|---|---|---|---|"]
+    for key, s in report["summary"].items():
+        if "/" in key:
+            mode, method = key.split("/")
+            lines.append(f"| {mode} | {method} | {fmt(s['median_mae_views'])} | {fmt(s['median_mae_full_views'])} "
+                         f"| {fmt(s['median_mae_cuts'])} | {fmt(s['median_seconds'])} |")
+    present = [m for m in METHODS if any(m in r for r in report["table1"])]
+    if report["table1"]:
+        lines += ["", "## Table I: partiality (class transfer, mean MAE of open and pour)", "",
+                  "| cut | % pts | CD (mm) | MAE [" + ", ".join(present) + "] |", "|---|---|---|---|"]
+        for r in report["table1"]:
+            lines.append(f"| {r['cut']} | {100 * r['fraction_of_points']:.1f} | {r['chamfer_mm']:.2f} | ["
+                         + ", ".join(fmt(r.get(m)) for m in present) + "] |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,100 @@
+"""Mesh loading (every format, by content), cloud -> mesh, cleaning, and the working remesh on untidy real
+meshes: pybullet_mug's handle is a separate closed shell, ycb_025_mug carries spurious tunnels."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+import trimesh
+
+from bench.dataset import DEFAULT_DATASET, by_name, load_dataset
+from pipeline.meshmap import mesh_area
+from pipeline.shapes import MeshError, clean_mesh, load_mesh, load_object, working_mesh
+
+
+@pytest.fixture(scope="module")
+def objects():
+    return by_name(load_dataset(DEFAULT_DATASET))
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    return trimesh.creation.icosphere(subdivisions=3, radius=0.05)
+
+
+def _euler(vertices: np.ndarray, faces: np.ndarray) -> int:
+    return trimesh.Trimesh(vertices, faces, process=False).euler_number
+
+
+@pytest.mark.parametrize("kind", ["obj", "ply", "stl", "off", "glb"])
+def test_every_format_loads_from_bytes_without_a_name(sphere, kind):
+    data = sphere.export(file_type=kind)
+    data = data.encode() if isinstance(data, str) else data
+    vertices, faces = load_mesh(data)
+    assert faces.shape[1] == 3 and len(faces) == len(sphere.faces)
+    assert mesh_area(vertices, faces) == pytest.approx(sphere.area, rel=1e-4)
+
+
+def test_millimetres_are_scaled(sphere):
+    vertices, faces = load_mesh((sphere.copy().apply_scale(1000.0)).export(file_type="ply"), units="mm")
+    assert np.abs(vertices).max() == pytest.approx(0.05, rel=1e-3)
+    with pytest.raises(MeshError) as err:
+        load_mesh(sphere.export(file_type="ply"), units="inch")
+    assert err.value.code == "invalid_units"
+
+
+@pytest.mark.parametrize(("data", "code"), [
+    (b"", "empty_mesh"),
+    (b"\x00\x01garbage that is no mesh at all", "unsupported_mesh_format"),
+    (b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+     b"end_header\n0 0 0\n1 0 0\n0 1 0\n", "no_faces"),
+])
+def test_load_errors(data, code):
+    with pytest.raises(MeshError) as err:
+        load_mesh(data)
+    assert err.value.code == code
+
+
+def test_a_full_cloud_becomes_a_mesh(sphere):
+    points = trimesh.sample.sample_surface(sphere, 4000, seed=0)[0]
+    buffer = io.BytesIO()
+    np.save(buffer, points)
+    vertices, faces, source = load_object(buffer.getvalue())
+    assert source == "cloud"
+    radius = np.linalg.norm(vertices, axis=1)
+    assert np.abs(radius - 0.05).mean() < 2e-3
+    assert abs(mesh_area(vertices, faces) / sphere.area - 1.0) < 0.1
+
+
+def test_clean_mesh_merges_duplicates_and_drops_debris(sphere):
+    debris = trimesh.creation.icosphere(subdivisions=1, radius=0.001)
+    debris.apply_translation([0.2, 0, 0])
+    mesh = trimesh.util.concatenate([sphere, debris])
+    faces = np.vstack([mesh.faces, mesh.faces[:5], [[0, 0, 1]]])  # duplicate and degenerate faces
+    vertices, cleaned = clean_mesh(mesh.vertices, faces)
+    assert len(cleaned) == len(sphere.faces) and len(vertices) == len(sphere.vertices)
+
+
+def test_separate_handle_shell_is_joined_not_dropped(objects):
+    mug = objects["pybullet_mug"]
+    vertices, faces = load_mesh(mug.mesh_path)
+    assert len(trimesh.Trimesh(vertices, faces, process=False).split(only_watertight=False)) == 2
+    work = working_mesh(vertices, faces)
+    mesh = trimesh.Trimesh(work.vertices, work.faces, process=False)
+    assert 2000 <= len(work.vertices) <= 5000
+    assert mesh.is_watertight and len(mesh.split(only_watertight=False)) == 1
+    assert mesh.euler_number == 0  # one handle: genus 1
+    drink = mug.function("drink")  # the handle: it must survive the remesh
+    assert (work.to_working @ drink).max() > 0.9
+    assert np.abs(work.to_stored @ (work.to_working @ drink) - drink).mean() < 0.02
+
+
+def test_spurious_tunnels_are_closed(objects):
+    vertices, faces = load_mesh(objects["ycb_025_mug"].mesh_path)
+    assert _euler(vertices, faces) < 0  # handle + tunnels through the scanned wall
+    work = working_mesh(vertices, faces)
+    assert _euler(work.vertices, work.faces) == 0  # only the handle is left
+    normals = trimesh.Trimesh(work.vertices, work.faces, process=False).vertex_normals
+    assert np.einsum("ij,ij->", normals, work.vertices - work.vertices.mean(0)) > 0  # outward

@@ -1,0 +1,176 @@
+"""Transfer: self-transfer to a rotated, scaled, re-tessellated copy with every method; the orientation term on a
+mirror-symmetric shape; the reference model's bytes; a real GPIS reconstruction of a mug; the region; errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import cKDTree
+from threadpoolctl import threadpool_limits
+
+from bench.dataset import DEFAULT_DATASET, by_name, function_mae, load_dataset
+from pipeline import fmap
+from pipeline.cloud import Cloud, clean_cloud
+from pipeline.region import RegionError, graspable_region, utility
+from pipeline.shapes import load_mesh
+from pipeline.transfer import ReferenceModel, TransferError, prepare_reference, transfer
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_blas_thread():
+    with threadpool_limits(limits=1):  # as the workers run: threads oversubscribe the shared cores
+        yield
+
+
+def bumpy(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    """An ellipsoid (metres) with a large bump at +x and a small one at +y: its only symmetry is the mirror
+    z -> -z, so a map can be right or mirrored, as between two mugs."""
+    d = mesh.vertices / np.linalg.norm(mesh.vertices, axis=1, keepdims=True)
+    r = 1 + 0.35 * np.exp(-((d - [1, 0, 0]) ** 2).sum(1) / 0.08) + 0.2 * np.exp(-((d - [0, 1, 0]) ** 2).sum(1) / 0.08)
+    vertices = d * r[:, None] * [0.05, 0.04, 0.03]
+    vertices[:, 2] -= vertices[:, 2].min()  # standing on z = 0
+    return vertices, np.asarray(mesh.faces)
+
+
+def upper(vertices: np.ndarray) -> np.ndarray:
+    """A task function that tells top from bottom (and so a map from its mirror image): (V,) in [0, 1]."""
+    return 1.0 / (1.0 + np.exp(-(vertices[:, 2] - 0.03) / 0.005))
+
+
+@pytest.fixture(scope="module")
+def shape():
+    vertices, faces = bumpy(trimesh.creation.icosphere(subdivisions=4))
+    return vertices, faces, prepare_reference(vertices, faces, up=(0, 0, 1))
+
+
+@pytest.fixture(scope="module")
+def copy():
+    """The shape re-tessellated (a UV sphere), scaled by 1.3, turned about gravity and moved; the table is
+    z = 0 in its frame, and the camera saw the half facing +x (after the turn)."""
+    vertices, faces = bumpy(trimesh.creation.uv_sphere(count=[40, 40]))
+    theta = 0.9
+    R = np.array([[np.cos(theta), -np.sin(theta), 0], [np.sin(theta), np.cos(theta), 0], [0, 0, 1]])
+    moved = 1.3 * vertices @ R.T + [0.4, -0.1, 0.0]
+    normals = trimesh.Trimesh(moved, faces, process=False).vertex_normals
+    seen = normals[:, 0] > 0.1
+    target = trimesh.Trimesh(moved, faces, process=False)
+    return target, moved[seen], upper(vertices), [0.0, 0.0, 1.0, 0.0]
+
+
+@pytest.mark.parametrize(("method", "limit"), [("default", 0.03), ("icp", 0.03), ("cpd", 0.08), ("fm", 0.06)])
+def test_transfer_to_rotated_scaled_retessellated_copy(shape, copy, method, limit):
+    vertices, _, model = shape
+    target, observed, truth, plane = copy
+    result = transfer(model, upper(vertices), target, observed, plane, method)
+    assert result.method == method
+    assert result.values.shape == (len(target.vertices),)
+    assert 0.0 <= result.values.min() and result.values.max() <= 1.0
+    assert np.abs(result.values - truth).mean() < limit
+
+
+def test_orientation_term_keeps_the_mirror_away(shape, copy):
+    vertices, faces, model = shape
+    target, _, truth, _ = copy
+    source = model.spectrum
+    target_spectrum = fmap.spectrum(target.vertices, target.faces, 60)
+    errors = {}
+    for reversing in (False, True):
+        params = fmap.FMParams(orient_reversing=reversing)
+        p2p, _ = fmap.functional_map(source, target_spectrum, model.wks[:, ::5], fmap.wks(target_spectrum)[:, ::5],
+                                     params)
+        errors[reversing] = np.abs((model.to_working @ upper(vertices))[p2p] - truth).mean()
+    assert errors[False] < 0.05  # orientation-preserving: top stays top
+    assert errors[True] > 0.5  # asking for the orientation-reversing map gives the mirror: the term decides
+
+
+def test_reference_model_round_trips_through_bytes(shape, copy):
+    vertices, _, model = shape
+    data = model.to_bytes()
+    assert b"pickle" not in data[:200]
+    again = ReferenceModel.from_bytes(data)
+    for name in ("vertices", "faces", "samples", "evecs", "wks", "working_vertices"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(model, name))
+    assert (again.to_working != model.to_working).nnz == 0
+    assert again.meta == model.meta
+    target, observed, _, plane = copy
+    a = transfer(model, upper(vertices), target, observed, plane, "icp").values
+    b = transfer(again, upper(vertices), target, observed, plane, "icp").values
+    np.testing.assert_allclose(a, b)
+
+
+def test_corrupt_model_bytes_are_refused():
+    with pytest.raises(TransferError) as err:
+        ReferenceModel.from_bytes(b"not a model")
+    assert err.value.code == "invalid_reference_model"
+
+
+@pytest.fixture(scope="module")
+def mug_view():
+    from pipeline.reconstruct import reconstruct
+
+    objects = by_name(load_dataset(DEFAULT_DATASET))
+    test, ref = objects["pybullet_mug"], objects["ycb_025_mug"]
+    view = test.views()[0]
+    cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint, support_plane=view.support_plane)
+    recon = reconstruct(cloud, view.support_plane, view.viewpoint)
+    models = {o.name: prepare_reference(*load_mesh(o.mesh_path), up=o.up) for o in (test, ref)}
+    return test, ref, view, cloud, recon, models
+
+
+@pytest.mark.parametrize(("mode", "limit"), [("self", 0.03), ("class", 0.08)])
+def test_real_reconstruction_of_a_mug(mug_view, mode, limit):
+    test, ref, view, cloud, recon, models = mug_view
+    source = test if mode == "self" else ref
+    values = np.stack([source.function(t) for t in ("drink", "handover")], axis=1)
+    result = transfer(models[source.name], values, recon, cloud.points, view.support_plane,
+                      viewpoint=view.viewpoint, scale=mode == "class")
+    for i, task in enumerate(("drink", "handover")):  # drink = the handle: the mirror side would fail it
+        mae, _ = function_mae(view.to_object(view.points), view.to_object(recon.vertices), result.values[:, i],
+                              np.asarray(test.mesh.vertices), test.function(task))
+        assert mae < limit, (task, mae)
+
+
+def test_transfer_errors(shape, copy):
+    vertices, _, model = shape
+    target, observed, _, plane = copy
+    f = upper(vertices)
+    cases = [
+        (dict(method="magic"), "invalid_method"),
+        (dict(values=f[:-1]), "invalid_values"),
+        (dict(values=np.full_like(f, np.nan)), "invalid_values"),
+        (dict(target=trimesh.Trimesh(np.zeros((2, 3)), np.zeros((0, 3), int), process=False)), "invalid_target"),
+        (dict(observed=np.zeros((2, 3))), "invalid_observed_points"),
+    ]
+    for change, code in cases:
+        args = {"values": f, "target": target, "observed": observed, "method": "icp", **change}
+        with pytest.raises(TransferError) as err:
+            transfer(model, args["values"], args["target"], args["observed"], plane, args["method"])
+        assert err.value.code == code
+
+
+def test_utility_and_regions():
+    g = np.array([0.9, 0.9, 0.2, 0.7])
+    variance = np.array([0.0, 1.0, 0.5, 0.25])
+    u = utility(g, variance, 0.8)
+    np.testing.assert_allclose(u, [0.9, 0.9 * 0.2, 0.2 * 0.6, 0.7 * 0.8])  # eq. (8)
+    observed = np.array([False, True, True, True])
+    assert graspable_region("uncertainty", g, u, 0.5, observed).tolist() == [True, False, False, True]
+    assert graspable_region("observed", g, u, 0.5, observed).tolist() == [False, True, False, True]
+    assert graspable_region("reconstruction", g, u, 0.5, observed).tolist() == [True, True, False, True]
+    np.testing.assert_allclose(utility(g, np.ones(4), 0.8), g)  # constant variance: nothing to discount
+    for call, code in [(lambda: utility(g, variance, 1.5), "invalid_k_u"),
+                       (lambda: utility(g, variance[:2], 0.5), "shape_mismatch"),
+                       (lambda: graspable_region("nowhere", g, u, 0.5, observed), "invalid_region"),
+                       (lambda: graspable_region("observed", g, u, 1.0, observed), "invalid_epsilon")]:
+        with pytest.raises(RegionError) as err:
+            call()
+        assert err.value.code == code
+
+
+def test_far_points_are_not_matched(shape):
+    """The readout never invents values far from the reference: a uniform function stays uniform."""
+    vertices, faces, model = shape
+    ones = np.ones(len(vertices))
+    assert np.allclose(model.to_working @ ones, 1.0)
+    assert cKDTree(model.samples).query(model.frame.to_canonical(vertices))[0].max() < 0.01
