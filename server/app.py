@@ -15,6 +15,7 @@ from server.errors import install_handlers
 from server.jobs.runners import make_runner
 from server.jobs.watchdog import Watchdog
 from server.limits import BodyLimitMiddleware
+from server.openapi import document
 from server.routers import grasp_requests, health, jobs, keys, objects, reviews, tasks
 from server.settings import Settings
 
@@ -64,11 +65,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     def openapi() -> dict:
         if app.openapi_schema is None:
-            schema = FastAPI.openapi(app)
-            components = schema.setdefault("components", {}).setdefault("schemas", {})
-            for name, body in grasp_requests.openapi_schemas().items():
-                components.setdefault(name, body)
-            app.openapi_schema = schema
+            app.openapi_schema = document(app)
         return app.openapi_schema
 
     app.openapi = openapi  # type: ignore[method-assign]

@@ -12,7 +12,6 @@ from collections.abc import Callable
 
 import redis
 from celery import Celery
-from celery.signals import worker_process_init
 
 from server.jobs.runners import QueueUnavailable, init_worker
 from server.settings import Settings
@@ -39,10 +38,6 @@ def make_celery(settings: Settings) -> Celery:
         from server.jobs.execute import run_job
 
         return run_job(settings.database_url, int(job_id), settings.heartbeat_seconds)
-
-    @worker_process_init.connect(weak=False)
-    def _init(**_: object) -> None:
-        init_worker(settings.blas_threads)
 
     return app
 
