@@ -54,7 +54,7 @@ async def wait_for_job(db: Database, job_id: int, caller: Caller, seconds: float
         if job.status in TERMINAL_STATUSES or time.monotonic() >= deadline:
             return job
         await asyncio.sleep(min(delay, max(0.0, deadline - time.monotonic())))
-        delay = min(delay * 1.5, 0.5)
+        delay = min(delay * 1.5, 0.1)  # a primary-key read: cheap enough to poll at 10 Hz
 
 
 @router.get("", response_model=list[JobOut])
