@@ -10,15 +10,18 @@ Arrays: training points X (n, 3), labels y (n,), query points (q, 3), all in the
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import ldl, solve_triangular
+from threadpoolctl import threadpool_limits
 
 # Query points per block: the mean's elementwise passes run fastest while a 512 x n float64 block is in cache;
-# the variance's triangular solve (BLAS 3) prefers wide blocks.
+# the variance's triangular solve (BLAS 3) prefers wider blocks.
 _MEAN_CHUNK = 512
-_VARIANCE_CHUNK = 4096
+_VARIANCE_CHUNK = 1024
 
 
 def thin_plate_kernel(r: np.ndarray, R: float) -> np.ndarray:
@@ -67,35 +70,46 @@ class GPIS:
 
     def mean(self, Q: np.ndarray) -> np.ndarray:
         """Posterior mean h(x*) (q,) at query points Q (q, 3), eq. (2) first line."""
-        Q = np.asarray(Q, np.float64)
-        out = np.empty(len(Q))
-        x2 = (self.X * self.X).sum(1)
-        for s in range(0, len(Q), _MEAN_CHUNK):
-            q = Q[s: s + _MEAN_CHUNK]
-            q2 = (q * q).sum(1)
-            r2 = q @ self.X.T
-            r2 *= -2.0
-            r2 += q2[:, None]
-            r2 += x2[None, :]
-            np.maximum(r2, 0.0, out=r2)
-            r3 = np.sqrt(r2)
-            r3 *= r2
-            sum_r2 = q2 * self._sum_alpha - 2.0 * (q @ self._sum_alpha_x) + self._sum_alpha_x2
-            out[s: s + len(q)] = 2.0 * (r3 @ self.alpha) - 3.0 * self.R * sum_r2 + self.R**3 * self._sum_alpha
-        return out
+        return _map_blocks(self._mean_block, np.asarray(Q, np.float64), _MEAN_CHUNK)
 
     def variance(self, Q: np.ndarray) -> np.ndarray:
         """Posterior variance V(x*) (q,) >= 0 at query points Q (q, 3), eq. (2) second line:
         k(x*, x*) - k*^T (K + S)^-1 k* = R^3 - w^T D^-1 w with w = L^-1 P^T k*."""
-        Q = np.asarray(Q, np.float64)
-        out = np.empty(len(Q))
-        Xp = self.X[self.perm]
-        for s in range(0, len(Q), _VARIANCE_CHUNK):
-            k = thin_plate_kernel(pairwise_distances(Xp, Q[s: s + _VARIANCE_CHUNK]), self.R)  # (n, q)
-            w = solve_triangular(self.L, k, lower=True, unit_diagonal=True, overwrite_b=True,
-                                 check_finite=False)
-            out[s: s + k.shape[1]] = self.R**3 - np.einsum("nq,nq->q", w, _tridiagonal_dot(self.d_inv, w))
-        return np.maximum(out, 0.0)
+        return np.maximum(_map_blocks(self._variance_block, np.asarray(Q, np.float64), _VARIANCE_CHUNK), 0.0)
+
+    def _mean_block(self, q: np.ndarray) -> np.ndarray:
+        q2 = (q * q).sum(1)
+        r2 = q @ self.X.T
+        r2 *= -2.0
+        r2 += q2[:, None]
+        r2 += (self.X * self.X).sum(1)[None, :]
+        np.maximum(r2, 0.0, out=r2)
+        r3 = np.sqrt(r2)
+        r3 *= r2
+        sum_r2 = q2 * self._sum_alpha - 2.0 * (q @ self._sum_alpha_x) + self._sum_alpha_x2
+        return 2.0 * (r3 @ self.alpha) - 3.0 * self.R * sum_r2 + self.R**3 * self._sum_alpha
+
+    def _variance_block(self, q: np.ndarray) -> np.ndarray:
+        k = thin_plate_kernel(pairwise_distances(self.X[self.perm], q), self.R)  # (n, q)
+        w = solve_triangular(self.L, k, lower=True, unit_diagonal=True, overwrite_b=True, check_finite=False)
+        diag, off = self.d_inv
+        quad = diag @ (w * w)  # w^T D^-1 w: the 1x1 blocks, then the few 2x2 blocks' cross terms
+        blocks = np.flatnonzero(off)
+        quad += 2.0 * off[blocks] @ (w[blocks] * w[blocks + 1])
+        return self.R**3 - quad
+
+
+def _map_blocks(block_fn, Q: np.ndarray, chunk: int) -> np.ndarray:
+    """block_fn over row blocks of Q (q, 3), on one thread per available core (numpy's elementwise passes are
+    single-threaded); BLAS is held to one thread meanwhile so the cores are not oversubscribed."""
+    starts = range(0, len(Q), chunk)
+    workers = min(len(os.sched_getaffinity(0)), 4, len(starts))
+    if workers <= 1:
+        parts = [block_fn(Q[s: s + chunk]) for s in starts]
+    else:
+        with threadpool_limits(limits=1, user_api="blas"), ThreadPoolExecutor(workers) as pool:
+            parts = list(pool.map(lambda s: block_fn(Q[s: s + chunk]), starts))
+    return np.concatenate(parts) if parts else np.empty(0)
 
 
 def _block_diagonal_inverse(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -110,10 +124,8 @@ def _block_diagonal_inverse(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _tridiagonal_dot(t: tuple[np.ndarray, np.ndarray], w: np.ndarray) -> np.ndarray:
-    """T @ w for a symmetric tridiagonal T = (diag (n,), offdiag (n-1,)); w (n,) or (n, q)."""
+    """T @ w for a symmetric tridiagonal T = (diagonal (n,), off-diagonal (n-1,)) and a vector w (n,)."""
     diag, off = t
-    if w.ndim == 2:
-        diag, off = diag[:, None], off[:, None]
     out = diag * w
     out[:-1] += off * w[1:]
     out[1:] += off * w[:-1]

@@ -15,13 +15,12 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.ndimage import binary_dilation, map_coordinates
 from scipy.spatial import cKDTree
-from skimage.measure import marching_cubes
 
 from pipeline.cloud import Cloud, CloudError, voxel_downsample, voxel_for_count
 from pipeline.freespace import FreeSpace, Symmetry, find_symmetry
 from pipeline.gpis import GPIS
+from pipeline.isosurface import sparse_marching_cubes, vertex_normals
 
 
 @dataclass(frozen=True)
@@ -35,9 +34,9 @@ class GPISParams:
     shell_offset: float = 0.002  # outward shell distance
     box_margin: float = 0.15  # box margin as a fraction of the surface's largest extent
     resolution: int = 48  # fine grid cells along the box's largest side ...
-    min_cell: float = 0.0  # ... but fine cells no smaller than this (metres)
-    block: int = 4  # coarse cell = block x block x block fine cells
-    near_blocks: float = 1.0  # refine a block whose corner |f| is below this many block edges
+    min_cell: float = 0.0025  # ... but fine cells no smaller than this (metres)
+    block: int = 4  # coarse cell = block x block x block fine cells (a power of two)
+    near_blocks: float = 1.0  # refine a cell whose corner |f| is below this many cell edges
     noise_observed: float = 1e-5
     noise_mirrored: float = 1e-3
     noise_free: float = 1e-3
@@ -111,7 +110,14 @@ def reconstruct(cloud: Cloud, support_plane: np.ndarray | None = None, viewpoint
 
     t0 = time.perf_counter()
     margin = params.box_margin * 2.0 * scale
-    vertices, faces, grid_info = sparse_marching_cubes(field_at, lo - margin, hi + margin, params)
+    box_lo, box_hi = lo - margin, hi + margin
+    cell = max(float((box_hi - box_lo).max()) / params.resolution, params.min_cell)
+    try:
+        vertices, faces, grid_info = sparse_marching_cubes(field_at, box_lo, box_hi, cell, params.block,
+                                                           params.near_blocks)
+    except ValueError as exc:
+        raise CloudError("the reconstruction found no surface: the cloud may be too sparse or too flat",
+                         "reconstruction_failed") from exc
     timings["surface"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     variance = gp.variance((vertices - centre) / scale)
@@ -242,80 +248,3 @@ def _face_centres(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
             p[axis] = bound[axis]
             out.append(p)
     return np.array(out)
-
-
-# ----------------------------------------------------------------------------------------------------------
-# surface extraction
-# ----------------------------------------------------------------------------------------------------------
-
-def sparse_marching_cubes(field_at, lo: np.ndarray, hi: np.ndarray,
-                          params: GPISParams) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Zero level set of ``field_at`` ((q, 3) -> (q,) metres, negative inside) over the box [lo, hi] (3,).
-
-    The field is evaluated on a coarse grid (one vertex per ``block`` fine cells), then on the fine grid only
-    in blocks near a zero crossing (sign change, or |f| at a corner below ``near_blocks`` block edges, which
-    the signed-distance labels make meaningful, so thin parts between corners are not missed), grown by one
-    fine cell. Elsewhere the fine grid takes the coarse values, trilinearly.
-    Returns vertices (M, 3), faces (F, 3) outward, and grid sizes.
-    """
-    b = params.block
-    h = max(float((hi - lo).max()) / params.resolution, params.min_cell)
-    n_blocks = np.maximum(np.ceil((hi - lo) / (h * b)).astype(int), 1)
-    coarse_shape = tuple(n_blocks + 1)
-    coarse_idx = np.argwhere(np.ones(coarse_shape, bool))
-    coarse = field_at(lo + coarse_idx * (h * b)).reshape(coarse_shape)
-
-    corners = np.stack([coarse[i:i + n_blocks[0], j:j + n_blocks[1], k:k + n_blocks[2]]
-                        for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-    active = (corners.min(axis=0) < 0) & (corners.max(axis=0) > 0)
-    active |= np.abs(corners).min(axis=0) < params.near_blocks * h * b
-
-    fine_shape = tuple(n_blocks * b + 1)
-    cells = np.repeat(np.repeat(np.repeat(active, b, 0), b, 1), b, 2)
-    cells = binary_dilation(cells, np.ones((3, 3, 3), bool))  # one fine cell of margin
-    padded = np.pad(cells, 1)
-    needed = np.zeros(fine_shape, bool)
-    for i in (0, 1):
-        for j in (0, 1):
-            for k in (0, 1):
-                needed |= padded[i:i + fine_shape[0], j:j + fine_shape[1], k:k + fine_shape[2]]
-    fine_idx = np.argwhere(needed)
-    other = np.argwhere(~needed)
-    volume = np.empty(fine_shape)
-    volume[needed] = field_at(lo + fine_idx * h)
-    volume[~needed] = map_coordinates(coarse, (other / b).T, order=1)
-    if volume.min() >= 0 or volume.max() <= 0:
-        raise CloudError("the reconstruction found no surface: the cloud may be too sparse or too flat",
-                         "reconstruction_failed")
-    verts, faces, _, _ = marching_cubes(volume, level=0.0, spacing=(h, h, h),
-                                        mask=cells_mask(cells, fine_shape), allow_degenerate=False)
-    verts = verts + lo
-    faces = faces.astype(np.int64)
-    if _signed_volume(verts, faces) < 0:
-        faces = faces[:, ::-1].copy()
-    info = {"fine_cell_m": h, "coarse_shape": list(coarse_shape), "fine_shape": list(fine_shape),
-            "n_coarse_evaluations": int(coarse.size), "n_fine_evaluations": int(len(fine_idx))}
-    return verts, faces, info
-
-
-def cells_mask(cells: np.ndarray, fine_shape: tuple[int, ...]) -> np.ndarray:
-    """Marching-cubes mask over fine vertices: a vertex is processed when its cell (the one it is the low
-    corner of) is active."""
-    mask = np.zeros(fine_shape, bool)
-    mask[:-1, :-1, :-1] = cells
-    return mask
-
-
-def _signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
-    tri = vertices[faces]
-    return float(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0)
-
-
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals (M, 3) of a triangle mesh; outward for outward faces."""
-    tri = vertices[faces]
-    face_n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    normals = np.zeros_like(vertices)
-    for c in range(3):
-        np.add.at(normals, faces[:, c], face_n)
-    return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
