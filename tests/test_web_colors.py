@@ -91,7 +91,7 @@ def test_all_glyphs_colour_by_score_and_mark_the_selection() -> None:
     ]
     segs, colors = grasps_segments(grasps, 0.03, selected=1)
     assert segs.shape == (15, 2, 3) and colors.shape == (15, 2, 3)
-    assert colors[0, 0].tolist() == [253, 231, 37]  # the best grasp is drawn yellow
+    assert colors[0, 0].tolist() == [68, 1, 84]  # the best grasp is drawn dark
     assert (colors[5:10] == [230, 30, 30]).all()  # the selected one red
     assert score_colors([]).shape == (0, 3)
     empty_segs, empty_colors = grasps_segments([], 0.03)

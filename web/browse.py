@@ -27,7 +27,7 @@ PLAIN = (200, 200, 200)
 class BrowsePanel:
     """The Objects folder and the reference-object scene of one login."""
 
-    def __init__(self, session: Session) -> None:
+    def __init__(self, session: Session, expanded: bool = True) -> None:
         self.session = session
         self.objects: dict[str, list[ObjectInfo]] = {}
         self.obj: ObjectInfo | None = None
@@ -41,9 +41,10 @@ class BrowsePanel:
         self.object_listeners: list[Callable[[], None]] = []
         self.mesh: viser.GlbHandle | None = None
         self.shown: np.ndarray | None = None  # values currently drawn, for the value under a click
+        self.hit: Hit | None = None  # the last click on the mesh
 
         gui = session.client.gui
-        with gui.add_folder("Objects"):
+        with gui.add_folder("Objects", expand_by_default=expanded):
             self.category = gui.add_dropdown("Category", ["(loading)"])
             self.object = gui.add_dropdown("Object", ["(none)"])
             self.color_by = gui.add_dropdown("Colour by", [NO_TASK])
@@ -82,12 +83,12 @@ class BrowsePanel:
         with self.session.lock:
             self.obj = obj
             self.vertices, self.faces = api.get_mesh(self.obj.id)
-            self.override = None
-            self.load_tasks()
-            self.session.focus("/object")
-            self.frame()
+            self.override, self.hit = None, None
             for listener in self.object_listeners:
                 listener()
+            self.load_tasks(prefer=next(iter(obj.tasks), None))
+            self.session.focus("/object")
+            self.frame()
 
     def load_tasks(self, prefer: str | None = None) -> None:
         """(Re)load this object's task functions; prefer: the task to colour by afterwards."""
@@ -147,7 +148,7 @@ class BrowsePanel:
             position=(0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), lo[2]),
         )
 
-    def _describe(self, hit: Hit | None = None) -> None:
+    def _describe(self) -> None:
         assert self.obj is not None
         o = self.obj
         size = (np.asarray(o.bbox_max) - np.asarray(o.bbox_min)) * 100
@@ -156,9 +157,9 @@ class BrowsePanel:
             f"{size[0]:.1f} x {size[1]:.1f} x {size[2]:.1f} cm",
             "Tasks: " + (", ".join(f"{t.task} v{t.version}" for t in self.tasks.values()) or "none yet"),
         ]
-        if hit is not None:
-            value = "" if self.shown is None else f", value {self.shown[hit.vertex]:.2f}"
-            lines.append(f"Clicked ({', '.join(f'{c * 100:.1f}' for c in hit.point)}) cm{value}")
+        if self.hit is not None:
+            value = "" if self.shown is None else f", value {self.shown[self.hit.vertex]:.2f}"
+            lines.append(f"Clicked ({', '.join(f'{c * 100:.1f}' for c in self.hit.point)}) cm{value}")
         self.info.content = "  \n".join(lines)
 
     def _clicked(self, event: viser.SceneNodePointerEvent[viser.GlbHandle]) -> None:
@@ -174,7 +175,8 @@ class BrowsePanel:
         )
         if hit is None:  # the browser's raycast grazed an edge that ours did not: nothing to place
             return
-        self._describe(hit)
+        self.hit = hit
+        self._describe()
         for listener in self.click_listeners:
             try:
                 listener(hit)

@@ -52,12 +52,14 @@ def gripper_segments(
 
 
 def score_colors(scores: Sequence[float]) -> np.ndarray:
-    """Glyph colours (G, 3) uint8: viridis of each score relative to the best (best = yellow)."""
+    """Glyph colours (G, 3) uint8 by score relative to the best: the dark end of viridis for the best, its
+    green for the weakest (the bright yellow end would vanish on the viewer's white background)."""
     s = np.asarray(scores, dtype=np.float64)
     if s.size == 0:
         return np.zeros((0, 3), dtype=np.uint8)
     top = float(s.max())
-    return viridis(s / top if top > 0 else np.ones_like(s))
+    relative = s / top if top > 0 else np.ones_like(s)
+    return viridis(0.75 * (1.0 - relative))
 
 
 def grasps_segments(

@@ -8,6 +8,7 @@ scene and GUI and shows the key field again.
 
 from __future__ import annotations
 
+import httpx
 import viser
 
 from client import ApiError, TigraspClient
@@ -57,7 +58,7 @@ class LoginPanel:
         api = TigraspClient(self.api_url, key, retries=1)
         try:
             role = key_role(api)
-        except (ApiError, OSError) as exc:
+        except (ApiError, httpx.HTTPError) as exc:
             api.close()
             reason = exc.message if isinstance(exc, ApiError) else f"the API at {self.api_url} did not answer"
             self.error.content = f"**Login failed:** {reason}"
@@ -75,7 +76,7 @@ class LoginPanel:
         gui.add_button("Log out", icon=viser.Icon.LOGOUT).on_click(lambda _: self.log_out())
         try:
             if s.can("browse"):
-                browse = BrowsePanel(s)
+                browse = BrowsePanel(s, expanded=s.can("paint") or not s.can("review"))
                 if s.can("paint"):
                     PaintPanel(s, browse)
             if s.can("review"):

@@ -85,10 +85,8 @@ class PaintPanel:
         ell = default_lengthscale(self.browse.vertices)
         with self.quiet:
             self.lengthscale.value = round(ell * 1000, 1)
-            if self.browse.color_by.value in self.browse.tasks:
-                self.task.value = self.browse.color_by.value
         self.draft = Draft(np.zeros((0, 3)), np.zeros(0), ell)
-        self.refresh()
+        self._draw_points()  # the browse panel draws the mesh itself once the new object is loaded
 
     def load_saved(self) -> None:
         """Start from the stored version of the named task (its points, values, length-scale, description)."""
@@ -163,22 +161,9 @@ class PaintPanel:
     # -- drawing and saving -------------------------------------------------------------------------------
 
     def refresh(self) -> None:
-        """Redraw markers and the live task function; refill the point list."""
+        """Redraw the markers and the live task function, and refill the point list."""
+        self._draw_points()
         d = self.draft
-        labels = [f"{i + 1}: value {v:.2f}" for i, v in enumerate(d.values)] or ["(none)"]
-        keep = self.point.value if self.point.value in labels else labels[-1]
-        with self.quiet:
-            self.point.options = labels
-            self.point.value = keep
-        scene = self.session.client.scene
-        fresh_group(scene, "/object/points")
-        radius = 0.012 * float(np.linalg.norm(np.ptp(self.browse.vertices, axis=0)))
-        for i, (p, v) in enumerate(zip(d.points, d.values, strict=True)):
-            color = (int(255 * (1 - v)), int(60 + 160 * v), 60)  # red (0) to green (1), unlike the colormap
-            scene.add_icosphere(f"/object/points/{i}", radius, color, subdivisions=2, position=p)
-            scene.add_label(
-                f"/object/points/{i}/label", f"{i + 1}: {v:.2f}", position=(0.0, 0.0, 1.5 * radius)
-            )
         if len(d.points):
             try:
                 g = task_function(self.browse.vertices, d.points, d.values, d.lengthscale)
@@ -194,6 +179,25 @@ class PaintPanel:
             self.browse.override = None
             self.status.content = "Click on the mesh to add points."
         self.browse.redraw()
+
+    def _draw_points(self) -> None:
+        """Markers (red = 0 to green = 1, unlike the colormap) and labels for the draft's points."""
+        d = self.draft
+        labels = [f"{i + 1}: value {v:.2f}" for i, v in enumerate(d.values)] or ["(none)"]
+        selected = self._selected()
+        keep = labels[selected] if selected is not None and selected < len(d.values) else labels[-1]
+        with self.quiet:
+            self.point.options = labels
+            self.point.value = keep
+        scene = self.session.client.scene
+        fresh_group(scene, "/object/points")
+        radius = 0.012 * float(np.linalg.norm(np.ptp(self.browse.vertices, axis=0)))
+        for i, (p, v) in enumerate(zip(d.points, d.values, strict=True)):
+            color = (int(255 * (1 - v)), int(60 + 160 * v), 60)
+            scene.add_icosphere(f"/object/points/{i}", radius, color, subdivisions=2, position=p)
+            scene.add_label(
+                f"/object/points/{i}/label", f"{i + 1}: {v:.2f}", position=(0.0, 0.0, 1.5 * radius)
+            )
 
     def save_draft(self) -> None:
         """PUT the draft as a new version of the task; the browse panel then shows the stored function."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import threading
 
+import httpx
 import numpy as np
 
 from client import ApiError, Job
@@ -88,7 +89,7 @@ class ReviewPanel:
         while not self.session.closed.wait(POLL_SECONDS):
             try:
                 self.refresh_jobs()
-            except (ApiError, OSError):  # the API restarting: try again on the next tick
+            except (ApiError, httpx.HTTPError):  # the API restarting: try again on the next tick
                 continue
 
     def refresh_jobs(self) -> None:
@@ -120,7 +121,7 @@ class ReviewPanel:
                 if event.event == "stage":
                     self.progress.value = 100.0 * float(event.data.get("progress", 0.0))
                     self.state.content = f"Running: **{event.data.get('stage')}**"
-        except (ApiError, OSError) as exc:
+        except (ApiError, httpx.HTTPError) as exc:
             self.state.content = f"Lost the event stream ({exc}); the list keeps polling."
             return
         if self.following == job_id:
@@ -190,7 +191,7 @@ class ReviewPanel:
                 )
             show_mesh(scene, "/job/data/reconstruction", self.vertices, self.faces, colors)
             if self.cloud.value:
-                size = 0.004 * float(np.linalg.norm(np.ptp(self.vertices, axis=0)))
+                size = 0.0025 * float(np.linalg.norm(np.ptp(self.vertices, axis=0)))
                 show_points(scene, "/job/data/observed", self.observed, (230, 80, 30), size)
             self.legend.content = legend
             self._draw_grasp()

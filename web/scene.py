@@ -110,7 +110,8 @@ def show_mesh(
 ) -> viser.GlbHandle:
     """A mesh with per-vertex colours (V, 3) uint8 (viser's simple mesh has one colour: send it as GLB)."""
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces, vertex_colors=colors, process=False)
-    return scene.add_mesh_trimesh(name, mesh)
+    # No shadows: they cost more than the mesh itself in a software-rendered browser and hide the colours.
+    return scene.add_mesh_trimesh(name, mesh, cast_shadow=False, receive_shadow=False)
 
 
 def show_points(
@@ -129,7 +130,7 @@ def show_grasps(scene: viser.SceneApi, name: str, result: Result, selected: int 
     segs, colors = grasps_segments(result.grasps, finger_length_for(result.gripper), selected)
     if len(segs) == 0:
         return
-    scene.add_line_segments(f"{name}/glyphs", segs, colors, thickness=2.5, thickness_units="screen")
+    scene.add_line_segments(f"{name}/glyphs", segs, colors, thickness=3.0, thickness_units="screen")
     if selected is not None:
         g = result.grasps[selected]
         # At the end of the stem, behind the palm, where the label hides no surface.

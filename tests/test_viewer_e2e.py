@@ -1,0 +1,272 @@
+"""End to end: a real ``tigrasp serve``, a real ``tigrasp viewer`` and a real headless Chromium (playwright).
+
+An annotator logs in, clicks twice on the mug and saves: the API then holds a new task version with those
+two points on the mesh surface. A reviewer opens the finished job and approves grasp 0: the API then holds
+that review. A browser that has not logged in sees no object meanwhile. Screenshots of every step go to
+test-artifacts/viewer/.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import numpy as np
+import open3d as o3d
+import pytest
+from playwright.sync_api import BrowserContext, Page, sync_playwright
+
+from client import TigraspClient
+
+ROOT = Path(__file__).resolve().parents[1]
+DATASET = ROOT / "data" / "dataset"
+ARTIFACTS = ROOT / "test-artifacts" / "viewer"
+TIGRASP = str(Path(sys.executable).with_name("tigrasp"))
+CHROMIUM_ARGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run",
+]  # fmt: skip
+UI_TIMEOUT_MS = 90_000  # a software-rendered browser on a busy 2-core machine is slow, never wrong
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_http(url: str, proc: subprocess.Popen, log: Path, seconds: float = 120.0) -> None:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"{url} exited with {proc.returncode}:\n{log.read_text()[-3000:]}")
+        try:
+            if httpx.get(url, timeout=2.0).status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.3)
+    raise RuntimeError(f"{url} did not come up:\n{log.read_text()[-3000:]}")
+
+
+def _start(args: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
+    return subprocess.Popen(args, env=env, stdout=log.open("w"), stderr=subprocess.STDOUT, cwd=ROOT)
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
+    """API + viewer as subprocesses, a mug with a task, keys for each role, and one finished grasp job."""
+    tmp = tmp_path_factory.mktemp("viewer_e2e")
+    admin_key = secrets.token_urlsafe(32)
+    env = {
+        **os.environ, "TIGRASP_ADMIN_KEY": admin_key, "TIGRASP_DATABASE_URL": f"sqlite:///{tmp}/tigrasp.db",
+        "TIGRASP_WORKERS": "1",
+    }  # fmt: skip
+    api_url = f"http://127.0.0.1:{_free_port()}"
+    viewer_port = _free_port()
+    procs = []
+    try:
+        api_log = tmp / "serve.log"
+        procs.append(
+            _start([TIGRASP, "serve", "--port", api_url.rsplit(":", 1)[1], "--no-demo"], env, api_log)
+        )
+        _wait_http(f"{api_url}/health", procs[-1], api_log)
+        admin = TigraspClient(api_url, admin_key)
+        keys = {
+            role: admin.create_key(f"e2e-{role}", role).key for role in ("annotator", "reviewer", "robot")
+        }
+        annotator = TigraspClient(api_url, keys["annotator"])
+        objects = {}
+        for name, category, task in (
+            ("ycb_025_mug", "mug", "handover"),
+            ("ycb_006_mustard_bottle", "bottle", "pour"),
+        ):
+            objects[name] = annotator.upload_object(DATASET / "objects" / f"{name}.obj", name, category)
+            definition = json.loads((DATASET / f"{name}.json").read_text())["tasks"][task]
+            annotator.put_task(objects[name].id, task, definition["points"], definition["values"],
+                               definition["lengthscale"])  # fmt: skip
+        # The job to review: the bottle's "pour" from one partial view (a robot's request).
+        view = np.load(DATASET / "clouds" / "ycb_006_mustard_bottle__view0.npz")
+        robot = TigraspClient(api_url, keys["robot"], timeout=120.0)
+        params = {"support_plane": [0, 0, 1, 0], "viewpoint": view["T_world_camera"][:3, 3].tolist()}
+        bottle = objects["ycb_006_mustard_bottle"]
+        job = robot.request_grasps(view["points"], "pour", bottle.id, frame_id="world", params=params)
+        job = robot.wait(job.id, timeout=240.0)
+        assert job.status == "succeeded" and job.result is not None and job.result.grasps, job
+
+        viewer_log = tmp / "viewer.log"
+        procs.append(
+            _start([TIGRASP, "viewer", "--api", api_url, "--port", str(viewer_port)], env, viewer_log)
+        )
+        _wait_http(f"http://127.0.0.1:{viewer_port}", procs[-1], viewer_log)
+        yield {"api_url": api_url, "viewer": f"http://127.0.0.1:{viewer_port}", "keys": keys,
+               "admin": admin, "mug": objects["ycb_025_mug"], "job": job}  # fmt: skip
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[BrowserContext, list[str]]]:
+    """Headless Chromium with a fresh profile; collects every console error and page error of its pages."""
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    errors: list[str] = []
+    with sync_playwright() as p:
+        context = p.chromium.launch_persistent_context(
+            str(tmp_path_factory.mktemp("chromium-profile")), executable_path="/usr/bin/chromium",
+            args=CHROMIUM_ARGS, headless=True, viewport={"width": 1440, "height": 900},
+        )  # fmt: skip
+        context.on("page", lambda page: _watch(page, errors))
+        yield context, errors
+        context.close()
+
+
+def _watch(page: Page, errors: list[str]) -> None:
+    page.on("console", lambda m: m.type == "error" and errors.append(f"{page.url}: {m.text}"))
+    page.on("pageerror", lambda e: errors.append(f"{page.url}: {e}"))
+
+
+def _open(context: BrowserContext, url: str) -> Page:
+    page = context.new_page()
+    page.set_default_timeout(UI_TIMEOUT_MS)
+    page.goto(url)
+    page.get_by_role("button", name="Log in").wait_for()
+    # The browser's own note that WebGL runs in software covers part of the view: close it.
+    page.locator(".mantine-Notification-closeButton").first.click()
+    return page
+
+
+def _field(page: Page, label: str):
+    """A viser text input by its label (its <label for> does not name the input)."""
+    return page.locator(
+        f'xpath=//label[text()="{label}"]/ancestor::div[contains(@class,"mantine-Flex-root")][1]//input[not(@type="hidden")]'
+    )
+
+
+def _choose(page: Page, label: str, option: str) -> None:
+    """Pick an option of a viser dropdown (a Mantine select) by its label."""
+    page.get_by_role("combobox", name=label).click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def _log_in(page: Page, key: str, shows: str) -> None:
+    _field(page, "API key").fill(key)
+    page.get_by_role("button", name="Log in").click()
+    page.get_by_text(shows).first.wait_for()
+
+
+def _shot(page: Page, name: str) -> np.ndarray:
+    """Screenshot into test-artifacts/viewer/NAME.png; returns its pixels (H, W, 3) uint8."""
+    path = ARTIFACTS / f"{name}.png"
+    page.screenshot(path=str(path))
+    return np.asarray(o3d.io.read_image(str(path)))[..., :3]
+
+
+def _scene_pixels(image: np.ndarray) -> np.ndarray:
+    """The middle of the 3-D view (left of the control panel, away from the corner gizmo)."""
+    h, w = image.shape[:2]
+    return image[int(0.2 * h) : int(0.8 * h), int(0.15 * w) : int(0.6 * w)]
+
+
+def _click_until(page: Page, x: float, y: float, shows: str, tries: int = 20) -> None:
+    """Click at (x, y) until the panel shows the text: the mesh may still be on its way to the browser."""
+    for _ in range(tries):
+        page.mouse.click(x, y)
+        try:
+            page.get_by_text(shows).first.wait_for(timeout=5_000)
+            return
+        except Exception:  # playwright's TimeoutError: not there yet, click again
+            continue
+    raise AssertionError(f"clicking at ({x:.0f}, {y:.0f}) never showed {shows!r}")
+
+
+def _selected_point(page: Page) -> str:
+    return page.get_by_role("combobox", name="Selected point").input_value()
+
+
+def test_annotator_paints_and_saves_a_task_version(stack: dict, browser: tuple) -> None:
+    context, errors = browser
+    page = _open(context, stack["viewer"])
+    _shot(page, "01_login")
+    _log_in(page, stack["keys"]["annotator"], "Paint a task function")
+    assert page.get_by_text("Review jobs").count() == 0  # an annotator cannot review or approve
+    _choose(page, "Category", "mug")
+    page.get_by_text("ycb_025_mug (mug").wait_for()
+    _shot(page, "02_annotator_logged_in")
+
+    box = page.locator("canvas").first.bounding_box()
+    cx, cy = box["x"] + 0.5 * box["width"], box["y"] + 0.5 * box["height"]  # the camera looks at the mug
+    _click_until(page, cx, cy, "1 points, length-scale")
+    page.get_by_text("Clicked (").wait_for()
+    assert _selected_point(page).startswith("1:")
+    _shot(page, "03_first_point")
+    page.mouse.click(cx + 25, cy + 40)
+    page.wait_for_function("() => document.body.innerText.includes('2 points, length-scale')")
+    _shot(page, "04_second_point")
+    page.get_by_role("button", name="Save as new version").click()
+    page.get_by_text("Saved grasp v1").first.wait_for()
+    _shot(page, "05_saved")
+
+    task = stack["admin"].get_task(stack["mug"].id, "grasp")
+    assert task.version == 1 and task.points.shape == (2, 3) and np.allclose(task.values, 1.0)
+    V, F = stack["admin"].get_mesh(stack["mug"].id)
+    surface = o3d.t.geometry.RaycastingScene()
+    surface.add_triangles(o3d.core.Tensor(V, o3d.core.float32), o3d.core.Tensor(F, o3d.core.uint32))
+    distance = surface.compute_distance(o3d.core.Tensor(task.points, o3d.core.float32)).numpy()
+    assert np.all(distance < 1e-5), distance  # the clicked points lie on the mesh surface
+    assert np.linalg.norm(task.points[0] - task.points[1]) > 1e-3  # two distinct clicks
+    assert not errors, errors
+    page.close()
+
+
+def test_a_browser_that_has_not_logged_in_sees_no_object(stack: dict, browser: tuple) -> None:
+    context, errors = browser
+    # One tab logged in and showing the mug, another tab not logged in: only the first sees it.
+    shown = _open(context, stack["viewer"])
+    _log_in(shown, stack["keys"]["annotator"], "Paint a task function")
+    shown.get_by_text("ycb_006_mustard_bottle (bottle").wait_for()
+    stranger = _open(context, stack["viewer"])
+    time.sleep(3.0)  # let the stranger's viewer render whatever it was sent
+    stranger_pixels = _scene_pixels(_shot(stranger, "06_not_logged_in"))
+    shown_pixels = _scene_pixels(_shot(shown, "07_logged_in_beside_it"))
+    assert stranger.get_by_text("Objects", exact=True).count() == 0
+    assert stranger.get_by_text("ycb_").count() == 0
+    assert np.ptp(stranger_pixels.reshape(-1, 3), axis=0).max() <= 8  # one flat background colour
+    assert np.ptp(shown_pixels.reshape(-1, 3), axis=0).max() > 60  # the bottle is drawn for the other tab
+    assert not errors, errors
+    shown.close()
+    stranger.close()
+
+
+def test_reviewer_approves_grasp_zero(stack: dict, browser: tuple) -> None:
+    context, errors = browser
+    job = stack["job"]
+    page = _open(context, stack["viewer"])
+    _log_in(page, stack["keys"]["reviewer"], "Review jobs")
+    assert page.get_by_text("Paint a task function").count() == 0  # a reviewer cannot paint
+    page.get_by_text(f"Grasp 1 of {len(job.result.grasps)}").wait_for()
+    assert page.get_by_role("combobox", name="Job").input_value().startswith(f"#{job.id} succeeded")
+    time.sleep(2.0)  # the reconstruction and glyphs reach the browser after the panel text
+    _shot(page, "08_reviewer_job")
+    _field(page, "Comment").fill("stable, clear of the handle")
+    page.get_by_role("button", name="Approve").click()
+    page.get_by_text("approved by").first.wait_for()
+    _shot(page, "09_approved")
+
+    reviews = stack["admin"].list_reviews(job.id)
+    assert [(r.rank, r.verdict) for r in reviews] == [(0, "approved")]
+    assert reviews[0].comment == "stable, clear of the handle"
+    assert not errors, errors
+    page.close()
