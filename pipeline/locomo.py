@@ -15,11 +15,13 @@ swept for collisions.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import time
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from pipeline.collision import blocked_pairs, hits_points, table_free
 from pipeline.grippers import Gripper
 
 
@@ -167,86 +169,6 @@ def grasp_rotations(closing: np.ndarray, n_angles: int) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------------------------------
-# collision
-# ----------------------------------------------------------------------------------------------------------
-
-def below_plane(rotations: np.ndarray, centres: np.ndarray, boxes: np.ndarray, plane: np.ndarray,
-                margin: float) -> np.ndarray:
-    """(G,) True where a corner of a gripper box lies below ``margin`` above the plane [nx, ny, nz, d] (n up).
-
-    rotations: (G, 3, 3); centres: (G, 3); boxes: (G, B, 2, 3) in the grasp frame. A box's lowest corner
-    takes, per axis, whichever of its min or max coordinate lowers the height along m = R^T n.
-    """
-    norm = np.linalg.norm(plane[:3])
-    n, d = plane[:3] / norm, plane[3] / norm
-    m = np.einsum("gij,i->gj", rotations, n)[:, None]  # (G, 1, 3)
-    lowest = np.minimum(boxes[:, :, 0] * m, boxes[:, :, 1] * m).sum(axis=2)  # (G, B)
-    return (centres @ n + d + lowest.min(axis=1)) < margin
-
-
-def blocked_pairs(centres: np.ndarray, closing: np.ndarray, openings: np.ndarray, gripper: Gripper,
-                  obstacles: np.ndarray, margin: float) -> np.ndarray:
-    """(P,) True for contact pairs whose fingers hit an obstacle point (K, 3) at every approach angle.
-
-    Whatever the angle about the closing axis (P, 3), each finger box contains the cylinder of radius
-    min(tip, finger_width / 2) about that axis through the finger's slab, so one test per pair rules out all
-    its angles. centres: (P, 3); openings: (P,).
-    """
-    if len(obstacles) == 0:
-        return np.zeros(len(centres), bool)
-    half = 0.5 * openings[:, None]
-    rho = min(gripper.tip, 0.5 * gripper.finger_width) + margin
-    d = obstacles[None] - centres[:, None]  # (P, K, 3)
-    y = np.abs(np.einsum("pki,pi->pk", d, closing))
-    radial2 = np.einsum("pki,pki->pk", d, d) - y * y
-    slab = (y >= half - margin) & (y <= half + gripper.finger_thickness + margin)
-    return (slab & (radial2 <= rho * rho)).any(axis=1)
-
-
-def table_free(rotations_of, centres: np.ndarray, boxes: np.ndarray, plane: np.ndarray | None,
-               margin: float, n_angles: int, chunk: int = 1024) -> np.ndarray:
-    """(P, A) True where the pose of pair p at angle a stays above the support plane (all True without one).
-
-    rotations_of(slice) -> (Pc, A, 3, 3) rotations of those pairs; centres: (P, 3); boxes: (P, B, 2, 3).
-    """
-    free = np.ones((len(centres), n_angles), bool)
-    if plane is None:
-        return free
-    for start in range(0, len(centres), chunk):
-        sl = slice(start, start + chunk)
-        rot = rotations_of(sl)
-        n = len(rot)
-        low = below_plane(rot.reshape(-1, 3, 3), np.repeat(centres[sl], n_angles, axis=0),
-                          np.repeat(boxes[sl], n_angles, axis=0), plane, margin)
-        free[sl] = ~low.reshape(n, n_angles)
-    return free
-
-
-def hits_points(rotations: np.ndarray, centres: np.ndarray, boxes: np.ndarray,
-                obstacles: np.ndarray) -> np.ndarray:
-    """(G,) True where any obstacle point (K, 3) lies inside a gripper box (G, B, 2, 3) of its pose.
-
-    rotations: (G, 3, 3); centres: (G, 3). The points' grasp-frame coordinates are three (K, 3) x (3, G)
-    products (float32: micrometre precision at these sizes, half the memory traffic).
-    """
-    hit = np.zeros(len(centres), bool)
-    if len(obstacles) == 0 or len(centres) == 0:
-        return hit
-    points = np.asarray(obstacles, np.float32)
-    axes = rotations.astype(np.float32)
-    offsets = np.einsum("gi,gia->ga", centres, rotations).astype(np.float32)  # centre in the grasp frame
-    local = [points @ axes[:, :, a].T - offsets[:, a] for a in range(3)]  # 3 x (K, G)
-    lo, hi = boxes[:, :, 0].astype(np.float32), boxes[:, :, 1].astype(np.float32)
-    for b in range(boxes.shape[1]):
-        inside = (local[1] >= lo[:, b, 1]) & (local[1] <= hi[:, b, 1])
-        for a in (0, 2):
-            inside &= local[a] >= lo[:, b, a]
-            inside &= local[a] <= hi[:, b, a]
-        hit |= inside.any(axis=0)
-    return hit
-
-
-# ----------------------------------------------------------------------------------------------------------
 # ranking and suppression
 # ----------------------------------------------------------------------------------------------------------
 
@@ -282,6 +204,99 @@ def duplicates(positions: np.ndarray, rotations: np.ndarray, kept_positions: np.
 # the planner
 # ----------------------------------------------------------------------------------------------------------
 
+@dataclass
+class Pairs:
+    """Scored antipodal contact pairs. first, second: (P,) indices into the surface arrays; a, b: (P, 3)
+    contacts; axis: (P, 3) unit closing directions a -> b; width: (P,) metres; score: (P,) in [0, 1]."""
+
+    first: np.ndarray
+    second: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    axis: np.ndarray
+    width: np.ndarray
+    score: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.score)
+
+    def take(self, index: np.ndarray) -> Pairs:
+        return Pairs(*(getattr(self, f.name)[index] for f in fields(self)))
+
+    @property
+    def centres(self) -> np.ndarray:
+        return 0.5 * (self.a + self.b)
+
+
+def scored_pairs(surface: np.ndarray, normals: np.ndarray, candidates: np.ndarray, gripper: Gripper,
+                 utility: np.ndarray | None, support: np.ndarray | None, p: LocomoParams) -> Pairs:
+    """Antipodal pairs among the candidate surface points (indices (K,)) that fit the stroke, scored
+    s_ij = l_i l_j c_i c_j sqrt(u_i u_j) s_i s_j: contact likelihoods, the cosines between each normal and
+    the closing line (a pad flush with the surface), the utilities and the observation supports."""
+    radius = p.contact_radius or 0.5 * min(gripper.finger_width, gripper.pad_length)
+    shift = zero_moment_shift(surface, surface[candidates], radius)
+    likelihood = contact_likelihood(shift, p.sigma or radius / 4.0)
+    max_width = gripper.max_width - 2.0 * p.collision_margin - 1e-3
+    index, width = antipodal_pairs(surface[candidates], normals[candidates], p.min_width, max_width,
+                                   p.friction_angle)
+    i, j = index[:, 0], index[:, 1]
+    first, second = candidates[i], candidates[j]
+    a, b = surface[first], surface[second]
+    axis = (b - a) / np.maximum(width, 1e-12)[:, None]
+    flush = -np.einsum("pi,pi->p", normals[first], axis) * np.einsum("pi,pi->p", normals[second], axis)
+    u = np.ones(len(surface)) if utility is None else np.clip(np.asarray(utility, float), 0.0, 1.0)
+    backed = np.ones(len(surface)) if support is None else np.clip(np.asarray(support, float), 0.0, 1.0)
+    score = likelihood[i] * likelihood[j] * flush * np.sqrt(u[first] * u[second]) * backed[first] \
+        * backed[second]
+    return Pairs(first, second, a, b, axis, width, score)
+
+
+def free_grasps(pairs: Pairs, above: np.ndarray, gripper: Gripper, obstacles: np.ndarray, inward: np.ndarray,
+                max_grasps: int, p: LocomoParams, diag: dict) -> tuple[list[int], np.ndarray]:
+    """The best collision-free, mutually distinct poses: (pair index per grasp, rotations (G, 3, 3)).
+
+    pairs are in rank order; above: (P, A) poses clear of the support plane; inward: (P, 3) unit directions
+    towards the object's middle (a pair's angles are tried from the outside in). Counts go into diag.
+    """
+    centres, openings = pairs.centres, gripper.opening(pairs.width)
+    boxes = gripper.boxes(openings, p.approach_sweep, p.collision_margin)
+    kept_pair: list[int] = []
+    kept_rot = np.zeros((0, 3, 3))
+    n_cloud = n_checked = n_blocked = 0
+    for start in range(0, len(pairs), p.pair_chunk):
+        sl = slice(start, start + p.pair_chunk)
+        blocked = blocked_pairs(centres[sl], pairs.axis[sl], openings[sl], gripper, obstacles,
+                                p.collision_margin)
+        n_blocked += int(blocked.sum())
+        n_checked += int(above[sl].sum())
+        rot = grasp_rotations(pairs.axis[sl], p.n_angles)  # (Pc, A, 3, 3)
+        free = above[sl] & ~blocked[:, None]
+        q, angle = np.nonzero(free)  # poses that repeat a kept grasp need no collision test
+        repeat = duplicates(centres[sl][q], rot[q, angle], centres[kept_pair], kept_rot, p.nms_distance,
+                            p.nms_angle)
+        free[q[repeat], angle[repeat]] = False
+        q, angle = np.nonzero(free)
+        hit = hits_points(rot[q, angle], centres[sl][q], boxes[sl][q], obstacles)
+        n_cloud += int(hit.sum())
+        free[q[hit], angle[hit]] = False
+        alignment = np.einsum("paj,pj->pa", rot[..., 0], inward[sl])
+        for q in np.flatnonzero(free.any(axis=1)):  # best pair first, greedy suppression
+            for angle in np.argsort(-alignment[q]):
+                if free[q, angle] and not duplicates(centres[[start + q]], rot[q, angle][None],
+                                                     centres[kept_pair], kept_rot, p.nms_distance,
+                                                     p.nms_angle)[0]:
+                    kept_pair.append(start + q)
+                    kept_rot = np.concatenate([kept_rot, rot[q, angle][None]])
+                    if len(kept_pair) == max_grasps:
+                        break
+            if len(kept_pair) == max_grasps:
+                break
+        if len(kept_pair) == max_grasps:
+            break
+    diag.update(n_checked=n_checked, n_blocked_pairs=n_blocked, n_cloud_collisions=n_cloud)
+    return kept_pair, kept_rot
+
+
 def plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper: Gripper, observed: np.ndarray,
          support_plane: np.ndarray | None = None, utility: np.ndarray | None = None,
          support: np.ndarray | None = None, max_grasps: int = 20,
@@ -294,105 +309,50 @@ def plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper: 
     utility: (M,) in [0, 1] (u of eq. 8): the score is weighted by sqrt(u_i u_j); support: (M,) in (0, 1],
     how much each surface point is backed by observed data: the score is weighted by s_i s_j. None = 1.
     """
-    import time
-
     p = params or LocomoParams()
     t0 = time.perf_counter()
-    surface = np.asarray(surface, float)
-    normals = np.asarray(normals, float)
+    surface, normals = np.asarray(surface, float), np.asarray(normals, float)
     region = np.asarray(region, bool)
     diag: dict = {"n_region_vertices": int(region.sum())}
     if not region.any():
         return GraspSet.empty("the graspable region is empty: no surface point has a high enough task value",
                               "empty_region", diag)
-
     in_region = np.flatnonzero(region)
-    cand = in_region[thin_candidates(surface[in_region], p.candidate_spacing, p.max_candidates)]
-    radius = p.contact_radius or 0.5 * min(gripper.finger_width, gripper.pad_length)
-    shift = zero_moment_shift(surface, surface[cand], radius)
-    likelihood = contact_likelihood(shift, p.sigma or radius / 4.0)
-    max_width = gripper.max_width - 2.0 * p.collision_margin - 1e-3
-    pairs, widths = antipodal_pairs(surface[cand], normals[cand], p.min_width, max_width, p.friction_angle)
-    diag.update(n_candidates=int(len(cand)), n_pairs=int(len(pairs)))
+    candidates = in_region[thin_candidates(surface[in_region], p.candidate_spacing, p.max_candidates)]
+    pairs = scored_pairs(surface, normals, candidates, gripper, utility, support, p)
+    diag.update(n_candidates=int(len(candidates)), n_pairs=len(pairs))
     if len(pairs) == 0:
-        return GraspSet.empty(
-            f"no antipodal pair of contacts in the region fits the {gripper.name}'s "
-            f"{1000 * gripper.max_width:.0f} mm stroke", "no_antipodal_pairs", diag)
+        return GraspSet.empty(f"no antipodal pair of contacts in the region fits the {gripper.name}'s "
+                              f"{1000 * gripper.max_width:.0f} mm stroke", "no_antipodal_pairs", diag)
 
-    u = np.ones(len(cand)) if utility is None else np.clip(np.asarray(utility, float)[cand], 0.0, 1.0)
-    backed = np.ones(len(cand)) if support is None else np.clip(np.asarray(support, float)[cand], 0.0, 1.0)
-    i, j = pairs[:, 0], pairs[:, 1]
-    a, b = surface[cand[i]], surface[cand[j]]
-    axis = (b - a) / widths[:, None]
-    # pads flush with the surface: the cosines between each contact normal and the closing line
-    flush = -np.einsum("pi,pi->p", normals[cand[i]], axis) * np.einsum("pi,pi->p", normals[cand[j]], axis)
-    score = likelihood[i] * likelihood[j] * flush * np.sqrt(u[i] * u[j]) * backed[i] * backed[j]
-    best = distinct_pairs(0.5 * (a + b), axis, score, p.nms_distance / 2)
-    i, j, a, b, axis, score, widths = (x[best] for x in (i, j, a, b, axis, score, widths))
-    centres, openings = 0.5 * (a + b), gripper.opening(widths)
-    boxes = gripper.boxes(openings, p.approach_sweep, p.collision_margin)
+    pairs = pairs.take(distinct_pairs(pairs.centres, pairs.axis, pairs.score, p.nms_distance / 2))
+    boxes = gripper.boxes(gripper.opening(pairs.width), p.approach_sweep, p.collision_margin)
     plane = None if support_plane is None else np.asarray(support_plane, float)
-    above = table_free(lambda sl: grasp_rotations(axis[sl], p.n_angles), centres, boxes, plane,
+    above = table_free(lambda sl: grasp_rotations(pairs.axis[sl], p.n_angles), pairs.centres, boxes, plane,
                        p.table_margin, p.n_angles)
     # spend the collision budget (max_poses) on poses clear of the table, best pairs first
     usable = np.flatnonzero(above.any(axis=1))
     usable = usable[: np.searchsorted(np.cumsum(above[usable].sum(axis=1)), p.max_poses) + 1]
-    diag.update(n_distinct_pairs=int(len(best)), n_table_collisions=int((~above).sum()))
+    diag.update(n_distinct_pairs=len(pairs), n_table_collisions=int((~above).sum()),
+                n_poses=int(above[usable].sum()))
     if len(usable) == 0:
-        return GraspSet.empty(f"every approach to the {len(best)} antipodal contact pairs goes through the "
+        return GraspSet.empty(f"every approach to the {len(pairs)} antipodal contact pairs goes through the "
                               "support plane", "all_colliding", diag)
-    i, j, a, b, axis, score, widths, centres, openings, boxes, above = (
-        x[usable] for x in (i, j, a, b, axis, score, widths, centres, openings, boxes, above))
-    inward = surface.mean(axis=0) - centres  # a pair's angles are tried from the outside in
+    pairs, above = pairs.take(usable), above[usable]
+    inward = surface.mean(axis=0) - pairs.centres
     inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-9)
     # what the palm and fingers must not touch: the observed points and the reconstructed surface, thinned
     # together (they overlap on the seen side) to at most half the thickness of an inflated finger
     obstacles = np.concatenate([np.asarray(observed, float).reshape(-1, 3), surface])
     spacing = min(p.obstacle_spacing, 0.5 * gripper.finger_thickness + p.collision_margin)
     obstacles = obstacles[thin_candidates(obstacles, spacing, len(obstacles))]
-    kept_pair: list[int] = []
-    kept_rot = np.zeros((0, 3, 3))
-    n_cloud = n_checked = n_blocked = 0
-    for start in range(0, len(usable), p.pair_chunk):
-        sl = slice(start, start + p.pair_chunk)
-        blocked = blocked_pairs(centres[sl], axis[sl], openings[sl], gripper, obstacles, p.collision_margin)
-        n_blocked += int(blocked.sum())
-        rot = grasp_rotations(axis[sl], p.n_angles)  # (Pc, A, 3, 3)
-        free = above[sl] & ~blocked[:, None]
-        q_free, a_free = np.nonzero(free)
-        repeat = duplicates(centres[sl][q_free], rot[q_free, a_free], centres[kept_pair], kept_rot,
-                            p.nms_distance, p.nms_angle)
-        free[q_free[repeat], a_free[repeat]] = False
-        q_free, a_free = np.nonzero(free)
-        hit = hits_points(rot[q_free, a_free], centres[sl][q_free], boxes[sl][q_free], obstacles)
-        n_cloud += int(hit.sum())
-        free[q_free[hit], a_free[hit]] = False
-        n_checked += int(above[sl].sum())
-        alignment = np.einsum("paj,pj->pa", rot[..., 0], inward[sl])
-        for q in np.flatnonzero(free.any(axis=1)):  # best pair first; its angles from the outside in
-            for angle in np.argsort(-alignment[q]):
-                if not free[q, angle]:
-                    continue
-                repeat = duplicates(centres[[start + q]], rot[q, angle][None], centres[kept_pair], kept_rot,
-                                    p.nms_distance, p.nms_angle)[0]
-                if not repeat:
-                    kept_pair.append(start + q)
-                    kept_rot = np.concatenate([kept_rot, rot[q, angle][None]])
-                    if len(kept_pair) == max_grasps:
-                        break
-            if len(kept_pair) == max_grasps:
-                break
-        if len(kept_pair) == max_grasps:
-            break
-    diag.update(n_poses=int(above.sum()), n_checked=n_checked, n_blocked_pairs=n_blocked,
-                n_cloud_collisions=n_cloud, seconds=time.perf_counter() - t0)
-    if not kept_pair:
-        return GraspSet.empty(
-            f"every one of the {n_checked} checked grasp poses collides with the observed cloud, the object "
-            "or the support plane", "all_colliding", diag)
-
-    pk = np.asarray(kept_pair)
-    return GraspSet(rotations=kept_rot, positions=centres[pk], widths=widths[pk],
-                    openings=gripper.opening(widths[pk]), contacts=np.stack([a[pk], b[pk]], axis=1),
-                    contact_index=np.stack([cand[i[pk]], cand[j[pk]]], axis=1), scores=score[pk],
+    kept, rotations = free_grasps(pairs, above, gripper, obstacles, inward, max_grasps, p, diag)
+    diag["seconds"] = time.perf_counter() - t0
+    if not kept:
+        return GraspSet.empty(f"every one of the {diag['n_checked']} checked grasp poses collides with the "
+                              "observed cloud, the object or the support plane", "all_colliding", diag)
+    best = pairs.take(np.asarray(kept))
+    return GraspSet(rotations=rotations, positions=best.centres, widths=best.width,
+                    openings=gripper.opening(best.width), contacts=np.stack([best.a, best.b], axis=1),
+                    contact_index=np.stack([best.first, best.second], axis=1), scores=best.score,
                     diagnostics=diag)

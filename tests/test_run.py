@@ -161,3 +161,13 @@ def test_cli_caches_the_reference(tmp_path, monkeypatch):
     task = tmp_path / "task.json"
     task.write_text(json.dumps({"points": [[0, 0, 0.04]], "values": [1], "lengthscale": 0.02}))
     assert read_task(task, None)[0] == "task"
+
+
+def test_observation_support_prefers_seen_surface():
+    from pipeline.run import observation_support
+
+    observed = np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0]])
+    support = observation_support(np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0075], [0.0, 0.0, 0.1]]), observed)
+    assert support[0] == pytest.approx(1.0)
+    assert support[1] == pytest.approx(np.exp(-0.5))
+    assert support[2] == pytest.approx(0.05)  # the floor: unseen surface stays usable
