@@ -42,7 +42,7 @@ class GPISParams:
     noise_free: float = 1e-3
     symmetry: bool = True  # complete the unseen back by symmetry (needs viewpoint and support plane)
     # skip the completion when a larger fraction of the turned points lands in seen-free space
-    max_symmetry_violations: float = 0.35
+    max_symmetry_violations: float = 0.15
     # a turned point violates seen-free space when this many point spacings (at least 2 mm) in front of it
     symmetry_margin: float = 1.0
 
