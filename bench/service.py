@@ -4,7 +4,8 @@ through the REST API with the local runner, and the service's overhead over ``pl
 The service runs in this process (uvicorn thread + spawned worker pool) on a fresh SQLite database holding the
 dataset's references; each client is a TigraspClient uploading the same real partial view (.npy) and waiting
 for its result. Overhead per request = end-to-end latency - the plan_grasps seconds measured inside the
-worker; the direct in-process plan_grasps time on the same input is reported beside it.
+worker (it includes the queue wait, shown apart); the direct in-process plan_grasps time on the same input
+is reported beside it.
 """
 
 from __future__ import annotations
@@ -42,14 +43,15 @@ def run_level(url: str, key: str, n_clients: int, n_requests: int, cloud: np.nda
     """``n_requests`` grasp requests from ``n_clients`` concurrent clients; latency = submit -> result."""
     from client import TigraspClient
 
-    def one(i: int) -> tuple[float, float, str]:
+    def one(i: int) -> tuple[float, float, float, str]:
         with TigraspClient(url, key, timeout=120) as api:
             t0 = time.perf_counter()
             job = api.request_grasps(cloud, task, object_id=object_id, params=params, wait=60)
             if not job.done:
                 job = api.wait(job.id, timeout=600)
             latency = time.perf_counter() - t0
-            return latency, float(job.timings.get("plan_grasps", float("nan"))), job.status
+            timings = job.timings
+            return latency, timings.get("plan_grasps", np.nan), timings.get("queue_wait", np.nan), job.status
 
     start = time.perf_counter()
     with ThreadPoolExecutor(n_clients) as pool:
@@ -57,19 +59,23 @@ def run_level(url: str, key: str, n_clients: int, n_requests: int, cloud: np.nda
     wall = time.perf_counter() - start
     latencies = [r[0] for r in rows]
     overheads = [r[0] - r[1] for r in rows]
-    return {"clients": n_clients, "requests": n_requests, "succeeded": sum(r[2] == "succeeded" for r in rows),
+    return {"clients": n_clients, "requests": n_requests, "succeeded": sum(r[3] == "succeeded" for r in rows),
             "wall_s": wall, "requests_per_s": n_requests / wall,
             "latency_median_s": percentile(latencies, 50), "latency_p90_s": percentile(latencies, 90),
             "plan_grasps_in_worker_median_s": percentile([r[1] for r in rows], 50),
+            "queue_wait_median_s": percentile([r[2] for r in rows], 50),
             "overhead_median_s": percentile(overheads, 50), "overhead_p90_s": percentile(overheads, 90)}
 
 
 def direct_plan_seconds(vertices: np.ndarray, faces: np.ndarray, g: np.ndarray, cloud: np.ndarray,
-                        params: dict, repeats: int = 3) -> float:
-    """Median seconds of plan_grasps in this process, reference precomputed (as the service caches it)."""
+                        params: dict, blas_threads: int, repeats: int = 3) -> float:
+    """Median seconds of plan_grasps in this process, reference precomputed (as the service caches it) and
+    BLAS threads pinned as in a worker."""
     from pipeline.cloud import Cloud
     from pipeline.run import PlanParams, Reference, plan_grasps
+    from server.jobs.runners import pin_threads
 
+    pin_threads(blas_threads)
     reference = Reference(vertices, faces)
     reference.prepared()
     times = []
@@ -85,12 +91,13 @@ def markdown(report: dict) -> str:
              f"{report['workers']} workers; plan_grasps alone: {report['direct_plan_grasps_median_s']:.2f} s "
              "(median, in-process).", "",
              "| clients | requests | ok | req/s | latency median (s) | latency p90 (s) "
-             "| plan_grasps in worker (s) | overhead median (s) | overhead p90 (s) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| plan_grasps in worker (s) | queue wait (s) | overhead median (s) | overhead p90 (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in report["levels"]:
         lines.append(f"| {r['clients']} | {r['requests']} | {r['succeeded']} | {r['requests_per_s']:.2f} | "
                      f"{r['latency_median_s']:.2f} | {r['latency_p90_s']:.2f} | "
-                     f"{r['plan_grasps_in_worker_median_s']:.2f} | {r['overhead_median_s']:.2f} | "
+                     f"{r['plan_grasps_in_worker_median_s']:.2f} | {r['queue_wait_median_s']:.2f} | "
+                     f"{r['overhead_median_s']:.2f} | "
                      f"{r['overhead_p90_s']:.2f} |")
     return "\n".join(lines)
 
@@ -127,7 +134,8 @@ def run(args: argparse.Namespace) -> int:
         db.dispose()
     report = {"object": args.object, "task": args.task, "reference": reference.name, "workers": args.workers,
               "n_points": int(len(view.points)), "levels": rows,
-              "direct_plan_grasps_median_s": direct_plan_seconds(vertices, faces, g, view.points, params)}
+              "direct_plan_grasps_median_s": direct_plan_seconds(vertices, faces, g, view.points, params,
+                                                                 settings.blas_threads)}
     print(markdown(report))
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
