@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import secrets
 import socket
 import subprocess
@@ -24,7 +25,7 @@ import open3d as o3d
 import pytest
 from playwright.sync_api import BrowserContext, Page, sync_playwright
 
-from client import TigraspClient
+from client import Job, TigraspClient
 
 ROOT = Path(__file__).resolve().parents[1]
 DATASET = ROOT / "data" / "dataset"
@@ -98,17 +99,19 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
         robot = TigraspClient(api_url, keys["robot"], timeout=120.0)
         params = {"support_plane": [0, 0, 1, 0], "viewpoint": view["T_world_camera"][:3, 3].tolist()}
         bottle = objects["ycb_006_mustard_bottle"]
-        job = robot.request_grasps(view["points"], "pour", bottle.id, frame_id="world", params=params)
+
+        def submit() -> Job:
+            return robot.request_grasps(view["points"], "pour", bottle.id, frame_id="world", params=params)
+
+        job = submit()
+        viewer_log = tmp / "viewer.log"  # the viewer starts while the job runs
+        viewer_args = [TIGRASP, "viewer", "--api", api_url, "--port", str(viewer_port)]
+        procs.append(_start(viewer_args, env, viewer_log))
         job = robot.wait(job.id, timeout=240.0)
         assert job.status == "succeeded" and job.result is not None and job.result.grasps, job
-
-        viewer_log = tmp / "viewer.log"
-        procs.append(
-            _start([TIGRASP, "viewer", "--api", api_url, "--port", str(viewer_port)], env, viewer_log)
-        )
         _wait_http(f"http://127.0.0.1:{viewer_port}", procs[-1], viewer_log)
-        yield {"api_url": api_url, "viewer": f"http://127.0.0.1:{viewer_port}", "keys": keys,
-               "admin": admin, "mug": objects["ycb_025_mug"], "job": job}  # fmt: skip
+        yield {"viewer": f"http://127.0.0.1:{viewer_port}", "keys": keys, "admin": admin, "robot": robot,
+               "submit": submit, "mug": objects["ycb_025_mug"], "job": job}  # fmt: skip
     finally:
         for proc in reversed(procs):
             proc.terminate()
@@ -126,7 +129,7 @@ def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[BrowserC
     with sync_playwright() as p:
         context = p.chromium.launch_persistent_context(
             str(tmp_path_factory.mktemp("chromium-profile")), executable_path="/usr/bin/chromium",
-            args=CHROMIUM_ARGS, headless=True, viewport={"width": 1440, "height": 900},
+            args=CHROMIUM_ARGS, headless=True, viewport={"width": 1280, "height": 800},
         )  # fmt: skip
         context.on("page", lambda page: _watch(page, errors))
         yield context, errors
@@ -196,11 +199,18 @@ def _selected_point(page: Page) -> str:
     return page.get_by_role("combobox", name="Selected point").input_value()
 
 
-def test_annotator_paints_and_saves_a_task_version(stack: dict, browser: tuple) -> None:
-    context, errors = browser
-    page = _open(context, stack["viewer"])
+@pytest.fixture(scope="module")
+def annotator(stack: dict, browser: tuple) -> Iterator[Page]:
+    """A tab logged in with the annotator's key (it stays open: the stranger's tab is opened beside it)."""
+    page = _open(browser[0], stack["viewer"])
     _shot(page, "01_login")
     _log_in(page, stack["keys"]["annotator"], "Paint a task function")
+    yield page
+    page.close()
+
+
+def test_annotator_paints_and_saves_a_task_version(stack: dict, browser: tuple, annotator: Page) -> None:
+    page, errors = annotator, browser[1]
     assert page.get_by_text("Review jobs").count() == 0  # an annotator cannot review or approve
     _choose(page, "Category", "mug")
     page.get_by_text("ycb_025_mug (mug").wait_for()
@@ -213,8 +223,12 @@ def test_annotator_paints_and_saves_a_task_version(stack: dict, browser: tuple) 
     assert _selected_point(page).startswith("1:")
     _shot(page, "03_first_point")
     page.mouse.click(cx + 25, cy + 40)
-    page.wait_for_function("() => document.body.innerText.includes('2 points, length-scale')")
+    page.get_by_text("2 points, length-scale").wait_for()
     _shot(page, "04_second_point")
+    page.mouse.click(cx - 30, cy + 20)
+    page.get_by_text("3 points, length-scale").wait_for()
+    page.get_by_role("button", name="Undo").click()  # the third point goes again
+    page.get_by_text("2 points, length-scale").wait_for()
     page.get_by_role("button", name="Save as new version").click()
     page.get_by_text("Saved grasp v1").first.wait_for()
     _shot(page, "05_saved")
@@ -228,25 +242,23 @@ def test_annotator_paints_and_saves_a_task_version(stack: dict, browser: tuple) 
     assert np.all(distance < 1e-5), distance  # the clicked points lie on the mesh surface
     assert np.linalg.norm(task.points[0] - task.points[1]) > 1e-3  # two distinct clicks
     assert not errors, errors
-    page.close()
 
 
-def test_a_browser_that_has_not_logged_in_sees_no_object(stack: dict, browser: tuple) -> None:
+def test_a_browser_that_has_not_logged_in_sees_no_object(
+    stack: dict, browser: tuple, annotator: Page
+) -> None:
     context, errors = browser
-    # One tab logged in and showing the mug, another tab not logged in: only the first sees it.
-    shown = _open(context, stack["viewer"])
-    _log_in(shown, stack["keys"]["annotator"], "Paint a task function")
-    shown.get_by_text("ycb_006_mustard_bottle (bottle").wait_for()
+    # The annotator's tab shows an object; a tab opened beside it, not logged in, shows nothing.
+    annotator.get_by_text("vertices, ").first.wait_for()
     stranger = _open(context, stack["viewer"])
     time.sleep(3.0)  # let the stranger's viewer render whatever it was sent
     stranger_pixels = _scene_pixels(_shot(stranger, "06_not_logged_in"))
-    shown_pixels = _scene_pixels(_shot(shown, "07_logged_in_beside_it"))
+    shown_pixels = _scene_pixels(_shot(annotator, "07_logged_in_beside_it"))
     assert stranger.get_by_text("Objects", exact=True).count() == 0
     assert stranger.get_by_text("ycb_").count() == 0
     assert np.ptp(stranger_pixels.reshape(-1, 3), axis=0).max() <= 8  # one flat background colour
-    assert np.ptp(shown_pixels.reshape(-1, 3), axis=0).max() > 60  # the bottle is drawn for the other tab
+    assert np.ptp(shown_pixels.reshape(-1, 3), axis=0).max() > 60  # the object is drawn for the other tab
     assert not errors, errors
-    shown.close()
     stranger.close()
 
 
@@ -268,5 +280,13 @@ def test_reviewer_approves_grasp_zero(stack: dict, browser: tuple) -> None:
     reviews = stack["admin"].list_reviews(job.id)
     assert [(r.rank, r.verdict) for r in reviews] == [(0, "approved")]
     assert reviews[0].comment == "stable, clear of the handle"
+
+    # A robot submits another request: it appears in the open list without a reload.
+    new = stack["submit"]()
+    page.get_by_role("combobox", name="Job").click()
+    page.get_by_role("option", name=re.compile(rf"^#{new.id} ")).wait_for()
+    _shot(page, "10_new_job_listed")
+    page.keyboard.press("Escape")
+    stack["robot"].cancel_job(new.id)
     assert not errors, errors
     page.close()

@@ -171,9 +171,10 @@ def test_show_grasps_draws_glyphs_and_selected_label(server: viser.ViserServer) 
     assert job_label(job) == "#7 succeeded - drink, 3 grasps"
     show_grasps(server.scene, "/job/grasps", job.result, selected=2)
     nodes = server.scene._handle_from_node_name
-    glyphs = nodes["/job/grasps/glyphs"]
     expected, _ = grasps_segments(job.result.grasps, 0.034, selected=2)
-    assert np.allclose(glyphs.points, expected, atol=1e-6)
+    assert np.allclose(nodes["/job/grasps/glyphs"].points, expected[:10], atol=1e-6)  # grasps 0 and 1
+    assert np.allclose(nodes["/job/grasps/selected"].points, expected[10:], atol=1e-6)
+    assert (nodes["/job/grasps/selected"].colors == [230, 30, 30]).all()
     assert nodes["/job/grasps/label"].text == "#2  score 0.800"
     show_grasps(server.scene, "/job/grasps", _job(_result(0)).result, selected=None)
     assert "/job/grasps/glyphs" not in server.scene._handle_from_node_name  # the old glyphs went

@@ -124,15 +124,22 @@ def show_points(
 
 
 def show_grasps(scene: viser.SceneApi, name: str, result: Result, selected: int | None) -> None:
-    """The ranked grasps of a Result as gripper glyphs, the selected one in red and labelled with its rank and
-    score (labels on all of them would hide the object; the list in the panel names the rest)."""
+    """The ranked grasps of a Result as gripper glyphs: the others thin in score colours, the selected one
+    thick, red and labelled with its rank and score (labels on all would hide the object)."""
     fresh_group(scene, name)
     segs, colors = grasps_segments(result.grasps, finger_length_for(result.gripper), selected)
-    if len(segs) == 0:
-        return
-    scene.add_line_segments(f"{name}/glyphs", segs, colors, thickness=3.0, thickness_units="screen")
+    mine = np.zeros(len(segs), dtype=bool)
+    if selected is not None:
+        mine[5 * selected : 5 * selected + 5] = True
+    if (~mine).any():
+        scene.add_line_segments(
+            f"{name}/glyphs", segs[~mine], colors[~mine], thickness=1.5, thickness_units="screen"
+        )
     if selected is not None:
         g = result.grasps[selected]
+        scene.add_line_segments(
+            f"{name}/selected", segs[mine], colors[mine], thickness=5.0, thickness_units="screen"
+        )
         # At the end of the stem, behind the palm, where the label hides no surface.
         scene.add_label(
             f"{name}/label", f"#{g.rank}  score {g.score:.3f}", position=segs[5 * selected + 3, 1]
