@@ -3,6 +3,8 @@ jobs left running by a dead server, are retried or failed with a reason."""
 
 from __future__ import annotations
 
+import io
+import json
 import os
 import signal
 import subprocess
@@ -10,6 +12,8 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 
+import httpx
+import numpy as np
 import pytest
 from conftest import PLAN, World
 from sqlalchemy import select
@@ -102,3 +106,21 @@ def test_jobs_left_running_by_a_dead_server_are_recovered(tmp_path) -> None:
     with db.session() as s:
         assert s.scalars(select(Job.status).where(Job.status == "running")).all() == []
     db.dispose()
+
+
+def test_accepted_then_streamed_to_done(world: World) -> None:
+    buffer = io.BytesIO()
+    np.save(buffer, world.cloud)
+    request = {"object_id": world.object.id, "task": "pour", "params": PLAN}
+    files = {"cloud": ("c.npy", buffer.getvalue()), "request": (None, json.dumps(request))}
+    response = httpx.post(f"{world.url}/v1/grasp-requests", headers={"X-API-Key": world.keys["robot"].key},
+                          files=files)
+    assert response.status_code == 202
+    body = response.json()
+    assert body["status"] == "queued" and response.headers["Location"] == body["links"]["self"]
+    events = list(world.robot.events(body["job_id"]))
+    stages = [e.data["stage"] for e in events if e.event == "stage"]
+    assert events[-1].event == "done" and events[-1].data == {"status": "succeeded"}
+    assert stages and stages[-1] in ("done", "store")  # the stream samples stages; short ones may merge
+    progress = [e.data["progress"] for e in events if e.event == "stage"]
+    assert progress == sorted(progress) and progress[-1] == 1.0
