@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import os
+import time
 from collections.abc import Callable
 
 import redis
@@ -49,6 +50,7 @@ class CeleryRunner:
         self.settings = settings
         self.app = make_celery(settings)
         self._redis = redis.Redis.from_url(settings.redis_url, socket_timeout=2, socket_connect_timeout=2)
+        self._seen: dict[int, float] = {}  # job id -> when this process last sent it (or first saw it queued)
 
     def start(self, on_lost: Callable[[], None]) -> None:
         del on_lost  # Celery workers run elsewhere: only the watchdog's heartbeats tell of their death
@@ -58,9 +60,19 @@ class CeleryRunner:
             self.app.send_task(TASK_NAME, args=[job_id], queue=self.settings.celery_queue)
         except Exception as exc:  # kombu raises several types when Redis is down
             raise QueueUnavailable(f"the Redis broker does not answer: {exc}") from exc
+        self._seen[job_id] = time.monotonic()
 
     def orphans(self, queued: list[int]) -> list[int]:
-        return []  # their messages wait in Redis
+        """Jobs whose messages were lost (Redis restarted empty): the broker's queue is empty, yet they have
+        waited longer than ``stale_after_seconds``. Sending one again is harmless: only one claim succeeds."""
+        now = time.monotonic()
+        self._seen = {j: self._seen.get(j, now) for j in queued}
+        try:
+            if self._redis.llen(self.settings.celery_queue) > 0:
+                return []
+        except redis.RedisError:
+            return []
+        return [j for j, t in self._seen.items() if now - t > self.settings.stale_after_seconds]
 
     def healthy(self) -> bool:
         try:

@@ -1,6 +1,6 @@
 """The Celery runner with real parts: Redis at 127.0.0.1:6379, PostgreSQL, and `tigrasp worker` processes.
 A worker killed mid-job leaves its job running in the database; the API's watchdog requeues it and the next
-worker finishes it."""
+worker finishes it. A job whose broker message was lost is sent again."""
 
 from __future__ import annotations
 
@@ -29,7 +29,8 @@ TIGRASP = shutil.which("tigrasp") or str(Path(sys.executable).with_name("tigrasp
 @pytest.fixture(scope="module")
 def stack():
     with pg_schema() as url, live_server(database_url=url, queue="celery", redis_url=REDIS_URL,
-                                          celery_queue=QUEUE, watch_seconds=0.5) as live:
+                                          celery_queue=QUEUE, watch_seconds=0.5,
+                                          stale_after_seconds=3.0) as live:
         env = {**os.environ, "TIGRASP_DATABASE_URL": url, "TIGRASP_REDIS_URL": REDIS_URL,
                "TIGRASP_CELERY_QUEUE": QUEUE, "TIGRASP_HEARTBEAT_SECONDS": "1"}
         workers: list[subprocess.Popen] = []
@@ -42,7 +43,7 @@ def stack():
 
         db = Database(url)
         try:
-            yield World(live.url, live.admin_key), db, start_worker
+            yield World(live.url, live.admin_key), db, start_worker, workers
         finally:
             for proc in workers:
                 if proc.poll() is None:
@@ -64,12 +65,12 @@ def _wait_status(db: Database, job_id: int, status: str, timeout: float = 90) ->
 
 
 def test_health_reports_celery(stack) -> None:
-    world, _, _ = stack
+    world, _, _, _ = stack
     assert httpx.get(world.url + "/health").json()["queue"] == "celery"
 
 
 def test_a_worker_process_runs_the_job(stack) -> None:
-    world, db, start_worker = stack
+    world, db, start_worker, _ = stack
     worker = start_worker()
     job = world.robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN)
     final = world.robot.wait(job.id, timeout=180)
@@ -79,7 +80,7 @@ def test_a_worker_process_runs_the_job(stack) -> None:
 
 
 def test_a_killed_worker_job_is_recovered_by_the_next_worker(stack) -> None:
-    world, db, start_worker = stack
+    world, db, start_worker, _ = stack
     job = world.robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN)
     running = _wait_status(db, job.id, "running")
     pid = int(running.worker.rsplit(":", 1)[1])
@@ -92,3 +93,15 @@ def test_a_killed_worker_job_is_recovered_by_the_next_worker(stack) -> None:
     assert final.status == "succeeded"
     with db.session() as s:
         assert s.get(Job, job.id).attempts == 2
+
+
+def test_a_job_whose_message_was_lost_is_sent_again(stack) -> None:
+    world, _, start_worker, workers = stack
+    for proc in workers:
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(timeout=30)
+    job = world.robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN)
+    redis.Redis.from_url(REDIS_URL).delete(QUEUE)  # as a Redis restart without persistence would
+    start_worker()
+    assert world.robot.wait(job.id, timeout=180).status == "succeeded"
