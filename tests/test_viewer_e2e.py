@@ -258,6 +258,8 @@ def test_a_browser_that_has_not_logged_in_sees_no_object(
     assert stranger.get_by_text("ycb_").count() == 0
     assert np.ptp(stranger_pixels.reshape(-1, 3), axis=0).max() <= 8  # one flat background colour
     assert np.ptp(shown_pixels.reshape(-1, 3), axis=0).max() > 60  # the object is drawn for the other tab
+    _log_in(stranger, "not-a-key-" + secrets.token_urlsafe(8), "Login failed")  # a wrong key opens nothing
+    assert stranger.get_by_text("Objects", exact=True).count() == 0
     assert not errors, errors
     stranger.close()
 
@@ -286,7 +288,8 @@ def test_reviewer_approves_grasp_zero(stack: dict, browser: tuple) -> None:
     page.get_by_role("combobox", name="Job").click()
     page.get_by_role("option", name=re.compile(rf"^#{new.id} ")).wait_for()
     _shot(page, "10_new_job_listed")
-    page.keyboard.press("Escape")
+    page.get_by_role("option", name=re.compile(rf"^#{new.id} ")).click()  # follow it (its event stream)
     stack["robot"].cancel_job(new.id)
+    page.get_by_text("cancelled:").wait_for()
     assert not errors, errors
     page.close()

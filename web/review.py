@@ -150,7 +150,7 @@ class ReviewPanel:
                     threading.Thread(target=self._follow, args=(job.id,), daemon=True).start()
                 return
             if job.status != "succeeded" or job.result is None:
-                message = (job.error or {}).get("message", job.status)
+                message = (job.error or {}).get("message") or "ended without a result"
                 self.state.content = f"**{job.status}**: {message}"
                 fresh_group(self.session.client.scene, "/job/data")
                 return
