@@ -94,13 +94,14 @@ class Symmetry:
 
 
 def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace, margin: float,
-                  steps: int = 25) -> Symmetry:
+                  steps: int = 25, n_search: int = 250) -> Symmetry:
     """The vertical axis whose 180-degree turn of the observed points (N, 3) puts the fewest of them in
     seen-free space (more than ``margin`` metres in front of the surface, or off the silhouette).
 
     A coarse grid over the horizontal plane, then a finer one around the best cell; among the candidates
     within a small tolerance of the fewest violations the centre of mass is taken, so a flat optimum gives
     its middle. Handles and other appendages simply count as violations and do not pull the axis.
+    The search scores an evenly strided subset of ``n_search`` points; the reported fraction uses all.
     """
     up = up / np.linalg.norm(up)
     h1 = np.cross(up, np.eye(3)[np.argmin(np.abs(up))])
@@ -113,11 +114,12 @@ def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace, margin: f
     centre_2d = 0.5 * (lo + hi)
     half = 0.75 * span
     best = centre_2d
+    subset = slice(None, None, max(1, len(points) // n_search))
     for _ in range(2):  # coarse, then fine
         offsets = np.linspace(-half, half, steps)
         grid = best + np.stack(np.meshgrid(offsets, offsets, indexing="ij"), axis=-1).reshape(-1, 2)
-        counts = _violations(points, coords, grid, plane, free, margin)
-        tolerance = counts.min() + max(1, 0.01 * len(points))
+        counts = _violations(points[subset], coords[subset], grid, plane, free, margin)
+        tolerance = counts.min() + max(1, 0.01 * len(coords[subset]))
         chosen = counts <= tolerance
         best = grid[chosen].mean(axis=0)
         half = 2.0 * (offsets[1] - offsets[0])

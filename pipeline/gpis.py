@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import ldl, solve_triangular
-from threadpoolctl import threadpool_limits
+from threadpoolctl import threadpool_info, threadpool_limits
 
 # Query points per block: the mean's elementwise passes run fastest while a 512 x n float64 block is in cache;
 # the variance's triangular solve (BLAS 3) prefers wider blocks.
@@ -45,6 +45,7 @@ class GPIS:
     perm: np.ndarray  # (n,)
     d_inv: tuple[np.ndarray, np.ndarray]  # D^-1 as (diagonal (n,), first off-diagonal (n-1,))
     alpha: np.ndarray  # (n,)
+    workers: int  # threads for evaluating query blocks
     # mean = sum_i alpha_i k(|x - x_i|): the r^2 and constant parts of k sum to a quadratic in x, kept here
     _sum_alpha: float
     _sum_alpha_x: np.ndarray  # (3,)
@@ -58,7 +59,9 @@ class GPIS:
         R = float(D.max())
         K = thin_plate_kernel(D, R)
         K[np.diag_indices_from(K)] += noise
-        lu, d, perm = ldl(K, lower=True, overwrite_a=True, check_finite=False)
+        workers = _workers()
+        with threadpool_limits(limits=1, user_api="blas"):  # threaded BLAS stalls badly on a busy machine
+            lu, d, perm = ldl(K, lower=True, overwrite_a=True, check_finite=False)
         L = np.ascontiguousarray(lu[perm])
         d_inv = _block_diagonal_inverse(d)
         w = solve_triangular(L, np.asarray(y, np.float64)[perm], lower=True, unit_diagonal=True,
@@ -66,16 +69,18 @@ class GPIS:
         alpha = np.empty(len(X))
         alpha[perm] = solve_triangular(L, _tridiagonal_dot(d_inv, w), lower=True, unit_diagonal=True,
                                        trans="T", check_finite=False)
-        return cls(X, R, L, perm, d_inv, alpha, float(alpha.sum()), alpha @ X, float(alpha @ (X * X).sum(1)))
+        return cls(X, R, L, perm, d_inv, alpha, workers, float(alpha.sum()), alpha @ X,
+                   float(alpha @ (X * X).sum(1)))
 
     def mean(self, Q: np.ndarray) -> np.ndarray:
         """Posterior mean h(x*) (q,) at query points Q (q, 3), eq. (2) first line."""
-        return _map_blocks(self._mean_block, np.asarray(Q, np.float64), _MEAN_CHUNK)
+        return _map_blocks(self._mean_block, np.asarray(Q, np.float64), _MEAN_CHUNK, self.workers)
 
     def variance(self, Q: np.ndarray) -> np.ndarray:
         """Posterior variance V(x*) (q,) >= 0 at query points Q (q, 3), eq. (2) second line:
         k(x*, x*) - k*^T (K + S)^-1 k* = R^3 - w^T D^-1 w with w = L^-1 P^T k*."""
-        return np.maximum(_map_blocks(self._variance_block, np.asarray(Q, np.float64), _VARIANCE_CHUNK), 0.0)
+        Q = np.asarray(Q, np.float64)
+        return np.maximum(_map_blocks(self._variance_block, Q, _VARIANCE_CHUNK, self.workers), 0.0)
 
     def _mean_block(self, q: np.ndarray) -> np.ndarray:
         q2 = (q * q).sum(1)
@@ -99,11 +104,18 @@ class GPIS:
         return self.R**3 - quad
 
 
-def _map_blocks(block_fn, Q: np.ndarray, chunk: int) -> np.ndarray:
-    """block_fn over row blocks of Q (q, 3), on one thread per available core (numpy's elementwise passes are
+def _workers() -> int:
+    """Threads for block-parallel evaluation: as many as BLAS may use (so a worker process that pins BLAS to
+    one thread stays on one core), at most the cores this process may run on."""
+    blas = [info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas"]
+    return max(1, min(min(blas, default=1), len(os.sched_getaffinity(0))))
+
+
+def _map_blocks(block_fn, Q: np.ndarray, chunk: int, workers: int) -> np.ndarray:
+    """block_fn over row blocks of Q (q, 3) on ``workers`` threads (numpy's elementwise passes are
     single-threaded); BLAS is held to one thread meanwhile so the cores are not oversubscribed."""
     starts = range(0, len(Q), chunk)
-    workers = min(len(os.sched_getaffinity(0)), 4, len(starts))
+    workers = min(workers, len(starts))
     if workers <= 1:
         parts = [block_fn(Q[s: s + chunk]) for s in starts]
     else:

@@ -89,7 +89,10 @@ def reconstruct(cloud: Cloud, support_plane: np.ndarray | None = None, viewpoint
     if cloud.normals is None or len(points) < 10:
         raise CloudError("reconstruct needs a cleaned cloud with normals (use clean_cloud)", "invalid_cloud")
     plane = _unit_plane(support_plane)
-    view = None if viewpoint is None else np.asarray(viewpoint, np.float64).reshape(3)
+    view = None if viewpoint is None else np.asarray(viewpoint, np.float64).ravel()
+    if view is not None and (view.size != 3 or not np.isfinite(view).all()):
+        raise CloudError("viewpoint must be 3 finite numbers: the camera position in the cloud's frame",
+                         "invalid_viewpoint")
 
     training = build_training_set(points, np.asarray(cloud.normals, np.float64), plane, view, params)
     timings["labels"] = time.perf_counter() - start
@@ -141,9 +144,9 @@ def reconstruct(cloud: Cloud, support_plane: np.ndarray | None = None, viewpoint
 def _unit_plane(support_plane: np.ndarray | None) -> np.ndarray | None:
     if support_plane is None:
         return None
-    plane = np.asarray(support_plane, np.float64).reshape(4)
+    plane = np.asarray(support_plane, np.float64).ravel()
     norm = np.linalg.norm(plane[:3])
-    if not np.isfinite(plane).all() or norm < 1e-9:
+    if plane.size != 4 or not np.isfinite(plane).all() or norm < 1e-9:
         raise CloudError("support_plane must be 4 finite numbers [nx, ny, nz, d] with a non-zero normal",
                          "invalid_support_plane")
     return plane / norm

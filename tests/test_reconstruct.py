@@ -1,0 +1,246 @@
+"""GPIS shape estimation: the kernel and eq. (2), free space and symmetry, the sparse isosurface, and whole
+reconstructions of synthetic spheres and of a real dataset view."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+from skimage.measure import marching_cubes
+
+from bench.dataset import DEFAULT_DATASET, by_name, chamfer_mm, load_dataset
+from pipeline.cloud import Cloud, CloudError, clean_cloud
+from pipeline.freespace import FreeSpace, find_symmetry
+from pipeline.gpis import GPIS, pairwise_distances, thin_plate_kernel
+from pipeline.isosurface import signed_volume, sparse_marching_cubes
+from pipeline.reconstruct import GPISParams, reconstruct
+
+RADIUS = 0.05
+CENTRE = np.array([0.0, 0.0, RADIUS])  # a ball resting on the table z = 0
+CAMERA = np.array([0.45, 0.1, 0.35])
+TABLE = np.array([0.0, 0.0, 1.0, 0.0])
+
+
+def _sphere(n: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(n, 3))
+    return CENTRE + RADIUS * d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def _seen_from(points: np.ndarray, camera: np.ndarray) -> np.ndarray:
+    """The points of the sphere a camera at ``camera`` sees (a convex body: those facing it)."""
+    return points[np.einsum("ij,ij->i", points - CENTRE, camera - points) > 0]
+
+
+def _closed(faces: np.ndarray) -> bool:
+    """Every edge is shared by exactly two faces."""
+    edges = np.sort(np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    return bool((counts == 2).all())
+
+
+# ------------------------------------------------------------------------------------------------------
+# the GP (eq. 2)
+# ------------------------------------------------------------------------------------------------------
+
+def test_kernel_matches_its_formula():
+    R = 0.7
+    r = np.linspace(0.0, R, 101)
+    np.testing.assert_allclose(thin_plate_kernel(r, R), 2 * r**3 - 3 * R * r**2 + R**3, rtol=1e-12, atol=1e-15)
+    assert thin_plate_kernel(np.array(0.0), R) == pytest.approx(R**3)
+    assert thin_plate_kernel(np.array(R), R) == pytest.approx(0.0, abs=1e-15)
+    assert (np.diff(thin_plate_kernel(r, R)) < 0).all()  # decreasing with distance up to R
+
+
+@pytest.fixture(scope="module")
+def gp_data() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(3)
+    X = rng.uniform(-1, 1, (300, 3))
+    y = np.sin(2 * X[:, 0]) * X[:, 1] + 0.3 * X[:, 2]
+    noise = np.full(300, 1e-6)
+    return X, y, noise
+
+
+def test_mean_and_variance_follow_eq_2(gp_data):
+    X, y, noise = gp_data
+    gp = GPIS.fit(X, y, noise)
+    R = pairwise_distances(X, X).max()
+    assert gp.R == pytest.approx(R)
+    A = thin_plate_kernel(pairwise_distances(X, X), R) + np.diag(noise)
+    Q = np.random.default_rng(4).uniform(-1.5, 1.5, (200, 3))
+    k = thin_plate_kernel(pairwise_distances(X, Q), R)  # (n, q)
+    mean = k.T @ np.linalg.solve(A, y)
+    variance = R**3 - np.einsum("nq,nq->q", k, np.linalg.solve(A, k))
+    np.testing.assert_allclose(gp.mean(Q), mean, atol=1e-8 * np.abs(mean).max())
+    np.testing.assert_allclose(gp.variance(Q), np.maximum(variance, 0), atol=1e-8 * R**3)
+
+
+def test_mean_interpolates_the_labels(gp_data):
+    X, y, noise = gp_data
+    gp = GPIS.fit(X, y, noise)
+    assert np.abs(gp.mean(X) - y).max() < 1e-3 * np.abs(y).max()
+
+
+def test_variance_small_at_data_and_growing_away():
+    """Training points on a unit sphere and the corners of a box around it (as in a GPIS): along a ray from
+    the surface outwards the variance grows from nearly nothing."""
+    surface = (_sphere(400, seed=7) - CENTRE) / RADIUS
+    corners = 3.0 * np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+    X = np.vstack([surface, corners])
+    gp = GPIS.fit(X, np.r_[np.zeros(400), np.full(8, 2.0)], 1e-6)
+    at_data = gp.variance(surface)
+    assert at_data.max() < 1e-4 * gp.R**3
+    direction = np.array([1.0, 0.5, 0.2]) / np.linalg.norm([1.0, 0.5, 0.2])
+    ray = np.outer(np.linspace(1.0, 2.5, 16), direction)
+    v = gp.variance(ray)
+    assert (np.diff(v[1:]) > 0).all()
+    assert v[-1] > 1000 * at_data.max()
+
+
+def test_indefinite_kernel_is_solved():
+    """Dense clusters make the thin-plate matrix indefinite: the LDL^T solve must still be exact."""
+    X = np.vstack([_sphere(400, seed=5), _sphere(400, seed=6) * 1.02])
+    y = np.r_[np.zeros(400), np.full(400, 0.001)]
+    A = thin_plate_kernel(pairwise_distances(X, X), pairwise_distances(X, X).max()) + 1e-10 * np.eye(800)
+    assert np.linalg.eigvalsh(A).min() < 0  # Cholesky would fail here
+    gp = GPIS.fit(X, y, 1e-10)
+    np.testing.assert_allclose(A @ gp.alpha, y, atol=1e-9)
+
+
+# ------------------------------------------------------------------------------------------------------
+# free space, symmetry, isosurface
+# ------------------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def seen_half() -> np.ndarray:
+    return _seen_from(_sphere(3000, seed=1), CAMERA)
+
+
+def test_free_space_in_front_off_silhouette_and_unknown_behind(seen_half):
+    free = FreeSpace.from_view(seen_half, CAMERA)
+    towards = (CAMERA - CENTRE) / np.linalg.norm(CAMERA - CENTRE)
+    in_front = CENTRE + (RADIUS + 0.02) * towards
+    behind = CENTRE - 0.5 * RADIUS * towards  # inside the ball, hidden
+    side = CENTRE + np.cross(towards, [0, 0, 1]) / np.linalg.norm(np.cross(towards, [0, 0, 1])) * 2 * RADIUS
+    clearance = free.clearance(np.array([in_front, behind, side]))
+    assert clearance[0] == pytest.approx(0.02, abs=0.006)
+    assert clearance[1] < 0
+    assert clearance[2] == np.inf
+
+
+def test_symmetry_axis_of_a_seen_ball(seen_half):
+    free = FreeSpace.from_view(seen_half, CAMERA)
+    symmetry = find_symmetry(seen_half, np.array([0.0, 0.0, 1.0]), free, margin=0.002)
+    assert np.linalg.norm(symmetry.centre[:2] - CENTRE[:2]) < 0.004
+    assert symmetry.violations < 0.1  # only grazing points at the silhouette
+
+
+def test_sparse_marching_cubes_equals_the_dense_grid():
+    """Refining only near the crossing gives the mesh a dense evaluation gives, with far fewer evaluations."""
+    def field(q):  # a torus, signed distance
+        return np.hypot(np.hypot(q[:, 0], q[:, 1]) - 0.04, q[:, 2]) - 0.012
+
+    lo, hi, cell = np.array([-0.08, -0.08, -0.04]), np.array([0.08, 0.08, 0.04]), 0.002
+    vertices, faces, info = sparse_marching_cubes(field, lo, hi, cell)
+    shape = info["fine_shape"]
+    grid = lo + np.argwhere(np.ones(shape, bool)) * cell
+    dense_v, dense_f, _, _ = marching_cubes(field(grid).reshape(shape), 0.0, spacing=(cell,) * 3,
+                                            allow_degenerate=False)
+    dense_v += lo
+    assert info["n_evaluations"] < 0.3 * np.prod(shape)
+    assert len(vertices) == len(dense_v) and len(faces) == len(dense_f)
+    assert cKDTree(dense_v).query(vertices)[0].max() < 1e-9
+    assert _closed(faces) and signed_volume(vertices, faces) > 0
+    assert np.abs(field(vertices)).max() < 0.2 * cell
+
+
+# ------------------------------------------------------------------------------------------------------
+# whole reconstructions
+# ------------------------------------------------------------------------------------------------------
+
+def test_full_sphere_within_a_millimetre():
+    cloud = clean_cloud(Cloud(_sphere(4000)), target_points=400)  # no table, no camera
+    result = reconstruct(cloud)
+    radial = np.linalg.norm(result.vertices - CENTRE, axis=1) - RADIUS
+    assert np.abs(radial).mean() < 0.001
+    assert np.abs(radial).max() < 0.002
+    assert _closed(result.faces) and signed_volume(result.vertices, result.faces) > 0
+    outward = np.einsum("ij,ij->i", result.normals, (result.vertices - CENTRE) / RADIUS)
+    assert (outward > 0.9).mean() > 0.98
+    assert (result.variance >= 0).all() and len(result.variance) == len(result.vertices)
+    assert result.diagnostics["n_free"] == 0 and result.diagnostics["symmetry_centre"] is None
+
+
+@pytest.fixture(scope="module")
+def half_sphere():
+    points = _seen_from(_sphere(6000, seed=2), CAMERA)
+    cloud = clean_cloud(Cloud(points), target_points=400, viewpoint=CAMERA, support_plane=TABLE)
+    return cloud, reconstruct(cloud, support_plane=TABLE, viewpoint=CAMERA)
+
+
+@pytest.mark.parametrize("use_view", [True, False])
+def test_half_sphere_closed_with_more_variance_unseen(half_sphere, use_view):
+    cloud, with_view = half_sphere
+    result = with_view if use_view else reconstruct(cloud)
+    assert _closed(result.faces) and signed_volume(result.vertices, result.faces) > 0
+    distance = cKDTree(cloud.points).query(result.vertices)[0]
+    seen, unseen = distance < 0.002, distance > 0.01
+    assert np.median(result.variance[unseen]) > 3 * np.median(result.variance[seen])
+    if use_view:  # free space and the symmetric completion bring the back to the ball
+        assert result.diagnostics["symmetry_centre"] is not None and result.diagnostics["n_free"] > 0
+        radial = np.linalg.norm(result.vertices - CENTRE, axis=1) - RADIUS
+        assert np.abs(radial[result.vertices[:, 2] > 0.01]).mean() < 0.002
+        assert result.vertices[:, 2].min() > -0.001  # clipped at the table
+
+
+def test_deterministic(half_sphere):
+    cloud, first = half_sphere
+    again = reconstruct(cloud, support_plane=TABLE, viewpoint=CAMERA)
+    np.testing.assert_array_equal(first.vertices, again.vertices)
+    np.testing.assert_array_equal(first.variance, again.variance)
+
+
+def test_any_frame(half_sphere):
+    """The table's normal, not the z axis, is up: the same scene in a turned frame gives the same shape."""
+    cloud, first = half_sphere
+    rotation = Rotation.from_euler("xyz", [70, -25, 40], degrees=True).as_matrix()
+    shift = np.array([0.3, -0.2, 0.5])
+    turned = Cloud(cloud.points @ rotation.T + shift, cloud.normals @ rotation.T)
+    normal = rotation @ TABLE[:3]
+    plane = np.r_[normal, -normal @ shift]
+    result = reconstruct(turned, support_plane=plane, viewpoint=rotation @ CAMERA + shift)
+    back = (result.vertices - shift) @ rotation
+    assert result.diagnostics["symmetry_centre"] is not None
+    radial = np.linalg.norm(back - CENTRE, axis=1) - RADIUS
+    assert np.abs(radial[back[:, 2] > 0.01]).mean() < 0.002
+    assert back[:, 2].min() > -0.001
+
+
+def test_bad_inputs(half_sphere):
+    cloud, _ = half_sphere
+    with pytest.raises(CloudError) as info:
+        reconstruct(Cloud(cloud.points))
+    assert "clean_cloud" in str(info.value)
+    with pytest.raises(CloudError) as info:
+        reconstruct(cloud, support_plane=np.array([0.0, 0.0, 0.0, 1.0]))
+    assert info.value.code == "invalid_support_plane"
+    with pytest.raises(CloudError) as info:
+        reconstruct(cloud, support_plane=np.array([0.0, 0.0, 1.0]))
+    assert info.value.code == "invalid_support_plane"
+    with pytest.raises(CloudError) as info:
+        reconstruct(cloud, viewpoint=np.array([0.0, np.nan, 1.0]))
+    assert info.value.code == "invalid_viewpoint"
+
+
+@pytest.mark.skipif(not (DEFAULT_DATASET / "index.json").exists(), reason="dataset not present")
+def test_real_view_of_a_bottle():
+    obj = by_name(load_dataset())["ycb_006_mustard_bottle"]
+    view = obj.views()[1]
+    cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint, support_plane=view.support_plane)
+    result = reconstruct(cloud, support_plane=view.support_plane, viewpoint=view.viewpoint,
+                         params=GPISParams())
+    T = view.T_world_object
+    true_vertices = obj.mesh.vertices @ T[:3, :3].T + T[:3, 3]
+    assert chamfer_mm(result.vertices, result.faces, true_vertices, np.asarray(obj.mesh.faces)) < 3.0
+    assert result.diagnostics["symmetry_centre"] is not None
