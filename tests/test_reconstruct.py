@@ -47,7 +47,8 @@ def _closed(faces: np.ndarray) -> bool:
 def test_kernel_matches_its_formula():
     R = 0.7
     r = np.linspace(0.0, R, 101)
-    np.testing.assert_allclose(thin_plate_kernel(r, R), 2 * r**3 - 3 * R * r**2 + R**3, rtol=1e-12, atol=1e-15)
+    formula = 2 * r**3 - 3 * R * r**2 + R**3
+    np.testing.assert_allclose(thin_plate_kernel(r, R), formula, rtol=1e-12, atol=1e-15)
     assert thin_plate_kernel(np.array(0.0), R) == pytest.approx(R**3)
     assert thin_plate_kernel(np.array(R), R) == pytest.approx(0.0, abs=1e-15)
     assert (np.diff(thin_plate_kernel(r, R)) < 0).all()  # decreasing with distance up to R
