@@ -7,8 +7,7 @@ import io
 import httpx
 import numpy as np
 import pytest
-from conftest import PLAN, World, middle_band
-from tigrasp_live import live_server, pg_schema
+from tigrasp_live import PLAN, World, live_server, middle_band, pg_schema
 
 from client import ApiError
 

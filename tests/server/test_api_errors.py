@@ -8,9 +8,8 @@ import json
 import httpx
 import numpy as np
 import pytest
-from conftest import PLAN, World
 from sqlalchemy import func, select
-from tigrasp_live import live_server
+from tigrasp_live import PLAN, World, live_server
 
 from db.models import Base
 from db.session import Database

@@ -15,9 +15,8 @@ from concurrent.futures import ThreadPoolExecutor
 import httpx
 import numpy as np
 import pytest
-from conftest import PLAN, World
 from sqlalchemy import select
-from tigrasp_live import live_server
+from tigrasp_live import PLAN, World, live_server
 
 from client import TigraspClient
 from db.arrays import to_npy

@@ -16,8 +16,7 @@ from pathlib import Path
 import httpx
 import pytest
 import redis
-from conftest import PLAN, World
-from tigrasp_live import REDIS_URL, live_server, pg_schema
+from tigrasp_live import PLAN, REDIS_URL, World, live_server, pg_schema
 
 from db.models import Job
 from db.session import Database

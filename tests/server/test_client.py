@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import PLAN, World
-from tigrasp_live import live_server
+from tigrasp_live import PLAN, World, live_server
 
 from client import ApiError, TigraspClient
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import trimesh
-from conftest import cylinder, partial_view
 from scipy.spatial.transform import Rotation
+from tigrasp_live import cylinder, partial_view
 
 from server.jobs.selection import d2_distance, pair_distances, rank_references
 

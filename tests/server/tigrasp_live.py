@@ -1,4 +1,5 @@
-"""Real tigrasp servers for tests over HTTP (server.embedded), and a fresh PostgreSQL schema per module."""
+"""Helpers of the service tests: real servers over HTTP (server.embedded), a fresh PostgreSQL schema, and a
+synthetic reference (a closed cylinder, 10 cm tall) with a task and its partial view."""
 
 from __future__ import annotations
 
@@ -7,8 +8,11 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
+import numpy as np
+import trimesh
 from sqlalchemy import create_engine, text
 
+from client import TigraspClient
 from server.embedded import serve_in_thread
 from server.settings import Settings
 
@@ -45,3 +49,52 @@ def pg_schema() -> Iterator[str]:
         with engine.connect() as c:
             c.execute(text(f"DROP SCHEMA {name} CASCADE"))
         engine.dispose()
+
+
+def cylinder() -> trimesh.Trimesh:
+    """A closed bottle-like cylinder (r = 3 cm, h = 10 cm) standing on z = 0; about 1,500 vertices."""
+    mesh = trimesh.creation.cylinder(radius=0.03, height=0.10, sections=40).subdivide().subdivide()
+    mesh.apply_translation([0.0, 0.0, 0.05])
+    return mesh
+
+
+def partial_view(n: int = 150, seed: int = 0) -> np.ndarray:
+    """Points (n, 3) of the cylinder's side facing +x and its top, as a camera at +x would see them."""
+    rng = np.random.default_rng(seed)
+    theta = rng.uniform(-0.45 * np.pi, 0.45 * np.pi, n)
+    z = rng.uniform(0.004, 0.1, n)
+    side = np.stack([0.03 * np.cos(theta), 0.03 * np.sin(theta), z], axis=1)
+    return side + rng.normal(0, 3e-4, side.shape)
+
+
+def middle_band(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    """Task annotation: 60 surface points, value 1 on the middle band (3 to 7 cm high), else 0."""
+    rng = np.random.default_rng(1)
+    idx = rng.choice(len(mesh.vertices), 60, replace=False)
+    points = mesh.vertices[idx]
+    return points, ((points[:, 2] > 0.03) & (points[:, 2] < 0.07)).astype(float)
+
+
+PLAN = {"support_plane": [0.0, 0.0, 1.0, 0.0], "max_grasps": 5}
+
+
+class World:
+    """A server with keys of every role, one reference object ('cylinder', category 'bottle', task 'pour')."""
+
+    def __init__(self, url: str, admin_key: str) -> None:
+        self.url = url
+        self.admin = TigraspClient(url, admin_key)
+        self.keys = {role: self.admin.create_key(f"test {role}", role) for role in
+                     ("annotator", "reviewer", "robot")}
+        self.annotator = self.client("annotator")
+        self.reviewer = self.client("reviewer")
+        self.robot = self.client("robot")
+        mesh = cylinder()
+        self.object = self.annotator.upload_object(mesh.export(file_type="ply"), "cylinder", "bottle",
+                                                   filename="cylinder.ply")
+        points, values = middle_band(mesh)
+        self.task = self.annotator.put_task(self.object.id, "pour", points, values, description="middle")
+        self.cloud = partial_view()
+
+    def client(self, role: str) -> TigraspClient:
+        return TigraspClient(self.url, self.keys[role].key)
