@@ -55,7 +55,8 @@ def new_object(name: str, category: str, vertices: np.ndarray, faces: np.ndarray
                source: str, filename: str) -> RefObject:
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     return RefObject(
-        name=name, category=category, source=source, filename=filename[:300], up=up.tolist(),
+        name=name, category=category, source=source, filename=filename.replace("\x00", "")[:300],
+        up=up.tolist(),
         vertices=to_npy(vertices), faces=to_npy(faces), mesh_hash=mesh_hash(vertices, faces, up),
         n_vertices=len(vertices), n_faces=len(faces), bbox_min=vertices.min(axis=0).tolist(),
         bbox_max=vertices.max(axis=0).tolist(), area=float(mesh.area), watertight=bool(mesh.is_watertight),
