@@ -3,7 +3,9 @@
 Each rendered view is cleaned and reconstructed with what a robot would send: the table z = 0 as the support
 plane and the camera position from ``T_world_camera``. The true mesh is brought to the world frame with
 ``T_world_object`` and compared by the dataset README's symmetric mean Chamfer distance. ``seconds`` is the
-wall time of clean_cloud + reconstruct (what a request pays); ``reconstruct_seconds`` the GPIS part alone.
+wall time of clean_cloud + reconstruct (what a request pays); ``reconstruct_seconds`` the GPIS part alone;
+``cpu_seconds`` the CPU time of both (all threads), which a machine shared with other work inflates less than
+the wall time; the summary records the load average at the end.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
 
 def bench_reconstruct(objects: list, progress=None) -> dict:
     """Reconstruct every view of ``objects`` (DatasetObject list); return {"summary", "classes", "cases"}."""
+    import os
     import resource
     import time
 
@@ -53,12 +56,12 @@ def bench_reconstruct(objects: list, progress=None) -> dict:
     cases = []
     for obj in objects:
         for view in obj.views():
-            start = time.perf_counter()
+            start, cpu_start = time.perf_counter(), time.process_time()
             cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint,
                                 support_plane=view.support_plane)
             t_rec = time.perf_counter()
             result = reconstruct(cloud, support_plane=view.support_plane, viewpoint=view.viewpoint)
-            end = time.perf_counter()
+            end, cpu_end = time.perf_counter(), time.process_time()
             T = view.T_world_object
             true_vertices = obj.mesh.vertices @ T[:3, :3].T + T[:3, 3]
             chamfer = chamfer_mm(result.vertices, result.faces, true_vertices, np.asarray(obj.mesh.faces))
@@ -66,6 +69,8 @@ def bench_reconstruct(objects: list, progress=None) -> dict:
                     "n_points": len(view.points),
                     "n_vertices": len(result.vertices), "chamfer_mm": round(chamfer, 3),
                     "seconds": round(end - start, 4), "reconstruct_seconds": round(end - t_rec, 4),
+                    "cpu_seconds": round(cpu_end - cpu_start, 4),
+                    "stages": {k: round(v, 4) for k, v in result.diagnostics["seconds"].items()},
                     "symmetric_completion": result.diagnostics["symmetry_centre"] is not None}
             cases.append(case)
             if progress:
@@ -78,6 +83,8 @@ def bench_reconstruct(objects: list, progress=None) -> dict:
         "mean_chamfer_mm": float(chamfers.mean()),
         "median_seconds": float(np.median(seconds)), "p90_seconds": float(np.percentile(seconds, 90)),
         "median_reconstruct_seconds": float(np.median([c["reconstruct_seconds"] for c in cases])),
+        "median_cpu_seconds": float(np.median([c["cpu_seconds"] for c in cases])),
+        "load_average": os.getloadavg()[0],
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "n_cases": len(cases),
     }
@@ -98,7 +105,8 @@ def to_markdown(report: dict) -> str:
         f"{s['n_cases']} views. Chamfer: median {s['median_chamfer_mm']:.2f} mm, "
         f"p90 {s['p90_chamfer_mm']:.2f} mm, mean {s['mean_chamfer_mm']:.2f} mm. "
         f"Seconds (clean + reconstruct): median {s['median_seconds']:.3f}, p90 {s['p90_seconds']:.3f}. "
-        f"Peak RSS {s['peak_rss_mb']:.0f} MB.", "",
+        f"CPU seconds: median {s['median_cpu_seconds']:.3f}. Peak RSS {s['peak_rss_mb']:.0f} MB. "
+        f"Load average at the end: {s['load_average']:.1f}.", "",
         "| class | views | median Chamfer (mm) | median seconds |", "|---|---:|---:|---:|",
     ]
     lines += [f"| {name} | {c['n_cases']} | {c['median_chamfer_mm']:.2f} | {c['median_seconds']:.3f} |"
