@@ -23,7 +23,7 @@ import httpx
 import numpy as np
 import open3d as o3d
 import pytest
-from playwright.sync_api import BrowserContext, Page, sync_playwright
+from playwright.sync_api import BrowserContext, Page, expect, sync_playwright
 
 from client import Job, TigraspClient
 
@@ -288,8 +288,10 @@ def test_reviewer_approves_grasp_zero(stack: dict, browser: tuple) -> None:
     page.get_by_role("combobox", name="Job").click()
     page.get_by_role("option", name=re.compile(rf"^#{new.id} ")).wait_for()
     _shot(page, "10_new_job_listed")
-    page.get_by_role("option", name=re.compile(rf"^#{new.id} ")).click()  # follow it (its event stream)
-    stack["robot"].cancel_job(new.id)
-    page.get_by_text("cancelled:").wait_for()
+    page.get_by_role("option", name=re.compile(rf"^#{new.id} ")).click()  # follow it to its end
+    expect(page.get_by_role("combobox", name="Job")).to_have_value(
+        re.compile(rf"^#{new.id} succeeded"), timeout=UI_TIMEOUT_MS
+    )
+    page.get_by_text(f"Grasp 1 of {len(stack['robot'].get_job(new.id).result.grasps)}").wait_for()
     assert not errors, errors
     page.close()

@@ -22,6 +22,7 @@ from web.session import Quiet, Session
 FIELDS = {"u (utility)": "utility.npy", "g (task value)": "task_values.npy", "variance": "variance.npy"}
 POLL_SECONDS = 2.0
 NO_JOBS = "(no jobs yet)"
+NO_GRASPS = "(no grasps)"
 
 
 def job_label(job: Job) -> str:
@@ -62,21 +63,26 @@ class ReviewPanel:
             self.job_list = gui.add_dropdown("Job", [NO_JOBS])
             self.progress = gui.add_progress_bar(0.0, animated=False)
             self.state = gui.add_markdown("")
-            self.color_by = gui.add_dropdown("Colour by", list(FIELDS))
-            self.region = gui.add_checkbox("Highlight region u > epsilon", True)
-            self.epsilon = gui.add_slider("epsilon", 0.0, 1.0, 0.05, 0.5)
-            self.cloud = gui.add_checkbox("Observed cloud", True)
-            self.legend = gui.add_html("")
-            self.step = gui.add_button_group("Grasp", ["Previous", "Next"])
-            self.grasp_info = gui.add_markdown("")
-            self.comment = gui.add_text("Comment", "")
-            self.verdict = gui.add_button_group("Verdict on this grasp", ["Approve", "Reject"])
-            self.reviews = gui.add_markdown("")
-            self.timings = gui.add_markdown("")
+            with gui.add_folder("Display"):
+                self.color_by = gui.add_dropdown("Colour by", list(FIELDS))
+                self.region = gui.add_checkbox("Grey out u <= epsilon", True)
+                self.epsilon = gui.add_slider("epsilon", 0.0, 1.0, 0.05, 0.5)
+                self.cloud = gui.add_checkbox("Observed cloud", True)
+                self.legend = gui.add_html("")
+            with gui.add_folder("Grasps"):
+                self.grasp_list = gui.add_dropdown("Grasp (rank, score)", [NO_GRASPS])
+                self.step = gui.add_button_group("Step", ["Previous", "Next"])
+                self.grasp_info = gui.add_markdown("")
+                self.comment = gui.add_text("Comment", "")
+                self.verdict = gui.add_button_group("Verdict", ["Approve", "Reject"])
+                self.reviews = gui.add_markdown("")
+            with gui.add_folder("Stage timings", expand_by_default=False):
+                self.timings = gui.add_markdown("")
         self.job_list.on_update(lambda _: self.quiet or self.select(self.job_list.value))
         for widget in (self.color_by, self.region, self.epsilon, self.cloud):
             widget.on_update(lambda _: self.draw())
         self.step.on_click(lambda _: self.move(-1 if self.step.value == "Previous" else 1))
+        self.grasp_list.on_update(lambda _: self.quiet or self._pick())
         self.verdict.on_click(
             lambda _: self.review("approved" if self.verdict.value == "Approve" else "rejected")
         )
@@ -138,7 +144,7 @@ class ReviewPanel:
         api = self.session.api
         job = api.get_job(listed.id)
         with self.session.lock:
-            self.job, self.index = job, 0
+            self.job, self.index, self.fields = job, 0, {}
             self.session.focus("/job")
             self.timings.content = timings_markdown(job.timings)
             self.progress.value = 100.0 * job.progress if not job.done else 100.0
@@ -202,6 +208,10 @@ class ReviewPanel:
         show_grasps(
             self.session.client.scene, "/job/data/grasps", self.job.result, self.index if grasps else None
         )
+        labels = [f"#{g.rank}  score {g.score:.3f}" for g in grasps] or [NO_GRASPS]
+        with self.quiet:
+            self.grasp_list.options = labels
+            self.grasp_list.value = labels[self.index if grasps else 0]
         if not grasps:
             self.grasp_info.content = "No grasps to review."
             return
@@ -210,6 +220,11 @@ class ReviewPanel:
             f"Grasp **{self.index + 1} of {len(grasps)}** (rank {g.rank}): score {g.score:.3f}, "
             f"width {g.width * 1000:.1f} mm, task value {g.task_value:.2f}, uncertainty {g.uncertainty:.2f}"
         )
+
+    def _pick(self) -> None:
+        if self.grasp_list.value in self.grasp_list.options and self.grasp_list.value != NO_GRASPS:
+            self.index = self.grasp_list.options.index(self.grasp_list.value)
+            self._draw_grasp()
 
     def move(self, delta: int) -> None:
         if self.job is None or self.job.result is None or not self.job.result.grasps:
