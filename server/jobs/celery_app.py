@@ -19,6 +19,7 @@ from server.settings import Settings
 
 log = logging.getLogger("tigrasp.jobs")
 TASK_NAME = "tigrasp.run_job"
+PREPARE_NAME = "tigrasp.prepare_reference"
 
 
 def make_celery(settings: Settings) -> Celery:
@@ -39,6 +40,12 @@ def make_celery(settings: Settings) -> Celery:
         from server.jobs.execute import run_job
 
         return run_job(settings.database_url, int(job_id), settings.heartbeat_seconds)
+
+    @app.task(name=PREPARE_NAME)
+    def prepare_task(object_id: int) -> bool:
+        from server.jobs.execute import prepare_object
+
+        return prepare_object(settings.database_url, int(object_id))
 
     return app
 
@@ -61,6 +68,12 @@ class CeleryRunner:
         except Exception as exc:  # kombu raises several types when Redis is down
             raise QueueUnavailable(f"the Redis broker does not answer: {exc}") from exc
         self._seen[job_id] = time.monotonic()
+
+    def prepare(self, object_id: int) -> None:
+        try:
+            self.app.send_task(PREPARE_NAME, args=[object_id], queue=self.settings.celery_queue)
+        except Exception as exc:  # best effort: the first job prepares the reference anyway
+            log.warning("object %s: precomputation not queued: %s", object_id, exc)
 
     def orphans(self, queued: list[int]) -> list[int]:
         """Jobs whose messages were lost (Redis restarted empty): the broker's queue is empty, yet they have

@@ -189,6 +189,19 @@ def reference_model(db: Database, mesh_hash: str, vertices: np.ndarray, faces: n
     return model
 
 
+def prepare_object(database_url: str, object_id: int) -> bool:
+    """Fill the reference cache for a stored object ahead of its first grasp request; False if it is gone."""
+    db = get_database(database_url)
+    with db.session() as s:
+        obj = s.get(RefObject, object_id)
+        if obj is None:
+            return False
+        vertices, faces = meshes.mesh_arrays(obj)
+        mesh_hash, up = obj.mesh_hash, obj.up
+    reference_model(db, mesh_hash, vertices, faces, up)
+    return True
+
+
 def _finite(value: Any) -> Any:
     """JSON-safe copy: numpy scalars/arrays to Python, non-finite floats to None."""
     if isinstance(value, dict):

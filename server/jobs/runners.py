@@ -36,6 +36,9 @@ class Runner(Protocol):
     def submit(self, job_id: int) -> None:
         """Hand a queued job to a worker; raises QueueUnavailable."""
 
+    def prepare(self, object_id: int) -> None:
+        """Precompute a new reference object's spectral data in a worker (best effort, in the background)."""
+
     def orphans(self, queued: list[int]) -> list[int]:
         """Of these queued jobs, those that no worker will pick up unless submitted again."""
 
@@ -65,6 +68,17 @@ def _run(database_url: str, job_id: int, heartbeat_seconds: float) -> str:
     from server.jobs.execute import run_job
 
     return run_job(database_url, job_id, heartbeat_seconds)
+
+
+def _prepare(database_url: str, object_id: int) -> bool:
+    from server.jobs.execute import prepare_object
+
+    return prepare_object(database_url, object_id)
+
+
+def _log_failure(what: str, future: Future) -> None:
+    if not future.cancelled() and future.exception() is not None:
+        log.warning("%s failed: %r", what, future.exception())
 
 
 class LocalRunner:
@@ -105,6 +119,16 @@ class LocalRunner:
             self._inflight.add(job_id)
             pool = self._pool
         future.add_done_callback(lambda f, j=job_id, p=pool: self._done(j, f, p))
+
+    def prepare(self, object_id: int) -> None:
+        with self._lock:
+            if self._pool is None:
+                return
+            try:
+                future = self._pool.submit(_prepare, self.settings.database_url, object_id)
+            except BrokenProcessPool:
+                return  # the next submit replaces the pool; the first job will prepare the reference
+        future.add_done_callback(lambda f, o=object_id: _log_failure(f"object {o}: precomputation", f))
 
     def _done(self, job_id: int, future: Future, pool: ProcessPoolExecutor) -> None:
         with self._lock:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, Depends, File, Form, Query, Response, UploadFile
+from fastapi import APIRouter, Depends, File, Form, Query, Request, Response, UploadFile
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
@@ -44,7 +44,7 @@ def _form_text(value: str, field: str, max_length: int) -> str:
              responses={409: {"description": "an object of that name exists"},
                         415: {"description": "unsupported file format"}})
 def create_object(
-    db: DB, _: Writer,
+    request: Request, db: DB, _: Writer,
     file: Annotated[UploadFile, File(description="mesh (.obj .ply .stl .off .glb) or full cloud "
                                                  "(.ply .pcd .npy .xyz)")],
     name: Annotated[str, Form(description="unique name")],
@@ -68,6 +68,7 @@ def create_object(
     except IntegrityError as exc:  # a concurrent upload took the name
         raise ApiError(409, "object_exists", f"an object named {name!r} exists; choose another name",
                        {"name": name}) from exc
+    request.app.state.runner.prepare(obj.id)  # spectral data ready before the first grasp request
     with db.session() as s:
         return object_out(s, s.get(RefObject, obj.id))
 

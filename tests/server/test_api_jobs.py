@@ -20,7 +20,7 @@ from tigrasp_live import PLAN, World, live_server
 
 from client import TigraspClient
 from db.arrays import to_npy
-from db.models import Job
+from db.models import Job, ReferenceCache, RefObject
 from db.session import Database
 from server.jobs.store import worker_id
 
@@ -123,3 +123,18 @@ def test_accepted_then_streamed_to_done(world: World) -> None:
     assert stages and stages[-1] in ("done", "store")  # the stream samples stages; short ones may merge
     progress = [e.data["progress"] for e in events if e.event == "stage"]
     assert progress == sorted(progress) and progress[-1] == 1.0
+
+
+def test_an_uploaded_reference_is_precomputed_in_the_background(world: World, db_url: str) -> None:
+    db = Database(db_url)
+    with db.session() as s:
+        mesh_hash = s.get(RefObject, world.object.id).mesh_hash
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        with db.session() as s:
+            if s.get(ReferenceCache, mesh_hash) is not None:
+                break
+        time.sleep(0.2)
+    with db.session() as s:
+        assert len(s.get(ReferenceCache, mesh_hash).data) > 1000
+    db.dispose()
