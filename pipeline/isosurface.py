@@ -15,6 +15,9 @@ from collections.abc import Callable
 
 import numpy as np
 from scipy.ndimage import binary_dilation, map_coordinates
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 from skimage.measure import marching_cubes
 
 Field = Callable[[np.ndarray], np.ndarray]
@@ -82,6 +85,21 @@ def _corner_vertices(cells: np.ndarray) -> np.ndarray:
             for k in (0, 1):
                 vertices[i:i + cells.shape[0], j:j + cells.shape[1], k:k + cells.shape[2]] |= cells
     return vertices
+
+
+def keep_components_near(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
+                         distance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Only the connected parts of a mesh that come within ``distance`` metres of some point (P, 3): the rest
+    is surface the field invented away from the data. Returns vertices (M', 3) and re-indexed faces
+    (F', 3)."""
+    n = len(vertices)
+    graph = coo_matrix((np.ones(3 * len(faces)), (faces.ravel(), np.roll(faces, 1, axis=1).ravel())), (n, n))
+    _, label = connected_components(graph, directed=False)
+    near = cKDTree(points).query(vertices, distance_upper_bound=distance)[0] <= distance
+    keep_vertex = np.isin(label, np.unique(label[near]))
+    new_index = np.cumsum(keep_vertex) - 1
+    keep_face = keep_vertex[faces[:, 0]]
+    return vertices[keep_vertex], new_index[faces[keep_face]]
 
 
 def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:

@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 from pipeline.cloud import Cloud, CloudError, voxel_downsample, voxel_for_count
 from pipeline.freespace import FreeSpace, Symmetry, find_symmetry
 from pipeline.gpis import GPIS
-from pipeline.isosurface import sparse_marching_cubes, vertex_normals
+from pipeline.isosurface import keep_components_near, sparse_marching_cubes, vertex_normals
 
 
 @dataclass(frozen=True)
@@ -69,6 +69,8 @@ class TrainingSet:
     kind: np.ndarray
     surface: np.ndarray  # (s, 3) observed + mirrored surface points
     symmetry: Symmetry | None
+    free: FreeSpace | None  # the view's seen-free space, if a viewpoint was given
+    margin: float  # metres in front of the observed surface that count as clearly free
 
 
 OBSERVED, MIRRORED, SHELL, FREE, BOX = range(5)
@@ -105,22 +107,28 @@ def reconstruct(cloud: Cloud, support_plane: np.ndarray | None = None, viewpoint
     timings["fit"] = time.perf_counter() - t0
 
     def field_at(Q: np.ndarray) -> np.ndarray:
-        """The trained field in metres (approximate signed distance) at Q (q, 3)."""
+        """The trained field in metres (approximate signed distance) at Q (q, 3), clipped where the scene says
+        it is outside: below the table, and in space the camera saw to be empty (a visual hull)."""
         f = gp.mean((Q - centre) / scale) * scale
-        if plane is not None:  # clip at the table: below it is outside
+        if plane is not None:
             f = np.maximum(f, -(Q @ plane[:3] + plane[3]))
+        if training.free is not None:
+            f = np.maximum(f, np.minimum(training.free.clearance(Q) - training.margin, 2.0 * cell))
         return f
 
-    t0 = time.perf_counter()
     margin = params.box_margin * 2.0 * scale
     box_lo, box_hi = lo - margin, hi + margin
     cell = max(float((box_hi - box_lo).max()) / params.resolution, params.min_cell)
+    t0 = time.perf_counter()
     try:
         vertices, faces, grid_info = sparse_marching_cubes(field_at, box_lo, box_hi, cell, params.block,
                                                            params.near_blocks)
     except ValueError as exc:
         raise CloudError("the reconstruction found no surface: the cloud may be too sparse or too flat",
                          "reconstruction_failed") from exc
+    n_raw = len(vertices)
+    vertices, faces = keep_components_near(vertices, faces, points, max(2.0 * cell, training.margin))
+    grid_info["n_vertices_dropped"] = n_raw - len(vertices)
     timings["surface"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     variance = gp.variance((vertices - centre) / scale)
@@ -198,7 +206,7 @@ def build_training_set(points: np.ndarray, normals: np.ndarray, plane: np.ndarra
     y = np.concatenate([p[1] for p in parts])
     noise = np.concatenate([np.full(len(p[0]), p[2]) for p in parts])
     kind = np.concatenate([np.full(len(p[0]), p[3]) for p in parts])
-    return TrainingSet(X, y, noise, kind, surface, symmetry)
+    return TrainingSet(X, y, noise, kind, surface, symmetry, free, margin)
 
 
 def _subsample(points: np.ndarray, normals: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
