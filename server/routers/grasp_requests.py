@@ -93,40 +93,56 @@ def _json_cloud(cloud: Any) -> Any:
 
 
 async def parse(request: Request) -> tuple[GraspRequestFields, Any]:
-    """(the request fields, the cloud) from a JSON or multipart body; 400/413/415/422 on bad input."""
-    from pipeline.cloud import CloudError, read_cloud, validate_cloud
+    """(the request fields, the cloud) from a JSON or multipart body; 400/413/415/422 on bad input.
 
+    The body is read here; decoding and checking it (CPU work) runs in a worker thread, off the event loop.
+    """
     media = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if media == "application/json":
-        try:
-            obj = json.loads(await request.body())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise ApiError(400, "invalid_json", f"the body is not valid JSON: {exc}") from exc
-        cloud_obj = obj.pop("cloud", None) if isinstance(obj, dict) else None
-        fields = _fields(obj, "body")
-        if cloud_obj is None:
-            raise ApiError(422, "missing_cloud", "the request needs a 'cloud' with 'points'")
-        cloud = _json_cloud(cloud_obj)
-    elif media == "multipart/form-data":
+        return await run_in_threadpool(_decode_json, await request.body())
+    if media == "multipart/form-data":
         form = await request.form(max_part_size=request.app.state.settings.max_body_bytes)
         part, spec = form.get("cloud"), form.get("request")
         if part is None or spec is None:
             raise ApiError(422, "missing_part", "multipart needs a 'cloud' file and a 'request' JSON part")
-        text = await spec.read() if isinstance(spec, UploadFile) else spec
-        try:
-            fields = _fields(json.loads(text), "request")
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise ApiError(400, "invalid_json", f"the 'request' part is not valid JSON: {exc}") from exc
+        text = await spec.read() if isinstance(spec, UploadFile) else spec.encode()
         data = await part.read() if isinstance(part, UploadFile) else part.encode()
-        try:
-            cloud = read_cloud(data)
-        except CloudError as exc:
-            raise from_pipeline(exc) from exc
-    else:
-        raise ApiError(415, "unsupported_media_type", "send application/json, or multipart/form-data with a "
-                       "'cloud' file and a 'request' part", {"content_type": media})
+        return await run_in_threadpool(_decode_multipart, text, data)
+    raise ApiError(415, "unsupported_media_type", "send application/json, or multipart/form-data with a "
+                   "'cloud' file and a 'request' part", {"content_type": media})
+
+
+def _load_json(data: bytes, what: str) -> Any:
     try:
-        return fields, validate_cloud(cloud)
+        return json.loads(data)
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+        raise ApiError(400, "invalid_json", f"{what} is not valid JSON: {exc}") from exc
+
+
+def _decode_json(body: bytes) -> tuple[GraspRequestFields, Any]:
+    obj = _load_json(body, "the body")
+    cloud = obj.pop("cloud", None) if isinstance(obj, dict) else None
+    fields = _fields(obj, "body")
+    if cloud is None:
+        raise ApiError(422, "missing_cloud", "the request needs a 'cloud' with 'points'")
+    return fields, _checked(_json_cloud(cloud))
+
+
+def _decode_multipart(request_part: bytes, cloud_part: bytes) -> tuple[GraspRequestFields, Any]:
+    from pipeline.cloud import CloudError, read_cloud
+
+    fields = _fields(_load_json(request_part, "the 'request' part"), "request")
+    try:
+        return fields, _checked(read_cloud(cloud_part))
+    except CloudError as exc:
+        raise from_pipeline(exc) from exc
+
+
+def _checked(cloud: Any) -> Any:
+    from pipeline.cloud import CloudError, validate_cloud
+
+    try:
+        return validate_cloud(cloud)
     except CloudError as exc:
         raise from_pipeline(exc) from exc
 
