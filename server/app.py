@@ -41,7 +41,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if settings.admin_key is not None:
             install_admin_key(db, settings.admin_key.get_secret_value())
         runner = make_runner(settings)
-        watchdog = Watchdog(db, runner, settings.watch_seconds, settings.stale_after_seconds)
+        watchdog = Watchdog(db, runner, settings.watch_seconds, settings.stale_after_seconds,
+                            settings.job_timeout_seconds)
         runner.start(on_lost=watchdog.kick)
         app.state.db, app.state.runner, app.state.watchdog = db, runner, watchdog
         watchdog.sweep(resubmit_all=True)

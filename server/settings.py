@@ -25,6 +25,7 @@ class Settings(BaseSettings):
     heartbeat_seconds: float = Field(5.0, gt=0)
     stale_after_seconds: float = Field(60.0, gt=0, description="a running job with no heartbeat this long "
                                                                     "is taken as lost")
+    job_timeout_seconds: float = Field(900.0, gt=0, description="a job running longer is failed")
     watch_seconds: float = Field(5.0, gt=0, description="period of the lost-job watchdog")
     max_active_jobs_per_key: int = Field(500, ge=1, description="queued + running jobs per key (else 429)")
 

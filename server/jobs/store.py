@@ -92,23 +92,29 @@ def _aware(t: datetime | None) -> datetime | None:
     return None if t is None or t.tzinfo else t.replace(tzinfo=utcnow().tzinfo)
 
 
-def recover(db: Database, stale_after: float) -> list[int]:
+def recover(db: Database, stale_after: float, timeout: float) -> list[int]:
     """Find running jobs whose worker is gone (dead local process, or no heartbeat for ``stale_after`` s):
-    requeue those with attempts left, fail the others with ``worker_lost``. Returns the requeued ids."""
+    requeue those with attempts left, fail the others with ``worker_lost``; fail with ``job_timeout`` those
+    running for more than ``timeout`` s (a hung worker). Returns the requeued ids."""
     now = utcnow()
     with db.session() as s:
-        running = s.execute(select(Job.id, Job.attempts, Job.max_attempts, Job.worker, Job.heartbeat_at)
-                            .where(Job.status == "running")).all()
+        running = s.execute(select(Job.id, Job.attempts, Job.max_attempts, Job.worker, Job.heartbeat_at,
+                                   Job.started_at).where(Job.status == "running")).all()
     requeued = []
-    for job_id, attempts, max_attempts, worker, beat in running:
+    for job_id, attempts, max_attempts, worker, beat, started in running:
         alive = _worker_alive(worker)
-        beat = _aware(beat)
+        beat, started = _aware(beat), _aware(started)
         silent = beat is None or now - beat > timedelta(seconds=stale_after)
         lost = alive is False or (alive is None and silent)
-        if not lost:
+        overdue = started is not None and now - started > timedelta(seconds=timeout)
+        if not (lost or overdue):
             continue
         values: dict[str, Any]
-        if attempts < max_attempts:
+        if overdue:
+            values = {"status": "failed", "finished_at": now, "error_code": "job_timeout",
+                      "error_message": f"the job ran longer than {timeout:g} s (worker {worker}); send a "
+                                       "smaller cloud or raise TIGRASP_JOB_TIMEOUT_SECONDS"}
+        elif attempts < max_attempts:
             values = {"status": "queued", "worker": None, "stage": "requeued", "progress": 0.0}
         else:
             values = {"status": "failed", "finished_at": now, "error_code": "worker_lost",
@@ -118,7 +124,8 @@ def recover(db: Database, stale_after: float) -> list[int]:
             changed = s.execute(update(Job).where(_mine(job_id, attempts), Job.worker == worker)
                                 .values(**values)).rowcount
         if changed:
-            log.warning("job %s: worker %s lost -> %s", job_id, worker, values["status"])
+            log.warning("job %s: worker %s %s -> %s", job_id, worker, "overdue" if overdue else "lost",
+                        values["status"])
             if values["status"] == "queued":
                 requeued.append(job_id)
     return requeued

@@ -16,15 +16,17 @@ class Watchdog:
     """Every ``period`` seconds (or at once after ``kick()``): requeue or fail jobs of dead workers, and hand
     the runner the queued jobs it does not know (after a restart or a broken pool)."""
 
-    def __init__(self, db: Database, runner: Runner, period: float, stale_after: float) -> None:
-        self.db, self.runner, self.period, self.stale_after = db, runner, period, stale_after
+    def __init__(self, db: Database, runner: Runner, period: float, stale_after: float,
+                 timeout: float) -> None:
+        self.db, self.runner, self.period = db, runner, period
+        self.stale_after, self.timeout = stale_after, timeout
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="tigrasp-watchdog", daemon=True)
 
     def sweep(self, resubmit_all: bool = False) -> list[int]:
         """One pass; returns the ids handed to the runner."""
-        requeued = store.recover(self.db, self.stale_after)
+        requeued = store.recover(self.db, self.stale_after, self.timeout)
         queued = store.queued_ids(self.db)
         ids = queued if resubmit_all else sorted(set(requeued) | set(self.runner.orphans(queued)))
         for job_id in ids:

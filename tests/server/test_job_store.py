@@ -1,0 +1,73 @@
+"""The job store's state rules, on a real SQLite database: one claim per job, writes only by the claimant,
+lost and overdue jobs recovered."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from datetime import timedelta
+
+import numpy as np
+import pytest
+
+from db.arrays import to_npy
+from db.models import Job, utcnow
+from db.session import Database
+from server.jobs import store
+
+
+@pytest.fixture
+def db(tmp_path):
+    database = Database(f"sqlite:///{tmp_path / 'store.db'}")
+    database.migrate()
+    yield database
+    database.dispose()
+
+
+def new_job(db: Database, **values) -> int:
+    with db.write() as s:
+        job = Job(request_hash="h", task="pour", params={}, cloud=to_npy(np.zeros((50, 3))), **values)
+        s.add(job)
+        s.flush()
+        return job.id
+
+
+def status(db: Database, job_id: int) -> Job:
+    with db.session() as s:
+        return s.get(Job, job_id)
+
+
+def test_one_claim_per_job_and_only_the_claimant_writes(db: Database) -> None:
+    job_id = new_job(db)
+    attempt = store.claim(db, job_id, "a:1")
+    assert attempt == 1 and store.claim(db, job_id, "b:2") is None
+    assert store.touch(db, job_id, attempt, "reconstruct", 0.3)
+    assert not store.touch(db, job_id, attempt + 1)  # a stale claim writes nothing
+    assert store.cancel(db, job_id)
+    assert not store.finish(db, job_id, attempt, {}, {}, {}, 1, 1)  # cancelled: the result is dropped
+    assert status(db, job_id).status == "cancelled"
+
+
+def test_dead_local_workers_are_requeued_then_failed(db: Database) -> None:
+    pid = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                         text=True, check=True).stdout.strip()
+    dead = store.worker_id().rsplit(":", 1)[0] + ":" + pid
+    retry = new_job(db, status="running", attempts=1, max_attempts=2, worker=dead, started_at=utcnow())
+    spent = new_job(db, status="running", attempts=2, max_attempts=2, worker=dead, started_at=utcnow())
+    alive = new_job(db, status="running", attempts=1, worker=store.worker_id(), started_at=utcnow())
+    assert store.recover(db, stale_after=60, timeout=900) == [retry]
+    assert status(db, retry).status == "queued" and status(db, spent).error_code == "worker_lost"
+    assert status(db, alive).status == "running"
+
+
+def test_silent_remote_and_overdue_jobs(db: Database) -> None:
+    old = utcnow() - timedelta(seconds=120)
+    silent = new_job(db, status="running", attempts=1, worker="elsewhere:7", heartbeat_at=old,
+                     started_at=old)
+    beating = new_job(db, status="running", attempts=1, worker="elsewhere:8", heartbeat_at=utcnow(),
+                      started_at=old)
+    hung = new_job(db, status="running", attempts=1, worker=f"{store.worker_id()}", heartbeat_at=utcnow(),
+                   started_at=utcnow() - timedelta(hours=1))
+    assert store.recover(db, stale_after=60, timeout=900) == [silent]
+    assert status(db, beating).status == "running"
+    assert status(db, hung).status == "failed" and status(db, hung).error_code == "job_timeout"
