@@ -23,6 +23,7 @@ from web.session import Quiet, Session
 
 ADD, MOVE = "Add point", "Move selected"
 UNDO_DEPTH = 100
+MAX_NUMBERED = 12  # points labelled with their number
 
 
 @dataclass(frozen=True)
@@ -134,7 +135,7 @@ class PaintPanel:
     def _select(self, index: int) -> None:
         with self.quiet:
             self.point.value = self.point.options[index]
-            self.value.value = float(self.draft.values[index])
+        self._draw_points()
 
     def _select_point(self) -> None:
         index = self._selected()
@@ -181,23 +182,31 @@ class PaintPanel:
         self.browse.redraw()
 
     def _draw_points(self) -> None:
-        """Markers (red = 0 to green = 1, unlike the colormap) and labels for the draft's points."""
+        """Markers (red = 0 to green = 1, unlike the colormap); the selected one larger and labelled with its
+        value. Numbers on the others only while they are few: past that they would bury the mesh."""
         d = self.draft
         labels = [f"{i + 1}: value {v:.2f}" for i, v in enumerate(d.values)] or ["(none)"]
         selected = self._selected()
-        keep = labels[selected] if selected is not None and selected < len(d.values) else labels[-1]
+        if selected is None or selected >= len(d.values):
+            selected = len(d.values) - 1 if len(d.values) else None
         with self.quiet:
             self.point.options = labels
-            self.point.value = keep
+            self.point.value = labels[selected or 0]
+            if selected is not None:
+                self.value.value = float(d.values[selected])
         scene = self.session.client.scene
         fresh_group(scene, "/object/points")
-        radius = 0.012 * float(np.linalg.norm(np.ptp(self.browse.vertices, axis=0)))
+        radius = 0.01 * float(np.linalg.norm(np.ptp(self.browse.vertices, axis=0)))
+        numbered = len(d.values) <= MAX_NUMBERED
         for i, (p, v) in enumerate(zip(d.points, d.values, strict=True)):
             color = (int(255 * (1 - v)), int(60 + 160 * v), 60)
-            scene.add_icosphere(f"/object/points/{i}", radius, color, subdivisions=2, position=p)
-            scene.add_label(
-                f"/object/points/{i}/label", f"{i + 1}: {v:.2f}", position=(0.0, 0.0, 1.5 * radius)
-            )
+            r, text = (1.6 * radius, f"{i + 1}: {v:.2f}") if i == selected else (radius, str(i + 1))
+            scene.add_icosphere(f"/object/points/{i}", r, color, subdivisions=2, position=p)
+            if numbered or i == selected:
+                scene.add_label(
+                    f"/object/points/{i}/label", text, position=(0.0, 0.0, 1.2 * r), font_screen_scale=0.8,
+                    anchor="bottom-center",
+                )  # fmt: skip
 
     def save_draft(self) -> None:
         """PUT the draft as a new version of the task; the browse panel then shows the stored function."""
