@@ -55,7 +55,7 @@ class BrowsePanel:
         self.category.on_update(lambda _: self.quiet or self._fill_objects())
         self.object.on_update(lambda _: self.quiet or self.select(self.object.value))
         self.color_by.on_update(lambda _: self.quiet or self.redraw())
-        self.reload.on_click(lambda _: self.load_objects())
+        self.reload.on_click(lambda _: self.reload_all())
         self.load_objects()
 
     # -- data ---------------------------------------------------------------------------------------------
@@ -67,6 +67,12 @@ class BrowsePanel:
         with self.quiet:
             self.category.options = categories
         self._fill_objects()
+
+    def reload_all(self) -> None:
+        """New objects, and new task versions of the shown object (another annotator may have saved one)."""
+        self.load_objects()
+        if self.obj is not None:
+            self.load_tasks()
 
     def _fill_objects(self) -> None:
         names = [o.name for o in self.objects.get(self.category.value, [])] or ["(none)"]
