@@ -40,6 +40,10 @@ class GPISParams:
     noise_observed: float = 1e-5
     noise_mirrored: float = 1e-3
     noise_free: float = 1e-3
+    # V(x) at the vertices by eq. (2) conditioned on every training point, or (default) on all but the shell:
+    # the shell sits 2 mm off the surface points and only fixes the field's gradient, so leaving it out moves
+    # the normalised variance by at most ~0.08 (mean ~0.005, ycb_025_mug view0) at a third of the cost
+    variance_with_shell: bool = False
     symmetry: bool = True  # complete the unseen back by symmetry (needs viewpoint and support plane)
     # skip the completion when a larger fraction of the turned points lands in seen-free space
     max_symmetry_violations: float = 0.15
@@ -131,7 +135,13 @@ def reconstruct(cloud: Cloud, support_plane: np.ndarray | None = None, viewpoint
     grid_info["n_vertices_dropped"] = n_raw - len(vertices)
     timings["surface"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    variance = gp.variance((vertices - centre) / scale)
+    if params.variance_with_shell:
+        variance_gp = gp
+    else:
+        subset = training.kind != SHELL
+        variance_gp = GPIS.fit((training.X[subset] - centre) / scale, training.y[subset] / scale,
+                               training.noise[subset])
+    variance = variance_gp.variance((vertices - centre) / scale)
     timings["variance"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - start
     kinds = np.bincount(training.kind, minlength=5)
