@@ -115,8 +115,9 @@ class ReviewPanel:
                     self.job_list.value = current or options[0]
             if shown is None and self.jobs:
                 self.select(options[0])
-            elif shown is not None and current is not None and self.jobs[current].status != shown.status:
-                self.select(current)
+            elif current is not None and self.jobs[current].status != shown.status:
+                if self.session.workspace == "/job":  # not while an admin is painting meanwhile
+                    self.select(current)
 
     def _follow(self, job_id: int) -> None:
         """Read a running job's event stream into the progress bar; reload the job when it is done."""
@@ -132,7 +133,10 @@ class ReviewPanel:
             return
         if self.following == job_id:
             self.following = None
-            self.select(next((lab for lab, j in self.jobs.items() if j.id == job_id), self.job_list.value))
+            if self.session.workspace == "/job":  # not while an admin paints meanwhile
+                self.select(
+                    next((lab for lab, j in self.jobs.items() if j.id == job_id), self.job_list.value)
+                )
 
     # -- one job ------------------------------------------------------------------------------------------
 

@@ -52,6 +52,7 @@ class Session:
     lock: threading.RLock = field(default_factory=threading.RLock)
     closed: threading.Event = field(default_factory=threading.Event)
     roots: dict[str, viser.FrameHandle] = field(default_factory=dict)
+    workspace: str = ""  # the scene root shown, one of WORKSPACES
 
     def __post_init__(self) -> None:
         for root in WORKSPACES:
@@ -62,6 +63,7 @@ class Session:
 
     def focus(self, workspace: str) -> None:
         """Show one workspace's scene root (the reference object or a job) and hide the other."""
+        self.workspace = workspace
         for root, handle in self.roots.items():
             handle.visible = root == workspace
 
