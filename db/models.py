@@ -131,6 +131,7 @@ class Job(Base):
     status: Mapped[str] = mapped_column(String(12), default="queued")
     stage: Mapped[str | None] = mapped_column(String(64), default=None)
     progress: Mapped[float] = mapped_column(Float, default=0.0)
+    stages: Mapped[list] = mapped_column(JSON, default=list)  # [[stage, progress], ...] of this attempt
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     max_attempts: Mapped[int] = mapped_column(Integer, default=2)
     worker: Mapped[str | None] = mapped_column(String(200), default=None)

@@ -38,11 +38,13 @@ class JobFailure(Exception):
 
 
 class Reporter:
-    """Progress callback ``(stage, fraction)`` for plan_grasps; also records service-side stage times."""
+    """Progress callback ``(stage, fraction)`` for plan_grasps: stage, progress and the stage log go to the
+    job row (throttled within a stage), which doubles as a heartbeat."""
 
     def __init__(self, db: Database, job_id: int, attempt: int, min_interval: float = 0.25) -> None:
         self.db, self.job_id, self.attempt, self.min_interval = db, job_id, attempt, min_interval
         self.stage: str | None = None
+        self.log: list[list] = []  # [[stage, progress], ...]: what an event stream replays
         self.last = 0.0
         self.lost = threading.Event()
 
@@ -51,8 +53,10 @@ class Reporter:
             raise JobAborted
         now = time.monotonic()
         if stage != self.stage or now - self.last >= self.min_interval:
+            if stage != self.stage:
+                self.log.append([stage[:64], round(float(fraction), 4)])
             self.stage, self.last = stage, now
-            if not store.touch(self.db, self.job_id, self.attempt, stage, fraction):
+            if not store.touch(self.db, self.job_id, self.attempt, stage, fraction, list(self.log)):
                 self.lost.set()
                 raise JobAborted
 

@@ -33,7 +33,7 @@ def claim(db: Database, job_id: int, worker: str) -> int | None:
     with db.write() as s:
         done = s.execute(update(Job).where(Job.id == job_id, Job.status == "queued").values(
             status="running", attempts=Job.attempts + 1, worker=worker, heartbeat_at=now,
-            started_at=func.coalesce(Job.started_at, now), stage="starting", progress=0.0))
+            started_at=func.coalesce(Job.started_at, now), stage="starting", progress=0.0, stages=[]))
         if done.rowcount != 1:
             return None
         return int(s.scalar(select(Job.attempts).where(Job.id == job_id)))
@@ -43,10 +43,13 @@ def _mine(job_id: int, attempt: int) -> Any:
     return (Job.id == job_id) & (Job.status == "running") & (Job.attempts == attempt)
 
 
-def touch(db: Database, job_id: int, attempt: int, stage: str | None = None,
-          progress: float | None = None) -> bool:
-    """Heartbeat (and progress); False when the job is no longer this worker's (cancelled or taken over)."""
+def touch(db: Database, job_id: int, attempt: int, stage: str | None = None, progress: float | None = None,
+          stages: list | None = None) -> bool:
+    """Heartbeat (and progress, and the stage log); False when the job is no longer this worker's
+    (cancelled or taken over)."""
     values: dict[str, Any] = {"heartbeat_at": utcnow()}
+    if stages is not None:
+        values["stages"] = stages
     if stage is not None:
         values["stage"] = stage[:64]
     if progress is not None:

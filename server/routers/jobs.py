@@ -93,19 +93,25 @@ def cancel_job(job_id: JobId, db: DB, caller: Canceller) -> Response:
             responses={200: {"content": {"text/event-stream": {}},
                              "description": "`stage` events {stage, progress}, then `done` {status}"}})
 async def job_events(job_id: JobId, db: DB, caller: Reader) -> StreamingResponse:
-    await run_in_threadpool(read_job, db, job_id, caller)  # 404 before the stream starts
+    await run_in_threadpool(_progress, db, job_id, caller)  # 404 before the stream starts
 
     async def stream() -> AsyncIterator[str]:
+        sent: list[list] = []  # the stage log as streamed so far
         last: tuple | None = None
         quiet_since = time.monotonic()
         while True:
-            job = await run_in_threadpool(read_job, db, job_id, caller)
-            now = (job.stage, round(job.progress, 3))
-            if now != last and job.stage is not None:
-                last, quiet_since = now, time.monotonic()
-                yield _sse("stage", {"stage": job.stage, "progress": job.progress})
-            if job.status in TERMINAL_STATUSES:
-                yield _sse("done", {"status": job.status})
+            status, stage, progress, log = await run_in_threadpool(_progress, db, job_id, caller)
+            if log[:len(sent)] != sent:  # a new attempt (the job was requeued): its log starts afresh
+                sent = []
+            for entry_stage, entry_progress in log[len(sent):]:  # every stage, however short
+                last, quiet_since = (entry_stage, entry_progress), time.monotonic()
+                yield _sse("stage", {"stage": entry_stage, "progress": entry_progress})
+            sent = list(log)
+            if stage is not None and (stage, round(progress, 3)) != last and status == "running":
+                last, quiet_since = (stage, round(progress, 3)), time.monotonic()
+                yield _sse("stage", {"stage": stage, "progress": progress})
+            if status in TERMINAL_STATUSES:
+                yield _sse("done", {"status": status})
                 return
             if time.monotonic() - quiet_since > 15:  # keep proxies from closing an idle stream
                 quiet_since = time.monotonic()
@@ -114,6 +120,12 @@ async def job_events(job_id: JobId, db: DB, caller: Reader) -> StreamingResponse
 
     return StreamingResponse(stream(), media_type="text/event-stream",
                              headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
+
+
+def _progress(db: Database, job_id: int, caller: Caller) -> tuple[str, str | None, float, list]:
+    with db.session() as s:
+        job = job_or_404(s, job_id, caller)
+        return job.status, job.stage, job.progress, [list(e) for e in job.stages or []]
 
 
 def _sse(event: str, data: dict) -> str:

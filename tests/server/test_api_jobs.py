@@ -120,7 +120,8 @@ def test_accepted_then_streamed_to_done(world: World) -> None:
     events = list(world.robot.events(body["job_id"]))
     stages = [e.data["stage"] for e in events if e.event == "stage"]
     assert events[-1].event == "done" and events[-1].data == {"status": "succeeded"}
-    assert stages and stages[-1] in ("done", "store")  # the stream samples stages; short ones may merge
+    for stage in ("load", "clean", "reconstruct", "transfer", "region", "grasps", "done"):  # even short ones
+        assert stage in stages, stages
     progress = [e.data["progress"] for e in events if e.event == "stage"]
     assert progress == sorted(progress) and progress[-1] == 1.0
 

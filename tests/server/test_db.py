@@ -36,7 +36,7 @@ def test_migrations_build_exactly_the_models(database: Database) -> None:
     database.migrate()  # idempotent: a restart applies nothing new
     with database.engine.connect() as c:
         assert compare_metadata(MigrationContext.configure(c), Base.metadata) == []
-        assert c.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0001"
+        assert c.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0002"
 
 
 def test_sqlite_runs_in_wal_mode_and_takes_concurrent_writers(tmp_path) -> None:
