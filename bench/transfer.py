@@ -44,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
 
     objects = load_dataset(args.dataset or DEFAULT_DATASET)
     with threadpool_limits(limits=1):  # as a worker does: BLAS threads oversubscribe busy cores badly
-        report = evaluate(objects, methods, modes, args.objects, progress=lambda line: print(line, flush=True))
+        report = evaluate(objects, methods, modes, args.objects,
+                          progress=lambda line: print(line, flush=True))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=1))
     markdown = args.out.with_suffix(".md")
@@ -81,7 +82,8 @@ def evaluate(objects: list, methods: list[str], modes: list[str], only: list[str
         for view in obj.views() + obj.cuts():
             is_cut = view.T_world_camera is None
             start = time.perf_counter()
-            cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint, support_plane=view.support_plane)
+            cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint,
+                                support_plane=view.support_plane)
             recon = reconstruct(cloud, view.support_plane, view.viewpoint)
             seconds_recon = time.perf_counter() - start
             observed_object = view.to_object(view.points)
@@ -96,8 +98,9 @@ def evaluate(objects: list, methods: list[str], modes: list[str], only: list[str
                 tasks = [t for t in obj.tasks if t in ref.tasks]
                 values = np.stack([ref.function(t) for t in tasks], axis=1)
                 for method in methods:
-                    result = transfer(model(ref.name), values, recon, cloud.points, view.support_plane, method,
-                                      viewpoint=view.viewpoint, up=up, scale=mode == "class", cache=cache)
+                    result = transfer(model(ref.name), values, recon, cloud.points, view.support_plane,
+                                      method, viewpoint=view.viewpoint, up=up, scale=mode == "class",
+                                      cache=cache)
                     for i, task in enumerate(tasks):
                         mae, mae_full = function_mae(observed_object, recon_object, result.values[:, i],
                                                      true_vertices, obj.function(task))
@@ -148,7 +151,8 @@ def table1(cases: list[dict], views: list[dict], named: dict) -> list[dict]:
         fractions = {Path(c["file"]).stem.split("__")[-1]: c["fraction_of_points"] for c in record["cuts"]}
         for cut in sorted(fractions, key=lambda n: (n[3], n[4])):
             chamfer = next(v["chamfer_mm"] for v in views if v["object"] == obj_name and v["view"] == cut)
-            row = {"object": obj_name, "cut": cut, "fraction_of_points": fractions[cut], "chamfer_mm": chamfer}
+            row = {"object": obj_name, "cut": cut, "fraction_of_points": fractions[cut],
+                   "chamfer_mm": chamfer}
             for method in METHODS:
                 sel = [c["mae"] for c in cases if c["object"] == obj_name and c["view"] == cut
                        and c["mode"] == "class" and c["method"] == method and c["task"] in TABLE_TASKS]
@@ -167,8 +171,9 @@ def to_markdown(report: dict) -> str:
     for key, s in report["summary"].items():
         if "/" in key:
             mode, method = key.split("/")
-            lines.append(f"| {mode} | {method} | {fmt(s['median_mae_views'])} | {fmt(s['median_mae_full_views'])} "
-                         f"| {fmt(s['median_mae_cuts'])} | {fmt(s['median_seconds'])} |")
+            cells = [s["median_mae_views"], s["median_mae_full_views"], s["median_mae_cuts"],
+                     s["median_seconds"]]
+            lines.append(f"| {mode} | {method} | " + " | ".join(fmt(x) for x in cells) + " |")
     present = [m for m in METHODS if any(m in r for r in report["table1"])]
     if report["table1"]:
         lines += ["", "## Table I: partiality (class transfer, mean MAE of open and pour)", "",

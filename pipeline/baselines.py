@@ -1,10 +1,10 @@
-"""Registration transfers: a rigid upright ICP from many yaws (one scale per axis group for class transfer), and
-a non-rigid CPD started from that alignment (paper Table I's baselines, made as strong as we can).
+"""Registration transfers: a rigid upright ICP from many yaws (one scale per axis group for class transfer),
+and a non-rigid CPD started from that alignment (paper Table I's baselines, made as strong as we can).
 
 Frames. Both shapes are first put upright: a *canonical* frame has z along the up axis, z = 0 on the support
-(the table, or the object's lowest point) and the origin above the shape's middle. In canonical frames the pose
-from the request to the reference is A(q) = S^-1 Rz(-theta) (q - t), t = (tx, ty, 0): gravity leaves a yaw, a
-horizontal shift and the scales S = diag(s_xy, s_xy, s_z). All arrays float64 metres.
+(the table, or the object's lowest point) and the origin above the shape's middle. In canonical frames the
+pose from the request to the reference is A(q) = S^-1 Rz(-theta) (q - t), t = (tx, ty, 0): gravity leaves a
+yaw, a horizontal shift and the scales S = diag(s_xy, s_xy, s_z). All arrays float64 metres.
 """
 
 from __future__ import annotations
@@ -52,7 +52,10 @@ class Frame:
 
 @dataclass
 class Pose:
-    """Request-canonical -> reference-canonical: A(q) = S^-1 Rz(-theta) (q - t). log_s = (log s_xy, log s_z)."""
+    """Request-canonical -> reference-canonical: A(q) = S^-1 Rz(-theta) (q - t).
+
+    log_s = (log s_xy, log s_z).
+    """
 
     theta: float
     t: np.ndarray = field(default_factory=lambda: np.zeros(2))
@@ -90,6 +93,7 @@ class AlignParams:
     reconstruction_weight: float = 0.1  # the reconstruction's unseen part is a guess: it pulls less
     log_scale_sigma: float = 0.7  # prior on log s around its start
     anisotropy_sigma: float = 0.5  # prior on log s_z - log s_xy
+    anisotropic: bool = True  # False: one scale factor (the ICP baseline as the paper's study ran it)
     free_weight: float = 0.02  # metres of mean distance one unit of free-space fraction costs
     free_margin: float = 0.004
 
@@ -101,7 +105,8 @@ def _residuals(theta: np.ndarray, t: np.ndarray, log_s: np.ndarray, q: np.ndarra
     (S, Q, 5) over (theta, tx, ty, log s_xy, log s_z), and the mask (S, Q) of pairs closer than ``trim``."""
     c, si = np.cos(theta)[:, None], np.sin(theta)[:, None]
     scale = np.exp(log_s)[:, [0, 0, 1]][:, None, :]  # (S, 1, 3)
-    u0, u1, u2 = q[None, :, 0] - t[:, None, 0], q[None, :, 1] - t[:, None, 1], np.broadcast_to(q[:, 2], c.shape[:1] + q[:, 2].shape)
+    u0, u1 = q[None, :, 0] - t[:, None, 0], q[None, :, 1] - t[:, None, 1]
+    u2 = np.broadcast_to(q[:, 2], u0.shape)
     v = np.stack([c * u0 + si * u1, -si * u0 + c * u1, u2], axis=-1)  # Rz(-theta) (q - t)
     w = v / scale
     d, j = ref_tree.query(w.reshape(-1, 3))
@@ -147,6 +152,8 @@ def icp(poses: list[Pose], observed: np.ndarray, reconstruction: np.ndarray, ref
             lam = wk.sum(1) * 1e-4  # prior strength in units of squared residuals of 1 cm
             prior = np.eye(2) / params.log_scale_sigma**2 + np.outer(a, a) / params.anisotropy_sigma**2
             H[:, 3:, 3:] += lam[:, None, None] * prior
+            if not params.anisotropic:  # equal steps from equal starts keep s_xy = s_z
+                H[:, 3:, 3:] += 1e12 * np.outer(a, a)
             g[:, 3:] += lam[:, None] * ((log_s - log_s0) / params.log_scale_sigma**2
                                         + np.outer(log_s @ a, a) / params.anisotropy_sigma**2)
         else:
@@ -166,7 +173,8 @@ class Alignment:
     candidates: list[tuple[float, Pose]]
 
 
-def score_pose(pose: Pose, observed: np.ndarray, ref_points: np.ndarray, rec_tree: cKDTree | None, free_clearance, params: AlignParams) -> tuple[float, dict]:
+def score_pose(pose: Pose, observed: np.ndarray, ref_points: np.ndarray, rec_tree: cKDTree | None,
+               free_clearance, params: AlignParams) -> tuple[float, dict]:
     """How well the posed reference explains the request (metres; lower is better).
 
     observed: truncated mean distance of the observed points to the reference; reconstruction: truncated mean
@@ -187,10 +195,11 @@ def score_points(posed: np.ndarray, observed: np.ndarray, rec_tree: cKDTree | No
     return float(score), {"observed": float(d_obs), "reconstruction": float(d_rec), "free": free}
 
 
-def initial_log_scales(ref_points: np.ndarray, observed: np.ndarray) -> list[np.ndarray]:
+def initial_log_scales(ref_points: np.ndarray, observed: np.ndarray,
+                       anisotropic: bool = True) -> list[np.ndarray]:
     """Starting (log s_xy, log s_z): the observed horizontal extent against the reference's, with the height
-    ratio (when the top was seen) or without it (a view that misses the top says nothing of the height), or the
-    height ratio for both.
+    ratio (when the top was seen) or without it (a view that misses the top says nothing of the height), or
+    the height ratio for both.
 
     The reconstruction is not used: a GP surface swells behind the seen part and would inflate the scale.
     """
@@ -201,7 +210,9 @@ def initial_log_scales(ref_points: np.ndarray, observed: np.ndarray) -> list[np.
     log_xy = float(np.clip(np.log(extent(observed) / extent(ref_points)), lo, hi))
     log_z = float(np.clip(np.log(observed[:, 2].max() / ref_points[:, 2].max()), lo, hi))
     if abs(log_z - log_xy) < 0.05:
-        return [np.array([log_xy, log_z])]
+        return [np.array([log_xy, log_z])] if anisotropic else [np.full(2, 0.5 * (log_xy + log_z))]
+    if not anisotropic:
+        return [np.array([log_xy, log_xy]), np.array([log_z, log_z])]
     # a view of one side only (a slab) under-reports the width: the height ratio for both is the third start
     return [np.array([log_xy, log_z]), np.array([log_xy, log_xy]), np.array([log_z, log_z])]
 
@@ -215,7 +226,7 @@ def align(ref_points: np.ndarray, ref_normals: np.ndarray, observed: np.ndarray,
     params = params or AlignParams()
     ref_tree = ref_tree or cKDTree(ref_points)
     rec_tree = cKDTree(reconstruction) if len(reconstruction) else None
-    starts = initial_log_scales(ref_points, observed) if scale else [np.zeros(2)]
+    starts = initial_log_scales(ref_points, observed, params.anisotropic) if scale else [np.zeros(2)]
     rng = np.random.default_rng(0)
     sub_obs = observed[rng.permutation(len(observed))[:params.n_coarse_points]]
     sub_rec = reconstruction[rng.permutation(len(reconstruction))[:params.n_coarse_points]]
@@ -244,14 +255,14 @@ def cpd_deform(source: np.ndarray, target: np.ndarray, alpha: float = 2.0, beta:
                iterations: int = 30) -> np.ndarray:
     """Coherent Point Drift (pycpd, non-rigid) of source (M, 3) onto target (N, 3), both already aligned.
 
-    Coordinates are scaled to unit RMS radius first, so ``beta`` (the width of the motion-coherence kernel) is a
-    fraction of the object's size. Returns the deformed source (M, 3).
+    Coordinates are scaled to unit RMS radius first, so ``beta`` (the width of the motion-coherence kernel) is
+    a fraction of the object's size. Returns the deformed source (M, 3).
     """
     from pycpd import DeformableRegistration
 
     centre = target.mean(axis=0)
     size = float(np.sqrt(((target - centre) ** 2).sum(1).mean()))
-    reg = DeformableRegistration(X=(target - centre) / size, Y=(source - centre) / size, alpha=alpha, beta=beta,
-                                 w=w, max_iterations=iterations, tolerance=1e-5)
+    reg = DeformableRegistration(X=(target - centre) / size, Y=(source - centre) / size, alpha=alpha,
+                                 beta=beta, w=w, max_iterations=iterations, tolerance=1e-5)
     deformed, _ = reg.register()
     return deformed * size + centre

@@ -18,7 +18,8 @@ from pipeline.meshmap import mesh_area
 
 @dataclass
 class Spectrum:
-    """LB eigenpairs of a unit-area mesh: evals (k,), evecs (n, k), mass (n,); vertices scaled by ``scale``."""
+    """LB eigenpairs of a unit-area mesh: evals (k,), evecs (n, k), mass (n,); vertices scaled by
+    ``scale``."""
 
     vertices: np.ndarray
     faces: np.ndarray

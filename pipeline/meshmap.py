@@ -1,7 +1,7 @@
 """Closest points on triangle meshes and the sparse barycentric maps they give between two meshes.
 
-Used to carry per-vertex values between a stored mesh and its working remesh (and between any two surfaces that
-lie close together). All coordinates are float64 metres.
+Used to carry per-vertex values between a stored mesh and its working remesh (and between any two surfaces
+that lie close together). All coordinates are float64 metres.
 """
 
 from __future__ import annotations
@@ -48,8 +48,8 @@ def closest_point_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: n
 
 def closest_points(vertices: np.ndarray, faces: np.ndarray, query: np.ndarray,
                    candidates: int = 12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For each query point (Q, 3), the closest point on the mesh among the ``candidates`` faces whose centroids
-    are nearest. Returns (face index (Q,), barycentric (Q, 3), distance (Q,))."""
+    """For each query point (Q, 3), the closest point on the mesh among the ``candidates`` faces whose
+    centroids are nearest. Returns (face index (Q,), barycentric (Q, 3), distance (Q,))."""
     tri = vertices[faces]
     k = min(candidates, len(faces))
     _, cand = cKDTree(tri.mean(axis=1)).query(query, k=k)
@@ -68,7 +68,8 @@ def closest_points(vertices: np.ndarray, faces: np.ndarray, query: np.ndarray,
 
 
 def barycentric_map(vertices: np.ndarray, faces: np.ndarray, query: np.ndarray) -> sp.csr_matrix:
-    """Sparse (Q, V) matrix P with P @ values = the values (V,) of the mesh read at its points closest to query."""
+    """Sparse (Q, V) matrix P with P @ values = the values (V,) of the mesh read at its points closest to
+    query."""
     face, bary, _ = closest_points(vertices, faces, query)
     rows = np.repeat(np.arange(len(query)), 3)
     return sp.csr_matrix((bary.ravel(), (rows, faces[face].ravel())), shape=(len(query), len(vertices)))

@@ -1,6 +1,7 @@
 """Uncertainty weighting and the graspable region (paper III-D, eq. 7-9).
 
-g: transferred task function per reconstruction vertex, (M,) in [0, 1]; variance: GPIS variance per vertex (M,).
+g: transferred task function per reconstruction vertex, (M,) in [0, 1]; variance: GPIS variance per vertex
+(M,).
 """
 
 from __future__ import annotations
@@ -45,14 +46,15 @@ def graspable_region(mode: str, g: np.ndarray, u: np.ndarray, epsilon: float,
     """The vertices where grasps may be planned, (M,) bool.
 
     mode: ``uncertainty`` (u > epsilon, eq. 9), ``observed`` (g > epsilon on observed vertices only, eq. 7) or
-    ``reconstruction`` (g > epsilon anywhere on the reconstruction). observed_mask: (M,) bool, vertices near an
-    observed point.
+    ``reconstruction`` (g > epsilon anywhere on the reconstruction). observed_mask: (M,) bool, vertices near
+    an observed point.
     """
     if mode not in REGION_MODES:
         raise RegionError(f"region must be one of {', '.join(REGION_MODES)}, got {mode!r}", "invalid_region",
                           {"region": mode})
     if not (0.0 <= epsilon < 1.0):
-        raise RegionError(f"epsilon must lie in [0, 1), got {epsilon}", "invalid_epsilon", {"epsilon": epsilon})
+        raise RegionError(f"epsilon must lie in [0, 1), got {epsilon}", "invalid_epsilon",
+                          {"epsilon": epsilon})
     g = np.asarray(g, float)
     if mode == "uncertainty":
         return np.asarray(u, float) > epsilon

@@ -1,10 +1,11 @@
-"""Meshes in: load any common format, turn a full cloud into a mesh, clean, and remesh to a working resolution.
+"""Meshes in: load any common format, turn a full cloud into a mesh, clean, and remesh to a working
+resolution.
 
-The working mesh is what the spectral step sees: one closed, connected surface of 2-5k vertices. It is built as
-the outer sheet of an offset of the stored surface (the iso-surface at distance delta of its unsigned distance
-field), so a handle modelled as a separate closed shell is joined to the body, tunnels narrower than 2 delta are
-closed, and inner walls stay (the cavity of a mug is outside the solid). Sparse barycentric maps carry values
-between the stored vertices and the working vertices both ways. Arrays are float64 metres.
+The working mesh is what the spectral step sees: one closed, connected surface of 2-5k vertices. It is built
+as the outer sheet of an offset of the stored surface (the iso-surface at distance delta of its unsigned
+distance field), so a handle modelled as a separate closed shell is joined to the body, tunnels narrower than
+2 delta are closed, and inner walls stay (the cavity of a mug is outside the solid). Sparse barycentric maps
+carry values between the stored vertices and the working vertices both ways. Arrays are float64 metres.
 """
 
 from __future__ import annotations
@@ -56,7 +57,8 @@ def sniff_mesh_format(data: bytes, filename: str | None = None) -> str:
     text = data[:4096].decode("ascii", errors="replace")
     if any(line.startswith(("v ", "f ", "vn ", "o ", "g ")) for line in text.splitlines()):
         return "obj"
-    raise MeshError("unrecognised mesh format; send .obj, .ply, .stl, .off or .glb", "unsupported_mesh_format")
+    raise MeshError("unrecognised mesh format; send .obj, .ply, .stl, .off or .glb",
+                    "unsupported_mesh_format")
 
 
 def _read(source: str | Path | bytes) -> bytes:
@@ -154,7 +156,8 @@ def load_object(source: str | Path | bytes, filename: str | None = None,
 def clean_mesh(vertices: np.ndarray, faces: np.ndarray,
                min_component_area: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
     """Merge duplicate vertices, drop degenerate and duplicate faces, components with less than
-    ``min_component_area`` of the total area (scan debris; a handle shell is far larger), unreferenced vertices.
+    ``min_component_area`` of the total area (scan debris; a handle shell is far larger), unreferenced
+    vertices.
     """
     import trimesh
 
@@ -196,8 +199,8 @@ def offset_surface(vertices: np.ndarray, faces: np.ndarray, spacing: float,
                    delta: float) -> tuple[np.ndarray, np.ndarray]:
     """Outer sheet of {x : dist(x, surface) = delta}, by marching cubes on a grid of ``spacing`` metres.
 
-    The outside is the part of {dist > delta} connected to the grid's border, so voids inside the solid and the
-    inner sheet of the offset are not kept; the result is watertight and, for one object, connected.
+    The outside is the part of {dist > delta} connected to the grid's border, so voids inside the solid and
+    the inner sheet of the offset are not kept; the result is watertight and, for one object, connected.
     """
     from skimage.measure import marching_cubes
 
@@ -261,8 +264,8 @@ def working_mesh(vertices: np.ndarray, faces: np.ndarray, n_vertices: int = 3000
                  delta: float | None = None) -> WorkingMesh:
     """Closed, connected working remesh of a stored mesh (vertices (S, 3), faces) with maps both ways.
 
-    delta: offset in metres (default 2 % of the bounding-box diagonal, at least 2 mm): joins shells closer than
-    2 delta and closes tunnels narrower than that.
+    delta: offset in metres (default 2 % of the bounding-box diagonal, at least 2 mm): joins shells closer
+    than 2 delta and closes tunnels narrower than that.
     """
     vertices = np.asarray(vertices, float)
     faces = np.asarray(faces, np.int64)

@@ -49,7 +49,8 @@ def validate_task(vertices: np.ndarray, points: np.ndarray, values: np.ndarray,
     points = np.asarray(points, float)
     values = np.asarray(values, float)
     if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
-        raise TaskError(f"points must be a non-empty P x 3 list, got shape {points.shape}", "invalid_task_points")
+        raise TaskError(f"points must be a non-empty P x 3 list, got shape {points.shape}",
+                        "invalid_task_points")
     if len(points) > MAX_POINTS:
         raise TaskError(f"{len(points)} points given; use at most {MAX_POINTS}", "too_many_task_points",
                         {"n_points": len(points), "max": MAX_POINTS})
@@ -69,7 +70,8 @@ def validate_task(vertices: np.ndarray, points: np.ndarray, values: np.ndarray,
     if far.any():
         index = int(np.flatnonzero(far)[0])
         raise TaskError(
-            f"point {index} {points[index].round(4).tolist()} is {distance[index] * 100:.1f} cm from the surface; "
+            f"point {index} {points[index].round(4).tolist()} is {distance[index] * 100:.1f} cm from the "
+            "surface; "
             f"each point must lie within {MAX_SURFACE_DISTANCE * 100:.0f} cm of it (object frame, metres)",
             "point_off_surface", {"index": index, "distance": float(distance[index])})
     if lengthscale is None:
@@ -86,8 +88,8 @@ def task_function(vertices: np.ndarray, points: np.ndarray, values: np.ndarray,
     """The task function at every vertex, (V,) in [0, 1].
 
     vertices: (V, 3) mesh vertices (object frame, metres); points: (P, 3) labelled points, 1 <= P <= 100, each
-    within 2 cm of a vertex; values: (P,) labels in [0, 1]; lengthscale: metres (default: default_lengthscale).
-    Raises TaskError.
+    within 2 cm of a vertex; values: (P,) labels in [0, 1]; lengthscale: metres (default:
+    default_lengthscale). Raises TaskError.
     """
     points, values, ell = validate_task(vertices, points, values, lengthscale)
     K = se_kernel(points, points, ell) + NOISE_VARIANCE * np.eye(len(points))

@@ -24,6 +24,11 @@ from pipeline.shapes import MeshError, working_mesh
 
 FORMAT_VERSION = 1
 METHODS = ("default", "fm", "icp", "cpd")
+# Model selection in the default: a per-axis scale (one more parameter) or the warp (12 more) is kept only
+# when it lowers the consistency score (score_pose) by this factor; a partial view can be fitted more closely
+# by more freedom without being explained better.
+ANISOTROPY_MARGIN = 0.9
+WARP_MARGIN = 0.97
 
 
 class TransferError(ValueError):
@@ -40,9 +45,9 @@ class ReferenceModel:
     """Precomputation of one reference mesh (stored vertices (S, 3), faces (F, 3), object frame, metres).
 
     frame_R, frame_t: the upright canonical frame (x_c = R x + t). samples (P, 3) / sample_normals: an area-
-    uniform surface sample in the canonical frame, sample_face (P,) / sample_bary (P, 3) locate it on the stored
-    mesh. working_*: the closed, connected working remesh (canonical frame) with maps to/from the stored
-    vertices; evals/evecs/mass: its unit-area LB spectrum; wks (W, n) its WKS; heights (W,) normalised.
+    uniform surface sample in the canonical frame, sample_face (P,) / sample_bary (P, 3) locate it on the
+    stored mesh. working_*: the closed, connected working remesh (canonical frame) with maps to/from the
+    stored vertices; evals/evecs/mass: its unit-area LB spectrum; wks (W, n) its WKS; heights (W,) normalised.
     """
 
     vertices: np.ndarray
@@ -133,8 +138,8 @@ class TransferResult:
 
 def prepare_reference(vertices: np.ndarray, faces: np.ndarray, up=(0, 0, 1), n_samples: int = 3000,
                       n_working: int = 3000, fm_params: fmap.FMParams | None = None) -> ReferenceModel:
-    """Everything the transfer needs from the reference alone. vertices (S, 3), faces (F, 3) in the object frame
-    (metres); up (3,): the object's up axis in that frame. Raises MeshError for unusable meshes."""
+    """Everything the transfer needs from the reference alone. vertices (S, 3), faces (F, 3) in the object
+    frame (metres); up (3,): the object's up axis in that frame. Raises MeshError for unusable meshes."""
     t0 = time.perf_counter()
     vertices = np.asarray(vertices, float)
     faces = np.asarray(faces, np.int64)
@@ -187,7 +192,8 @@ def _surface_sample(vertices: np.ndarray, faces: np.ndarray, n: int) -> tuple[np
 @dataclass
 class Request:
     """The target in its upright canonical frame: vertices (M, 3), faces, observed (N, 3) (at most ~600),
-    free_clearance(X canonical (q, 3)) -> (q,) metres in front of the observed surface, or None (no camera)."""
+    free_clearance(X canonical (q, 3)) -> (q,) metres in front of the observed surface, or None (no
+    camera)."""
 
     frame: bl.Frame
     vertices: np.ndarray
@@ -198,9 +204,10 @@ class Request:
 
 def prepare_request(target, observed_points: np.ndarray, support_plane=None, up=None,
                     viewpoint=None, max_observed: int = 600) -> Request:
-    """Put the target (Reconstruction-like: vertices (M, 3), faces) and the observed points (N, 3, cloud frame)
-    upright. Gravity comes from support_plane [nx, ny, nz, d] (n up, the table at height -d), else from ``up``
-    (the base is then the lowest observed point), else the cloud frame's +z (REP 103 robot base frames)."""
+    """Put the target (Reconstruction-like: vertices (M, 3), faces) and the observed points (N, 3, cloud
+    frame) upright. Gravity comes from support_plane [nx, ny, nz, d] (n up, the table at height -d), else from
+    ``up`` (the base is then the lowest observed point), else the cloud frame's +z (REP 103 robot base
+    frames)."""
     from pipeline.cloud import voxel_downsample, voxel_for_count
 
     vertices = np.asarray(target.vertices, float)
@@ -209,7 +216,8 @@ def prepare_request(target, observed_points: np.ndarray, support_plane=None, up=
     if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) < 4 or len(faces) < 1:
         raise TransferError("the target needs vertices (M, 3) and faces", "invalid_target")
     if observed.ndim != 2 or observed.shape[1] != 3 or len(observed) < 3 or not np.isfinite(observed).all():
-        raise TransferError("observed_points must be a finite N x 3 array (N >= 3)", "invalid_observed_points")
+        raise TransferError("observed_points must be a finite N x 3 array (N >= 3)",
+                            "invalid_observed_points")
     base = None
     if support_plane is not None:
         plane = np.asarray(support_plane, float)
@@ -240,23 +248,24 @@ def prepare_request(target, observed_points: np.ndarray, support_plane=None, up=
 def transfer(reference: ReferenceModel, values: np.ndarray, target, observed_points: np.ndarray,
              support_plane=None, method: str = "default", *, viewpoint=None, up=None,
              scale: bool = True, cache: dict | None = None) -> TransferResult:
-    """Carry ``values`` (S,) on the reference's stored vertices to the target's vertices; (S, T) carries T task
-    functions at once with one alignment.
+    """Carry ``values`` (S,) on the reference's stored vertices to the target's vertices; (S, T) carries T
+    task functions at once with one alignment.
 
-    target: Reconstruction-like (vertices (M, 3), faces (F, 3)) in the cloud frame; observed_points (N, 3): the
-    observed cloud in that frame; support_plane (4,) or None; viewpoint (3,): the camera, which makes seen-free
-    space usable to choose between poses; up: gravity when there is no support plane; scale: estimate the
-    reference-to-target scale (class transfer; set False for the object itself). Returns values (M,) or (M, T)
-    in [0, 1]. cache: a dict kept by the caller for one target and observation: the upright request, the
-    alignments (per reference and scale mode) and the target's spectrum are computed once and shared by the
-    methods (an evaluation runs four methods on one view).
+    target: Reconstruction-like (vertices (M, 3), faces (F, 3)) in the cloud frame; observed_points (N, 3):
+    the observed cloud in that frame; support_plane (4,) or None; viewpoint (3,): the camera, which makes
+    seen-free space usable to choose between poses; up: gravity when there is no support plane; scale:
+    estimate the reference-to-target scale (class transfer; set False for the object itself). Returns values
+    (M,) or (M, T) in [0, 1]. cache: a dict kept by the caller for one target and observation: the upright
+    request, the alignments (per reference and scale mode) and the target's spectrum are computed once and
+    shared by the methods (an evaluation runs four methods on one view).
     """
     if method not in METHODS:
         raise TransferError(f"method must be one of {', '.join(METHODS)}, got {method!r}", "invalid_method")
     values = np.asarray(values, float)
     if values.ndim not in (1, 2) or len(values) != len(reference.vertices) or not np.isfinite(values).all():
         raise TransferError(f"values must be finite, one entry (or one row, for several tasks at once) per "
-                            f"stored vertex ({len(reference.vertices)}), got shape {values.shape}", "invalid_values")
+                            f"stored vertex ({len(reference.vertices)}), got shape {values.shape}",
+                            "invalid_values")
     t0 = time.perf_counter()
     cache = {} if cache is None else cache
     if "request" not in cache:
@@ -267,11 +276,13 @@ def transfer(reference: ReferenceModel, values: np.ndarray, target, observed_poi
     return TransferResult(np.clip(g, 0.0, 1.0), method, diagnostics)
 
 
-def _align(reference: ReferenceModel, request: Request, scale: bool, cache: dict) -> bl.Alignment:
-    key = ("alignment", id(reference), scale)
+def _align(reference: ReferenceModel, request: Request, scale: bool, cache: dict,
+           anisotropic: bool = True) -> bl.Alignment:
+    """The upright alignment; baselines use one scale factor (anisotropic=False), the default one per axis."""
+    key = ("alignment", id(reference), scale, anisotropic and scale)
     if key not in cache:
         cache[key] = bl.align(reference.samples, reference.sample_normals, request.observed, request.vertices,
-                              scale, free_clearance=request.free_clearance)
+                              scale, bl.AlignParams(anisotropic=anisotropic), request.free_clearance)
     return cache[key]
 
 
@@ -291,14 +302,14 @@ def _alignment_diagnostics(alignment: bl.Alignment) -> dict:
 
 def transfer_icp(reference: ReferenceModel, values: np.ndarray, request: Request, scale: bool,
                  cache: dict) -> tuple:
-    alignment = _align(reference, request, scale, cache)
+    alignment = _align(reference, request, scale, cache, anisotropic=False)
     g = read_through_pose(reference, values, alignment.pose, request.vertices)
     return g, _alignment_diagnostics(alignment)
 
 
 def transfer_cpd(reference: ReferenceModel, values: np.ndarray, request: Request, scale: bool,
                  cache: dict) -> tuple:
-    alignment = _align(reference, request, scale, cache)
+    alignment = _align(reference, request, scale, cache, anisotropic=False)
     rng = np.random.default_rng(0)
     src = rng.permutation(len(reference.samples))[:400]
     tgt = request.vertices[rng.permutation(len(request.vertices))[:500]]
@@ -339,12 +350,18 @@ def transfer_fm(reference: ReferenceModel, values: np.ndarray, request: Request,
 
 def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Request, scale: bool,
                      cache: dict) -> tuple:
-    """Upright multi-start ICP (scales for class transfer), then, between two objects, the cylinder warp along
-    gravity; the warped candidate is kept when it explains the request better (score_pose)."""
+    """Upright multi-start ICP; between two objects (scale) both the one-scale and the per-axis alignment are
+    made and the more consistent one (score_pose) is kept, then the cylinder warp along gravity, kept when it
+    explains the request better still."""
     from pipeline.warp import fit_warp
 
-    alignment = _align(reference, request, scale, cache)
+    candidates = [_align(reference, request, scale, cache, anisotropic=a) for a in ((False, True) if scale
+                                                                                     else (True,))]
+    alignment = candidates[-1]
+    if scale and candidates[1].score > ANISOTROPY_MARGIN * candidates[0].score:
+        alignment = candidates[0]  # the second scale must earn its place: ambiguous views keep one scale
     diagnostics = _alignment_diagnostics(alignment)
+    diagnostics["alignment_scores"] = [c.score for c in candidates]
     pose = alignment.pose
     stored = pose.to_request(reference.frame.to_canonical(reference.vertices))
     if scale:
@@ -353,11 +370,10 @@ def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Req
         rng = np.random.default_rng(0)
         rec = request.vertices[rng.permutation(len(request.vertices))[:600]]
         warp = fit_warp(posed, normals, pose.t, request.observed, rec)
-        warped = warp.apply(posed)
-        score, terms = bl.score_points(warped, request.observed, cKDTree(request.vertices),
-                                       request.free_clearance, bl.AlignParams())
+        score, _ = bl.score_points(warp.apply(posed), request.observed, cKDTree(request.vertices),
+                                   request.free_clearance, bl.AlignParams())
         diagnostics.update({"warp_score": score, "warp_a": warp.a.tolist(), "warp_b": warp.b.tolist()})
-        if score < alignment.score:
+        if score < WARP_MARGIN * alignment.score:
             stored = warp.apply(stored)
             diagnostics["warped"] = True
     face, bary, _ = closest_points(stored, reference.faces, request.vertices)

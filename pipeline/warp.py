@@ -1,14 +1,15 @@
 """A gravity-aware non-rigid refinement after the upright alignment (beyond the paper).
 
 Objects of one class differ mostly along their axis: a bottle's shoulder sits higher, a cup flares more. The
-posed reference is therefore warped as a generalised cylinder about the vertical axis through the pose's centre:
+posed reference is therefore warped as a generalised cylinder about the vertical axis through the pose's
+centre:
 
     z' = z + sum_k a_k B_k(z / H),     rho' = rho (1 + sum_k b_k B_k(z / H))
 
-with B_k hat functions over the normalised height (knots at k / K, k = 1..K, so the base stays on the support),
-rho the horizontal offset from the axis and H the posed height. The 2K coefficients are linear in the
-point-to-plane residuals of the observed points, so a few Gauss-Newton rounds with a smoothness prior fit it.
-Everything is in the request's canonical frame (z up, z = 0 on the support), metres.
+with B_k hat functions over the normalised height (knots at k / K, k = 1..K, so the base stays on the
+support), rho the horizontal offset from the axis and H the posed height. The 2K coefficients are linear in
+the point-to-plane residuals of the observed points, so a few Gauss-Newton rounds with a smoothness prior fit
+it. Everything is in the request's canonical frame (z up, z = 0 on the support), metres.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ class WarpParams:
     sigma_height: float = 0.08  # prior scale of a_k, as a fraction of the height H
     sigma_radius: float = 0.15  # prior scale of b_k (relative radial change)
     smoothness: float = 4.0  # weight of the first differences of a and b relative to their size prior
-    prior_weight: float = 1e-5  # m^2 per observed point that one prior sigma costs (~3 mm of misfit)
+    prior_weight: float = 2e-6  # m^2 per observed point that one prior sigma costs (~1.4 mm of misfit)
 
 
 @dataclass

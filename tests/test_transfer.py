@@ -1,5 +1,6 @@
-"""Transfer: self-transfer to a rotated, scaled, re-tessellated copy with every method; the orientation term on a
-mirror-symmetric shape; the reference model's bytes; a real GPIS reconstruction of a mug; the region; errors."""
+"""Transfer: self-transfer to a rotated, scaled, re-tessellated copy with every method; the orientation term
+on a mirror-symmetric shape; the reference model's bytes; a real GPIS reconstruction of a mug; the region;
+errors."""
 
 from __future__ import annotations
 
@@ -27,7 +28,10 @@ def bumpy(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
     """An ellipsoid (metres) with a large bump at +x and a small one at +y: its only symmetry is the mirror
     z -> -z, so a map can be right or mirrored, as between two mugs."""
     d = mesh.vertices / np.linalg.norm(mesh.vertices, axis=1, keepdims=True)
-    r = 1 + 0.35 * np.exp(-((d - [1, 0, 0]) ** 2).sum(1) / 0.08) + 0.2 * np.exp(-((d - [0, 1, 0]) ** 2).sum(1) / 0.08)
+    def bump(direction: list[float]) -> np.ndarray:
+        return np.exp(-((d - direction) ** 2).sum(1) / 0.08)
+
+    r = 1 + 0.35 * bump([1, 0, 0]) + 0.2 * bump([0, 1, 0])
     vertices = d * r[:, None] * [0.05, 0.04, 0.03]
     vertices[:, 2] -= vertices[:, 2].min()  # standing on z = 0
     return vertices, np.asarray(mesh.faces)
@@ -77,8 +81,8 @@ def test_orientation_term_keeps_the_mirror_away(shape, copy):
     errors = {}
     for reversing in (False, True):
         params = fmap.FMParams(orient_reversing=reversing)
-        p2p, _ = fmap.functional_map(source, target_spectrum, model.wks[:, ::5], fmap.wks(target_spectrum)[:, ::5],
-                                     params)
+        target_wks = fmap.wks(target_spectrum)[:, ::5]
+        p2p, _ = fmap.functional_map(source, target_spectrum, model.wks[:, ::5], target_wks, params)
         errors[reversing] = np.abs((model.to_working @ upper(vertices))[p2p] - truth).mean()
     assert errors[False] < 0.05  # orientation-preserving: top stays top
     assert errors[True] > 0.5  # asking for the orientation-reversing map gives the mirror: the term decides
@@ -126,8 +130,8 @@ def test_real_reconstruction_of_a_mug(mug_view, mode, limit):
     result = transfer(models[source.name], values, recon, cloud.points, view.support_plane,
                       viewpoint=view.viewpoint, scale=mode == "class")
     for i, task in enumerate(("drink", "handover")):  # drink = the handle: the mirror side would fail it
-        mae, _ = function_mae(view.to_object(view.points), view.to_object(recon.vertices), result.values[:, i],
-                              np.asarray(test.mesh.vertices), test.function(task))
+        mae, _ = function_mae(view.to_object(view.points), view.to_object(recon.vertices),
+                              result.values[:, i], np.asarray(test.mesh.vertices), test.function(task))
         assert mae < limit, (task, mae)
 
 
@@ -139,7 +143,8 @@ def test_transfer_errors(shape, copy):
         (dict(method="magic"), "invalid_method"),
         (dict(values=f[:-1]), "invalid_values"),
         (dict(values=np.full_like(f, np.nan)), "invalid_values"),
-        (dict(target=trimesh.Trimesh(np.zeros((2, 3)), np.zeros((0, 3), int), process=False)), "invalid_target"),
+        (dict(target=trimesh.Trimesh(np.zeros((2, 3)), np.zeros((0, 3), int), process=False)),
+         "invalid_target"),
         (dict(observed=np.zeros((2, 3))), "invalid_observed_points"),
     ]
     for change, code in cases:
