@@ -16,7 +16,6 @@ from web.scene import (
     SceneDataError,
     by_category,
     frame_camera,
-    mesh_arrays,
     read_npy,
     read_ply_mesh,
     show_grasps,
@@ -103,16 +102,6 @@ def _result(n_grasps: int) -> dict:
         "grasps": grasps,
         "stats": {"n_points": 500},
     }
-
-
-def test_mesh_json_round_trip_and_errors(mug: trimesh.Trimesh) -> None:
-    V, F = mesh_arrays({"vertices": mug.vertices.tolist(), "faces": mug.faces.tolist()})
-    assert np.array_equal(V, mug.vertices) and np.array_equal(F, mug.faces)
-    with pytest.raises(SceneDataError) as err:
-        mesh_arrays({"vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "faces": [[0, 1, 3]]})
-    assert err.value.code == "bad_mesh"
-    with pytest.raises(SceneDataError):
-        mesh_arrays({"vertices": [[0, 0]], "faces": [[0, 0, 0]]})
 
 
 def test_artifacts_are_read_and_checked(mug: trimesh.Trimesh) -> None:

@@ -85,10 +85,13 @@ class BrowsePanel:
         obj = next((o for o in self.objects.get(self.category.value, []) if o.name == name), None)
         if obj is None or (self.obj is not None and self.obj.id == obj.id):
             return
-        api = self.session.api
         with self.session.lock:
+            try:
+                self.vertices, self.faces = self.session.api.get_mesh(obj.id)
+            except ApiError as exc:
+                self.session.notify(f"Cannot show {obj.name}", exc.message, error=True)
+                return
             self.obj = obj
-            self.vertices, self.faces = api.get_mesh(self.obj.id)
             self.override, self.hit = None, None
             for listener in self.object_listeners:
                 listener()

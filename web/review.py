@@ -16,7 +16,16 @@ import numpy as np
 
 from client import ApiError, Job
 from web.colormap import NEUTRAL, colorbar_html, viridis
-from web.scene import aim_camera, fresh_group, read_npy, read_ply_mesh, show_grasps, show_mesh, show_points
+from web.scene import (
+    SceneDataError,
+    aim_camera,
+    fresh_group,
+    read_npy,
+    read_ply_mesh,
+    show_grasps,
+    show_mesh,
+    show_points,
+)
 from web.session import Quiet, Session
 
 FIELDS = {"u (utility)": "utility.npy", "g (task value)": "task_values.npy", "variance": "variance.npy"}
@@ -164,10 +173,16 @@ class ReviewPanel:
                 self.state.content = f"**{job.status}**: {message}"
                 fresh_group(self.session.client.scene, "/job/data")
                 return
-            self.vertices, self.faces = read_ply_mesh(api.get_artifact(job.id, "reconstruction.ply"))
-            n = len(self.vertices)
-            self.fields = {k: read_npy(api.get_artifact(job.id, k), k, (n,)) for k in FIELDS.values()}
-            observed = read_npy(api.get_artifact(job.id, "observed.npy"), "observed.npy", (None, None))
+            try:
+                self.vertices, self.faces = read_ply_mesh(api.get_artifact(job.id, "reconstruction.ply"))
+                n = len(self.vertices)
+                self.fields = {k: read_npy(api.get_artifact(job.id, k), k, (n,)) for k in FIELDS.values()}
+                observed = read_npy(api.get_artifact(job.id, "observed.npy"), "observed.npy", (None, None))
+            except (ApiError, SceneDataError) as exc:
+                self.fields = {}
+                self.state.content = f"**Cannot show job {job.id}:** {exc}"
+                fresh_group(self.session.client.scene, "/job/data")
+                return
             self.observed = observed[:, :3]
             stats = job.result.stats
             reason = f" ({stats['reason']})" if "reason" in stats else ""

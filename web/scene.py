@@ -26,19 +26,6 @@ class SceneDataError(ValueError):
         self.code = code
 
 
-def mesh_arrays(mesh_json: dict) -> tuple[np.ndarray, np.ndarray]:
-    """(vertices (V, 3) float64 metres, faces (F, 3) int64) from ``GET /v1/objects/{id}/mesh?format=json``."""
-    V = np.asarray(mesh_json.get("vertices", []), dtype=np.float64)
-    F = np.asarray(mesh_json.get("faces", []), dtype=np.int64)
-    if V.ndim != 2 or V.shape[1] != 3 or len(V) < 3:
-        raise SceneDataError("bad_mesh", f"mesh vertices must be (V>=3, 3), got shape {V.shape}")
-    if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
-        raise SceneDataError("bad_mesh", f"mesh faces must be (F>=1, 3), got shape {F.shape}")
-    if F.min() < 0 or F.max() >= len(V):
-        raise SceneDataError("bad_mesh", f"face indices must lie in [0, {len(V) - 1}]")
-    return V, F
-
-
 def read_ply_mesh(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     """(vertices, faces) of a PLY mesh artifact (``reconstruction.ply``), vertex order kept as stored."""
     try:
