@@ -52,14 +52,15 @@ class GPIS:
     _sum_alpha_x2: float
 
     @classmethod
-    def fit(cls, X: np.ndarray, y: np.ndarray, noise: np.ndarray | float) -> GPIS:
-        """Fit to points X (n, 3) with labels y (n,) and noise variance per point (n,) or scalar."""
+    def fit(cls, X: np.ndarray, y: np.ndarray, noise: np.ndarray | float, workers: int | None = None) -> GPIS:
+        """Fit to points X (n, 3) with labels y (n,) and noise variance per point (n,) or scalar.
+        workers: threads for later evaluations (default: ``available_workers()``)."""
         X = np.ascontiguousarray(X, dtype=np.float64)
         D = pairwise_distances(X, X)
         R = float(D.max())
         K = thin_plate_kernel(D, R)
         K[np.diag_indices_from(K)] += noise
-        workers = _workers()
+        workers = available_workers() if workers is None else max(1, workers)
         with threadpool_limits(limits=1, user_api="blas"):  # threaded BLAS stalls badly on a busy machine
             lu, d, perm = ldl(K, lower=True, overwrite_a=True, check_finite=False)
         L = np.ascontiguousarray(lu[perm])
@@ -104,7 +105,7 @@ class GPIS:
         return self.R**3 - quad
 
 
-def _workers() -> int:
+def available_workers() -> int:
     """Threads for block-parallel evaluation: as many as BLAS may use (so a worker process that pins BLAS to
     one thread stays on one core), at most the cores this process may run on."""
     blas = [info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas"]

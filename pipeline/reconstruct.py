@@ -16,10 +16,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
+from threadpoolctl import threadpool_limits
 
 from pipeline.cloud import Cloud, CloudError, voxel_downsample, voxel_for_count
 from pipeline.freespace import FreeSpace, Symmetry, find_symmetry
-from pipeline.gpis import GPIS
+from pipeline.gpis import GPIS, available_workers
 from pipeline.isosurface import keep_components_near, sparse_marching_cubes, vertex_normals
 
 
@@ -88,7 +89,13 @@ def reconstruct(cloud: Cloud, support_plane: np.ndarray | None = None, viewpoint
     viewpoint: (3,) camera position; gives seen-free space and enables the symmetric completion.
     Deterministic for a given input.
     """
-    params = params or GPISParams()
+    workers = available_workers()  # BLAS's own thread count, read before it is held to one
+    with threadpool_limits(limits=1, user_api="blas"):  # threaded BLAS stalls on a busy machine
+        return _reconstruct(cloud, support_plane, viewpoint, params or GPISParams(), workers)
+
+
+def _reconstruct(cloud: Cloud, support_plane: np.ndarray | None, viewpoint: np.ndarray | None,
+                 params: GPISParams, workers: int) -> Reconstruction:
     timings: dict[str, float] = {}
     start = time.perf_counter()
     points = np.asarray(cloud.points, np.float64)
@@ -107,7 +114,7 @@ def reconstruct(cloud: Cloud, support_plane: np.ndarray | None = None, viewpoint
     lo, hi = training.surface.min(axis=0), training.surface.max(axis=0)
     centre, scale = 0.5 * (lo + hi), 0.5 * float((hi - lo).max())
     t0 = time.perf_counter()
-    gp = GPIS.fit((training.X - centre) / scale, training.y / scale, training.noise)
+    gp = GPIS.fit((training.X - centre) / scale, training.y / scale, training.noise, workers)
     timings["fit"] = time.perf_counter() - t0
 
     def field_at(Q: np.ndarray) -> np.ndarray:
@@ -140,7 +147,7 @@ def reconstruct(cloud: Cloud, support_plane: np.ndarray | None = None, viewpoint
     else:
         subset = training.kind != SHELL
         variance_gp = GPIS.fit((training.X[subset] - centre) / scale, training.y[subset] / scale,
-                               training.noise[subset])
+                               training.noise[subset], workers)
     variance = variance_gp.variance((vertices - centre) / scale)
     timings["variance"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - start
