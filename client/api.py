@@ -69,31 +69,24 @@ class TigraspClient:
                  **kwargs: Any) -> httpx.Response:
         """One API call; raises ApiError for a non-2xx answer once retries are spent."""
         retry = method in _SAFE_METHODS if retry is None else retry
-        delay = self.backoff
-        for attempt in range(self.retries + 1):
-            last = attempt == self.retries
+        delay, attempt = self.backoff, 0
+        while True:
             try:
                 response = self._http.request(method, path, timeout=timeout or self.timeout, **kwargs)
-            except httpx.ConnectError:
-                if last:  # nothing reached the server, so any request may be repeated
+            except httpx.TransportError as exc:
+                # A refused connection reached no server, so even a non-idempotent request may be repeated.
+                if attempt >= self.retries or not (retry or isinstance(exc, httpx.ConnectError)):
                     raise
-                time.sleep(delay)
-                delay *= 2
-                continue
-            except httpx.TransportError:
-                if last or not retry:
-                    raise
-                time.sleep(delay)
-                delay *= 2
-                continue
-            if response.status_code in _RETRY_STATUS and retry and not last:
-                time.sleep(_retry_after(response, delay))
-                delay *= 2
-                continue
-            if response.status_code >= 400:
-                raise _api_error(response)
-            return response
-        raise AssertionError("unreachable")
+                wait = delay
+            else:
+                if response.status_code in _RETRY_STATUS and retry and attempt < self.retries:
+                    wait = _retry_after(response, delay)
+                elif response.status_code >= 400:
+                    raise _api_error(response)
+                else:
+                    return response
+            time.sleep(wait)
+            delay, attempt = delay * 2, attempt + 1
 
     def _json(self, method: str, path: str, **kwargs: Any) -> Any:
         return self._request(method, path, **kwargs).json()
