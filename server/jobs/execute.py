@@ -16,10 +16,12 @@ from typing import Any
 import numpy as np
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
 
 from db.arrays import from_npy
-from db.models import Job, ReferenceCache, RefObject
+from db.models import Job, ReferenceCache, RefObject, TaskVersion
 from db.session import Database, get_database
+from server.errors import ApiError
 from server.jobs import store
 from server.jobs.selection import rank_references
 from server.services import meshes, tasks
@@ -137,8 +139,8 @@ def _plan(db: Database, job_id: int, report: Reporter,
     return _finite(result), planned.artifacts(), reference_id, task_version
 
 
-def _choose_reference(s: Any, job: Job, points: np.ndarray,
-                      report: Reporter) -> tuple[RefObject, Any, dict | None]:
+def _choose_reference(s: Session, job: Job, points: np.ndarray,
+                      report: Reporter) -> tuple[RefObject, TaskVersion, dict | None]:
     """The requested object and task version, or the best reference of the requested category."""
     if job.object_id is not None:
         obj = s.get(RefObject, job.object_id)
@@ -146,7 +148,7 @@ def _choose_reference(s: Any, job: Job, points: np.ndarray,
             raise JobFailure("object_not_found", f"reference object {job.object_id} was deleted")
         try:
             return obj, tasks.get_version(s, obj.id, job.task, job.task_version), None
-        except Exception as exc:
+        except ApiError as exc:
             raise JobFailure("task_not_found", f"task {job.task!r} of object {obj.id} was deleted") from exc
     report("select_reference", 0.0)
     candidates = []
