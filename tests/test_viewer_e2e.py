@@ -64,7 +64,7 @@ def _start(args: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
-    """API + viewer as subprocesses, a mug with a task, keys for each role, and one finished grasp job."""
+    """API + viewer as subprocesses, a mug and a bottle with a task each, a key per role, one grasp job."""
     tmp = tmp_path_factory.mktemp("viewer_e2e")
     admin_key = secrets.token_urlsafe(32)
     env = {
@@ -103,15 +103,13 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
         def submit() -> Job:
             return robot.request_grasps(view["points"], "pour", bottle.id, frame_id="world", params=params)
 
-        job = submit()
-        viewer_log = tmp / "viewer.log"  # the viewer starts while the job runs
+        job = submit()  # it runs while the annotator's tests do; the reviewer's test waits for it
+        viewer_log = tmp / "viewer.log"
         viewer_args = [TIGRASP, "viewer", "--api", api_url, "--port", str(viewer_port)]
         procs.append(_start(viewer_args, env, viewer_log))
-        job = robot.wait(job.id, timeout=240.0)
-        assert job.status == "succeeded" and job.result is not None and job.result.grasps, job
         _wait_http(f"http://127.0.0.1:{viewer_port}", procs[-1], viewer_log)
         yield {"viewer": f"http://127.0.0.1:{viewer_port}", "keys": keys, "admin": admin, "robot": robot,
-               "submit": submit, "mug": objects["ycb_025_mug"], "job": job}  # fmt: skip
+               "submit": submit, "mug": objects["ycb_025_mug"], "job_id": job.id}  # fmt: skip
     finally:
         for proc in reversed(procs):
             proc.terminate()
@@ -195,6 +193,25 @@ def _click_until(page: Page, x: float, y: float, shows: str, tries: int = 20) ->
     raise AssertionError(f"clicking at ({x:.0f}, {y:.0f}) never showed {shows!r}")
 
 
+def _clicked_at(page: Page) -> np.ndarray:
+    """The last clicked surface point as the panel shows it, (3,) centimetres."""
+    text = page.get_by_text("Clicked (").first.inner_text()
+    match = re.search(r"Clicked \(([-\d.]+), ([-\d.]+), ([-\d.]+)\) cm", text)
+    assert match, text
+    return np.array([float(g) for g in match.groups()])
+
+
+def _click_until_moved(page: Page, x: float, y: float, before: np.ndarray, tries: int = 20) -> None:
+    for _ in range(tries):
+        page.mouse.click(x, y)
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            if not np.allclose(_clicked_at(page), before):
+                return
+            time.sleep(0.2)
+    raise AssertionError(f"clicking at ({x:.0f}, {y:.0f}) never moved the point from {before} cm")
+
+
 def _selected_point(page: Page) -> str:
     return page.get_by_role("combobox", name="Selected point").input_value()
 
@@ -229,6 +246,16 @@ def test_annotator_paints_and_saves_a_task_version(stack: dict, browser: tuple, 
     page.get_by_text("3 points, length-scale").wait_for()
     page.get_by_role("button", name="Undo").click()  # the third point goes again
     page.get_by_text("2 points, length-scale").wait_for()
+    # The next click moves the selected (second) point; deleting it is undone too.
+    before = _clicked_at(page)
+    _choose(page, "A click on the mesh", "Move selected")
+    _click_until_moved(page, cx + 10, cy - 35, before)
+    moved = _clicked_at(page)
+    page.get_by_text("2 points, length-scale").wait_for()
+    page.get_by_role("button", name="Delete selected point").click()
+    page.get_by_text("1 points, length-scale").wait_for()
+    page.get_by_role("button", name="Undo").click()
+    page.get_by_text("2 points, length-scale").wait_for()
     page.get_by_role("button", name="Save as new version").click()
     page.get_by_text("Saved grasp v1").first.wait_for()
     _shot(page, "05_saved")
@@ -241,6 +268,7 @@ def test_annotator_paints_and_saves_a_task_version(stack: dict, browser: tuple, 
     distance = surface.compute_distance(o3d.core.Tensor(task.points, o3d.core.float32)).numpy()
     assert np.all(distance < 1e-5), distance  # the clicked points lie on the mesh surface
     assert np.linalg.norm(task.points[0] - task.points[1]) > 1e-3  # two distinct clicks
+    assert np.allclose(100 * task.points[1], moved, atol=0.06)  # where the move put it (shown in 0.1 cm)
     assert not errors, errors
 
 
@@ -266,7 +294,8 @@ def test_a_browser_that_has_not_logged_in_sees_no_object(
 
 def test_reviewer_approves_grasp_zero(stack: dict, browser: tuple) -> None:
     context, errors = browser
-    job = stack["job"]
+    job = stack["robot"].wait(stack["job_id"], timeout=240.0)
+    assert job.status == "succeeded" and job.result is not None and job.result.grasps, job
     page = _open(context, stack["viewer"])
     _log_in(page, stack["keys"]["reviewer"], "Review jobs")
     assert page.get_by_text("Paint a task function").count() == 0  # a reviewer cannot paint
