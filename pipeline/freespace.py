@@ -93,6 +93,14 @@ class Symmetry:
         return 2.0 * vertical - V
 
 
+def table_axes(up: np.ndarray) -> np.ndarray:
+    """Rows h1, h2, up (3, 3): an orthonormal right-handed frame whose third axis is the unit ``up``."""
+    up = up / np.linalg.norm(up)
+    h1 = np.cross(up, np.eye(3)[np.argmin(np.abs(up))])
+    h1 /= np.linalg.norm(h1)
+    return np.stack([h1, np.cross(up, h1), up])
+
+
 def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace, margin: float,
                   steps: int = 25, n_search: int = 250) -> Symmetry:
     """The vertical axis whose 180-degree turn of the observed points (N, 3) puts the fewest of them in
@@ -104,10 +112,7 @@ def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace, margin: f
     The search scores an evenly strided subset of ``n_search`` points; the reported fraction uses all.
     """
     up = up / np.linalg.norm(up)
-    h1 = np.cross(up, np.eye(3)[np.argmin(np.abs(up))])
-    h1 /= np.linalg.norm(h1)
-    h2 = np.cross(up, h1)
-    plane = np.stack([h1, h2])
+    plane = table_axes(up)[:2]
     coords = points @ plane.T
     lo, hi = coords.min(axis=0), coords.max(axis=0)
     span = float((hi - lo).max())

@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
 from pipeline.cloud import Cloud, CloudError, voxel_downsample, voxel_for_count
-from pipeline.freespace import FreeSpace, Symmetry, find_symmetry
+from pipeline.freespace import FreeSpace, Symmetry, find_symmetry, table_axes
 from pipeline.gpis import GPIS, available_workers
 from pipeline.isosurface import keep_components_near, sparse_marching_cubes, vertex_normals
 
@@ -213,10 +213,7 @@ def build_training_set(points: np.ndarray, normals: np.ndarray, plane: np.ndarra
         exterior = _free_points(points, viewpoint, free, lo - margin_box, hi + margin_box, margin, plane,
                                 params)
         parts.append((exterior, tree.query(exterior)[0], params.noise_free, FREE))
-    corners = np.array(np.meshgrid(*zip(lo - margin_box, hi + margin_box, strict=True), indexing="ij"))
-    box = np.vstack([corners.reshape(3, -1).T, _face_centres(lo - margin_box, hi + margin_box)])
-    if plane is not None:  # below the table the clip decides; a label there would only pull the bottom up
-        box = box[box @ plane[:3] + plane[3] > margin_box]
+    box = _box_points(surface, margin_box, plane)
     parts.append((box, tree.query(box)[0], params.noise_free, BOX))
 
     X = np.vstack([p[0] for p in parts])
@@ -267,12 +264,17 @@ def _free_points(points: np.ndarray, viewpoint: np.ndarray, free: FreeSpace, lo:
     return candidates
 
 
-def _face_centres(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    mid = 0.5 * (lo + hi)
-    out = []
-    for axis in range(3):
-        for bound in (lo, hi):
-            p = mid.copy()
-            p[axis] = bound[axis]
-            out.append(p)
-    return np.array(out)
+def _box_points(surface: np.ndarray, margin: float, plane: np.ndarray | None) -> np.ndarray:
+    """Exterior points (k, 3) on a box ``margin`` metres around the surface points (S, 3): corners, edge
+    midpoints and face centres. With a table the box stands on it (third axis along the table's normal) and
+    its bottom layer sits just above the table, without the bottom centre, which is under the object: so the
+    unseen space behind the object near the table is labelled outside too (below the table the clip rules)."""
+    axes = np.eye(3) if plane is None else table_axes(plane[:3])
+    coords = surface @ axes.T
+    lo, hi = coords.min(axis=0) - margin, coords.max(axis=0) + margin
+    if plane is not None:
+        lo[2] = -plane[3] + 0.5 * margin
+    layers = [(a, 0.5 * (a + b), b) for a, b in zip(lo, hi, strict=True)]
+    lattice = np.stack(np.meshgrid(*layers, indexing="ij"), axis=-1).reshape(-1, 3)
+    inner = [13] if plane is None else [13, 12]  # the box centre; and the bottom face's centre
+    return np.delete(lattice, inner, axis=0) @ axes
