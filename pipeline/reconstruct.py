@@ -129,7 +129,8 @@ def _reconstruct(cloud: Cloud, support_plane: np.ndarray | None, viewpoint: np.n
 
     margin = params.box_margin * 2.0 * scale
     box_lo, box_hi = lo - margin, hi + margin
-    cell = max(float((box_hi - box_lo).max()) / params.resolution, params.min_cell)
+    extent = float((box_hi - box_lo).max())  # min_cell gives way on tiny objects: at least 24 cells across
+    cell = max(extent / params.resolution, min(params.min_cell, extent / 24))
     t0 = time.perf_counter()
     try:
         vertices, faces, grid_info = sparse_marching_cubes(field_at, box_lo, box_hi, cell, params.block,

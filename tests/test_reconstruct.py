@@ -195,6 +195,23 @@ def test_half_sphere_closed_with_more_variance_unseen(half_sphere, use_view):
         assert result.vertices[:, 2].min() > -0.001  # clipped at the table
 
 
+def test_viewpoint_without_table(half_sphere):
+    """Free space alone (no up: no symmetric completion, no clip) still gives a closed shape on the ball."""
+    cloud, _ = half_sphere
+    result = reconstruct(cloud, viewpoint=CAMERA)
+    assert result.diagnostics["n_free"] > 0 and result.diagnostics["symmetry_centre"] is None
+    assert _closed(result.faces)
+    seen = cKDTree(cloud.points).query(result.vertices)[0] < 0.002
+    assert np.abs(np.linalg.norm(result.vertices[seen] - CENTRE, axis=1) - RADIUS).mean() < 0.001
+
+
+def test_tiny_object_keeps_resolution():
+    points = CENTRE + (_sphere(2000) - CENTRE) * 0.1  # a 1 cm bead
+    result = reconstruct(clean_cloud(Cloud(points), target_points=300))
+    assert result.diagnostics["fine_cell_m"] < 0.0006
+    assert np.abs(np.linalg.norm(result.vertices - CENTRE, axis=1) - 0.1 * RADIUS).mean() < 0.0003
+
+
 def test_deterministic(half_sphere):
     cloud, first = half_sphere
     again = reconstruct(cloud, support_plane=TABLE, viewpoint=CAMERA)
