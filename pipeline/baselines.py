@@ -89,6 +89,7 @@ class AlignParams:
     fine_iterations: int = 15
     n_keep: int = 4  # starts refined after the coarse pass
     n_coarse_points: int = 120
+    n_fine_points: int = 600  # at most this many observed points in the fine stage
     trim: float = 0.015  # metres: pairs further apart do not pull (partial overlap, outliers)
     reconstruction_weight: float = 0.1  # the reconstruction's unseen part is a guess: it pulls less
     log_scale_sigma: float = 0.7  # prior on log s around its start
@@ -242,7 +243,8 @@ def align(ref_points: np.ndarray, ref_normals: np.ndarray, observed: np.ndarray,
                 scale, priors)
     scores = [score_pose(p, sub_obs, ref_sub, rec_tree, free_clearance, params)[0] for p in poses]
     best = np.argsort(scores)[:params.n_keep]
-    poses = icp([poses[i] for i in best], observed, sub_rec, ref_tree, ref_points, ref_normals,
+    fine_obs = observed[rng.permutation(len(observed))[:params.n_fine_points]]
+    poses = icp([poses[i] for i in best], fine_obs, sub_rec, ref_tree, ref_points, ref_normals,
                 params.fine_iterations, params, scale, priors[best])
     finals = [(*score_pose(p, observed, ref_points, rec_tree, free_clearance, params), p) for p in poses]
     finals = [(score, pose, terms) for score, terms, pose in finals]

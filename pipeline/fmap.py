@@ -35,7 +35,7 @@ class FMParams:
     k_zoomout: int = 60  # ZoomOut grows the map to this size
     k_spectrum: int = 60
     n_wks: int = 100
-    wks_step: int = 5  # every 5th WKS band feeds the commutativity and orientation operators
+    wks_step: int = 10  # every 10th WKS band feeds the map: the orientation operators cost per band
     w_descr: float = 1.0
     w_lap: float = 1e-2
     w_dcomm: float = 1e-1

@@ -311,8 +311,8 @@ def transfer_cpd(reference: ReferenceModel, values: np.ndarray, request: Request
                  cache: dict) -> tuple:
     alignment = _align(reference, request, scale, cache, anisotropic=False)
     rng = np.random.default_rng(0)
-    src = rng.permutation(len(reference.samples))[:400]
-    tgt = request.vertices[rng.permutation(len(request.vertices))[:500]]
+    src = rng.permutation(len(reference.samples))[:300]
+    tgt = request.vertices[rng.permutation(len(request.vertices))[:400]]
     deformed = bl.cpd_deform(alignment.pose.to_request(reference.samples[src]), tgt)
     g = _idw(deformed, reference.sample_values(values)[src], request.vertices)
     return g, _alignment_diagnostics(alignment)
