@@ -26,12 +26,14 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.cloud import CloudError, clean_cloud, read_cloud
     from pipeline.reconstruct import reconstruct
 
-    viewpoint = None if args.viewpoint is None else np.array(args.viewpoint)
-    if viewpoint is None:
-        viewpoint = _camera_of(args.cloud)
+    if not args.cloud.is_file():
+        print(f"error (not_found): no file {args.cloud}")
+        return 2
+    data = args.cloud.read_bytes()
+    viewpoint = np.array(args.viewpoint) if args.viewpoint is not None else _camera_of(data)
     plane = None if args.support_plane is None else np.array(args.support_plane)
     try:
-        raw = read_cloud(args.cloud)
+        raw = read_cloud(data)
         start = time.perf_counter()
         cloud = clean_cloud(raw, target_points=args.points, viewpoint=viewpoint, support_plane=plane)
         result = reconstruct(cloud, support_plane=plane, viewpoint=viewpoint)
@@ -54,13 +56,12 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _camera_of(path: Path):
-    """The camera position stored with a dataset view (.npz with T_world_camera), else None."""
+def _camera_of(data: bytes):
+    """The camera position stored with a dataset view (.npz bytes with T_world_camera), else None."""
     import io
 
     import numpy as np
 
-    data = path.read_bytes()
     if data[:4] != b"PK\x03\x04":
         return None
     with np.load(io.BytesIO(data), allow_pickle=False) as z:

@@ -262,3 +262,20 @@ def test_real_view_of_a_bottle():
     true_vertices = obj.mesh.vertices @ T[:3, :3].T + T[:3, 3]
     assert chamfer_mm(result.vertices, result.faces, true_vertices, np.asarray(obj.mesh.faces)) < 3.0
     assert result.diagnostics["symmetry_centre"] is not None
+
+
+@pytest.mark.skipif(not (DEFAULT_DATASET / "index.json").exists(), reason="dataset not present")
+def test_command_line_writes_the_mesh(tmp_path, capsys):
+    import trimesh
+
+    from cli import main
+
+    out = tmp_path / "mesh.ply"
+    cloud = DEFAULT_DATASET / "clouds" / "ycb_011_banana__view0.npz"
+    assert main(["reconstruct", "--cloud", str(cloud), "--support-plane", "0", "0", "1", "0",
+                 "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "vertices:" in printed and str(out.resolve()) in printed
+    mesh = trimesh.load(out, process=False)
+    assert len(mesh.vertices) > 500
+    assert main(["reconstruct", "--cloud", str(tmp_path / "missing.npy"), "--out", str(out)]) == 2
