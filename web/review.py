@@ -73,7 +73,7 @@ class ReviewPanel:
             self.progress = gui.add_progress_bar(0.0, animated=False)
             self.state = gui.add_markdown("")
             with gui.add_folder("Display"):
-                self.color_by = gui.add_dropdown("Colour by", list(FIELDS))
+                self.color_by = gui.add_dropdown("Colour surface by", list(FIELDS))
                 self.region = gui.add_checkbox("Grey out u <= epsilon", True)
                 self.epsilon = gui.add_slider("epsilon", 0.0, 1.0, 0.05, 0.5)
                 self.cloud = gui.add_checkbox("Observed cloud", True)
