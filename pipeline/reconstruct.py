@@ -1,10 +1,14 @@
 """Shape estimation from one partial view: GPIS training set, sparse grid, marching cubes (METHOD.md, 2).
 
 The field h is trained as an approximate signed distance (metres, scaled): 0 on the surface, positive outside,
-negative inside. Training points: the observed surface; a symmetric completion of it (a 180-degree turn about
-a vertical axis, where the view says that is consistent); a shell pushed outwards along the normals; exterior
-points in space the camera saw to be empty; the corners and face centres of a box around it all. With a
-support plane the field is clipped at the table, f = max(h, -height), so the surface closes there.
+negative inside. Training points (``build_training_set``): the observed surface; a symmetric completion of it
+(a 180-degree turn about a vertical axis, where the view says that is consistent, appendages left out); a
+shell pushed 2 mm outwards along the normals; exterior points in space the camera saw to be empty, labelled
+with their distance to the surface; a box around it all (standing on the table, when there is one).
+The field is then clipped where the scene rules it outside: below the table (f = max(h, -height), so the
+surface closes there) and in seen-free space (a visual hull). Its zero level set is extracted on a sparse
+grid (``pipeline.isosurface``), parts far from the data are dropped, and the GP variance is evaluated at
+the vertices only.
 
 All arrays are float64 metres in the cloud's frame unless stated.
 """
@@ -54,7 +58,9 @@ class GPISParams:
 
 @dataclass
 class Reconstruction:
-    """vertices (M, 3) metres; faces (F, 3) int64, outward; variance (M,) >= 0, GP units; normals (M, 3)."""
+    """vertices (M, 3) metres; faces (F, 3) int64, outward; normals (M, 3) unit; variance (M,) >= 0 in the
+    GP's units (coordinates scaled so the surface's box has unit half-extent): compare it within one
+    reconstruction, e.g. normalised to [0, 1] as eq. (8) does."""
 
     vertices: np.ndarray
     faces: np.ndarray
@@ -117,6 +123,11 @@ def _reconstruct(cloud: Cloud, support_plane: np.ndarray | None, viewpoint: np.n
     gp = GPIS.fit((training.X - centre) / scale, training.y / scale, training.noise, workers)
     timings["fit"] = time.perf_counter() - t0
 
+    margin = params.box_margin * 2.0 * scale
+    box_lo, box_hi = lo - margin, hi + margin
+    extent = float((box_hi - box_lo).max())  # min_cell gives way on tiny objects: at least 24 cells across
+    cell = max(extent / params.resolution, min(params.min_cell, extent / 24))
+
     def field_at(Q: np.ndarray) -> np.ndarray:
         """The trained field in metres (approximate signed distance) at Q (q, 3), clipped where the scene says
         it is outside: below the table, and in space the camera saw to be empty (a visual hull)."""
@@ -127,10 +138,6 @@ def _reconstruct(cloud: Cloud, support_plane: np.ndarray | None, viewpoint: np.n
             f = np.maximum(f, np.minimum(training.free.clearance(Q) - training.margin, 2.0 * cell))
         return f
 
-    margin = params.box_margin * 2.0 * scale
-    box_lo, box_hi = lo - margin, hi + margin
-    extent = float((box_hi - box_lo).max())  # min_cell gives way on tiny objects: at least 24 cells across
-    cell = max(extent / params.resolution, min(params.min_cell, extent / 24))
     t0 = time.perf_counter()
     try:
         vertices, faces, grid_info = sparse_marching_cubes(field_at, box_lo, box_hi, cell, params.block,
