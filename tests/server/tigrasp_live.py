@@ -1,5 +1,5 @@
 """Helpers of the service tests: real servers over HTTP (server.embedded), a fresh PostgreSQL schema, and a
-synthetic reference (a closed cylinder, 10 cm tall) with a task and its partial view."""
+synthetic reference (a closed cylinder, 12 cm tall) with a task and its partial view."""
 
 from __future__ import annotations
 
@@ -51,28 +51,31 @@ def pg_schema() -> Iterator[str]:
         engine.dispose()
 
 
+RADIUS, HEIGHT = 0.025, 0.12  # a slim bottle: every gripper of the pipeline can close around it
+
+
 def cylinder() -> trimesh.Trimesh:
-    """A closed bottle-like cylinder (r = 3 cm, h = 10 cm) standing on z = 0; about 1,500 vertices."""
-    mesh = trimesh.creation.cylinder(radius=0.03, height=0.10, sections=40).subdivide().subdivide()
-    mesh.apply_translation([0.0, 0.0, 0.05])
+    """A closed bottle-like cylinder (r = 2.5 cm, h = 12 cm) standing on z = 0; about 1,500 vertices."""
+    mesh = trimesh.creation.cylinder(radius=RADIUS, height=HEIGHT, sections=40).subdivide().subdivide()
+    mesh.apply_translation([0.0, 0.0, HEIGHT / 2])
     return mesh
 
 
 def partial_view(n: int = 150, seed: int = 0) -> np.ndarray:
-    """Points (n, 3) of the cylinder's side facing +x and its top, as a camera at +x would see them."""
+    """Points (n, 3) of the cylinder's side facing +x, as a camera at +x would see them (0.3 mm noise)."""
     rng = np.random.default_rng(seed)
     theta = rng.uniform(-0.45 * np.pi, 0.45 * np.pi, n)
-    z = rng.uniform(0.004, 0.1, n)
-    side = np.stack([0.03 * np.cos(theta), 0.03 * np.sin(theta), z], axis=1)
+    z = rng.uniform(0.004, HEIGHT, n)
+    side = np.stack([RADIUS * np.cos(theta), RADIUS * np.sin(theta), z], axis=1)
     return side + rng.normal(0, 3e-4, side.shape)
 
 
 def middle_band(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
-    """Task annotation: 60 surface points, value 1 on the middle band (3 to 7 cm high), else 0."""
+    """Task annotation: 60 surface points, value 1 on the middle band (4 to 9 cm high), else 0."""
     rng = np.random.default_rng(1)
     idx = rng.choice(len(mesh.vertices), 60, replace=False)
     points = mesh.vertices[idx]
-    return points, ((points[:, 2] > 0.03) & (points[:, 2] < 0.07)).astype(float)
+    return points, ((points[:, 2] > 0.04) & (points[:, 2] < 0.09)).astype(float)
 
 
 PLAN = {"support_plane": [0.0, 0.0, 1.0, 0.0], "max_grasps": 5}
