@@ -1,5 +1,5 @@
-"""The evaluation dataset (data/dataset, or ../shared/dataset): records, views, ground truth and the scoring rules
-of its README (Chamfer distance, function MAE, part success)."""
+"""The evaluation dataset (data/dataset, or ../shared/dataset): records, views, ground truth and the
+scoring rules of its README (Chamfer distance, function MAE, part success)."""
 
 from __future__ import annotations
 
@@ -28,7 +28,8 @@ class TaskDefinition:
 class View:
     """One partial observation. points: (N, 3) world frame; T_world_object, T_world_camera: (4, 4).
 
-    ``name`` is ``view0``..``view2`` or a cut's name (``cutx1``); ``index`` is the view number or the cut's name.
+    ``name`` is ``view0``..``view2`` or a cut's name (``cutx1``); ``index`` is the view number or the
+    cut's name.
     """
 
     object: str

@@ -24,7 +24,8 @@ GROUPS: dict[str, list[tuple[str, str, str]]] = {
     ],
     "eval": [
         ("grasps", "bench.grasps", "part success of top-1 / top-5 grasps, no-grasp rate, K_u sweep"),
-        ("transfer", "bench.transfer", "task-function transfer MAE of default / fm / icp / cpd, self and class; Table I"),
+        ("transfer", "bench.transfer",
+         "task-function transfer MAE of default / fm / icp / cpd, self and class; Table I"),
     ],
 }
 

@@ -10,7 +10,8 @@ import numpy as np
 
 from client import TigraspClient
 
-VIEW = Path(__file__).resolve().parent.parent / "data" / "dataset" / "clouds" / "ycb_021_bleach_cleanser__view0.npz"
+DATASET = Path(__file__).resolve().parent.parent / "data" / "dataset"
+VIEW = DATASET / "clouds" / "ycb_021_bleach_cleanser__view0.npz"
 
 
 def main() -> None:
