@@ -394,11 +394,18 @@ def estimate_normals(points: np.ndarray, k: int = 16, viewpoint: np.ndarray | No
     neighbours = points[idx] - points[idx].mean(axis=1, keepdims=True)
     cov = np.einsum("nki,nkj->nij", neighbours, neighbours)
     _, vecs = np.linalg.eigh(cov)
-    normals = vecs[:, :, 0]
+    return orient_normals(points, vecs[:, :, 0], viewpoint)
+
+
+def orient_normals(points: np.ndarray, normals: np.ndarray,
+                   viewpoint: np.ndarray | None = None) -> np.ndarray:
+    """Normals (N, 3) flipped to face ``viewpoint`` (3,) if given (every surface a camera sees faces it),
+    else away from the centroid of points (N, 3)."""
     if viewpoint is not None:
         flip = np.einsum("ni,ni->n", normals, np.asarray(viewpoint, float) - points) < 0
     else:
         flip = np.einsum("ni,ni->n", normals, points - points.mean(axis=0)) < 0
+    normals = normals.copy()
     normals[flip] *= -1
     return normals
 
@@ -440,7 +447,10 @@ def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | 
         chosen = voxel_downsample(points, voxel_for_count(points, target_points))
         points, normals = _take(points, normals, chosen)
     if normals is None:
-        normals = estimate_normals(points, viewpoint=viewpoint)
-    else:
-        normals = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-    return Cloud(points, normals)
+        return Cloud(points, estimate_normals(points, viewpoint=viewpoint))
+    length = np.linalg.norm(normals, axis=1)
+    normals = normals / np.maximum(length, 1e-12)[:, None]
+    if (length < 1e-9).any():  # zero normals in the input: estimate those
+        normals[length < 1e-9] = estimate_normals(points, viewpoint=viewpoint)[length < 1e-9]
+    # Given normals are trusted as outward unless a camera position says otherwise.
+    return Cloud(points, normals if viewpoint is None else orient_normals(points, normals, viewpoint))

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 import pytest
+from scipy.spatial import cKDTree
 
 from pipeline.cloud import Cloud, CloudError, clean_cloud, estimate_normals, read_cloud, validate_cloud
 
@@ -319,3 +320,16 @@ def test_clean_keeps_given_normals_normalised(sample):
     points, normals = sample
     cleaned = clean_cloud(Cloud(points, 3.0 * normals), target_points=1000)
     np.testing.assert_allclose(np.linalg.norm(cleaned.normals, axis=1), 1.0)
+    truth = normals[cKDTree(points).query(cleaned.points)[1]]
+    np.testing.assert_allclose(cleaned.normals, truth, atol=1e-12)
+
+
+def test_clean_orients_given_normals_towards_the_camera_and_fills_zeros(sample):
+    points, normals = sample
+    camera = np.array([0.1, -0.2, 1.0])
+    seen = np.einsum("ij,ij->i", normals, camera - points) > 0
+    given = -normals[seen]  # a sensor that reports inward normals
+    given[:5] = 0.0  # and some it could not compute
+    cleaned = clean_cloud(Cloud(points[seen], given), target_points=1000, viewpoint=camera)
+    truth = normals[seen][cKDTree(points[seen]).query(cleaned.points)[1]]
+    assert (np.einsum("ij,ij->i", cleaned.normals, truth) > 0.8).all()
