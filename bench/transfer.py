@@ -15,6 +15,10 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
 
 METHODS = ("default", "fm", "icp", "cpd")
 MODES = ("self", "class")
@@ -72,7 +76,7 @@ def evaluate(objects: list, methods: list[str], modes: list[str], only: list[str
     def model(name: str):
         if name not in models:
             obj = named[name]
-            models[name] = prepare_reference(*load_mesh(obj.mesh_path), up=obj.up)
+            models[name] = prepare_reference(*load_mesh(obj.mesh_path), up=rest_up(obj))
         return models[name]
 
     tests = [o for o in objects if o.role == "test" and o.reference and (not only or o.name in only)]
@@ -88,7 +92,7 @@ def evaluate(objects: list, methods: list[str], modes: list[str], only: list[str
             seconds_recon = time.perf_counter() - start
             observed_object = view.to_object(view.points)
             recon_object = view.to_object(recon.vertices)
-            up = None if view.support_plane is not None else np.array([0.0, 0.0, 1.0])
+            up = None if view.support_plane is not None else rest_up(obj)  # cuts: object frame
             views.append({"object": obj.name, "view": view.index, "n_points": len(view.points),
                           "chamfer_mm": chamfer_mm(recon_object, recon.faces, true_vertices, obj.mesh.faces),
                           "reconstruct_seconds": seconds_recon})
@@ -106,7 +110,8 @@ def evaluate(objects: list, methods: list[str], modes: list[str], only: list[str
                                                      true_vertices, obj.function(task))
                         cases.append({"object": obj.name, "view": view.index, "task": task, "method": method,
                                       "mode": mode, "mae": mae, "mae_full": mae_full,
-                                      "seconds": result.diagnostics["seconds"], "cut": is_cut})
+                                      "seconds": result.diagnostics["seconds"],
+                                      "cpu_seconds": result.diagnostics["cpu_seconds"], "cut": is_cut})
                     if progress:
                         done = cases[-len(tasks):]
                         progress(f"{obj.name} {view.name} {mode} {method}: MAE "
@@ -114,6 +119,19 @@ def evaluate(objects: list, methods: list[str], modes: list[str], only: list[str
                                  + f" ({result.diagnostics['seconds']:.2f} s)")
     return {"summary": summarise(cases, views), "table1": table1(cases, views, named), "cases": cases,
             "views": views}
+
+
+def rest_up(obj) -> np.ndarray:
+    """The object-frame direction that points up when the object rests on the table (3,): read from its views
+    (T_world_object takes it to world z), else the record's ``frame.up``. The record's up is the body axis,
+    which can lean: the bleach cleanser's is 4 degrees off the way it stands, the banana's lies flat."""
+    import numpy as np
+
+    views = obj.record.get("views", [])
+    if not views:
+        return obj.up
+    with np.load(obj.root / views[0]["file"], allow_pickle=False) as z:
+        return z["T_world_object"][:3, :3].T @ np.array([0.0, 0.0, 1.0])
 
 
 def _median(xs: list[float]) -> float | None:
@@ -136,8 +154,10 @@ def summarise(cases: list[dict], views: list[dict]) -> dict:
                 "median_mae_full_views": _median([c["mae_full"] for c in on_views]),
                 "median_mae_cuts": _median([c["mae"] for c in sel if c["cut"]]),
                 "median_mae_all": _median([c["mae"] for c in sel]),
-                "median_seconds": _median(sorted({(c["object"], c["view"]): c["seconds"]
-                                                  for c in sel}.values())),
+                "median_seconds": _median(list({(c["object"], c["view"]): c["seconds"]
+                                                for c in sel}.values())),
+                "median_cpu_seconds": _median(list({(c["object"], c["view"]): c["cpu_seconds"]
+                                                    for c in sel}.values())),
             }
     return out
 
@@ -167,12 +187,13 @@ def to_markdown(report: dict) -> str:
         return "-" if x is None else f"{x:.3f}"
 
     lines = ["## Function MAE (median over views x tasks; observed points / all true vertices)", "",
-             "| mode | method | views | views (full) | cuts | median s |", "|---|---|---|---|---|---|"]
+             "| mode | method | views | views (full) | cuts | median s | median CPU s |",
+             "|---|---|---|---|---|---|---|"]
     for key, s in report["summary"].items():
         if "/" in key:
             mode, method = key.split("/")
             cells = [s["median_mae_views"], s["median_mae_full_views"], s["median_mae_cuts"],
-                     s["median_seconds"]]
+                     s["median_seconds"], s["median_cpu_seconds"]]
             lines.append(f"| {mode} | {method} | " + " | ".join(fmt(x) for x in cells) + " |")
     present = [m for m in METHODS if any(m in r for r in report["table1"])]
     if report["table1"]:

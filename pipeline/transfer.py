@@ -266,13 +266,14 @@ def transfer(reference: ReferenceModel, values: np.ndarray, target, observed_poi
         raise TransferError(f"values must be finite, one entry (or one row, for several tasks at once) per "
                             f"stored vertex ({len(reference.vertices)}), got shape {values.shape}",
                             "invalid_values")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     cache = {} if cache is None else cache
     if "request" not in cache:
         cache["request"] = prepare_request(target, observed_points, support_plane, up, viewpoint)
     run = {"default": transfer_default, "fm": transfer_fm, "icp": transfer_icp, "cpd": transfer_cpd}[method]
     g, diagnostics = run(reference, values, cache["request"], scale, cache)
     diagnostics["seconds"] = time.perf_counter() - t0
+    diagnostics["cpu_seconds"] = time.process_time() - c0  # what a busy machine's wall time hides
     return TransferResult(np.clip(g, 0.0, 1.0), method, diagnostics)
 
 
