@@ -16,6 +16,7 @@ All arrays are float64 metres in the cloud's frame unless stated.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -120,7 +121,13 @@ def _reconstruct(cloud: Cloud, support_plane: np.ndarray | None, viewpoint: np.n
     lo, hi = training.surface.min(axis=0), training.surface.max(axis=0)
     centre, scale = 0.5 * (lo + hi), 0.5 * float((hi - lo).max())
     t0 = time.perf_counter()
-    gp = GPIS.fit((training.X - centre) / scale, training.y / scale, training.noise, workers)
+    with ThreadPoolExecutor(1) as pool:  # the variance's GP factorises on a second core meanwhile
+        subset = training.kind != SHELL
+        subset_fit = None if params.variance_with_shell else pool.submit(
+            GPIS.fit, (training.X[subset] - centre) / scale, training.y[subset] / scale,
+            training.noise[subset], workers)
+        gp = GPIS.fit((training.X - centre) / scale, training.y / scale, training.noise, workers)
+        variance_gp = gp if subset_fit is None else subset_fit.result()
     timings["fit"] = time.perf_counter() - t0
 
     margin = params.box_margin * 2.0 * scale
@@ -150,12 +157,6 @@ def _reconstruct(cloud: Cloud, support_plane: np.ndarray | None, viewpoint: np.n
     grid_info["n_vertices_dropped"] = n_raw - len(vertices)
     timings["surface"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    if params.variance_with_shell:
-        variance_gp = gp
-    else:
-        subset = training.kind != SHELL
-        variance_gp = GPIS.fit((training.X[subset] - centre) / scale, training.y[subset] / scale,
-                               training.noise[subset], workers)
     variance = variance_gp.variance((vertices - centre) / scale)
     timings["variance"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - start
