@@ -78,8 +78,15 @@ class Gripper:
         return out
 
     def to_dict(self) -> dict:
-        """The API.md ``gripper`` object of a Result."""
-        return {"name": self.name, "max_width": self.max_width, "convention": CONVENTION}
+        """The API.md ``gripper`` object of a Result: name, stroke and convention, plus the hand's dimensions
+        (metres) so that a viewer can draw it true to size: fingers (length along x from the palm face to the
+        tip, width along z, thickness along y), the pad length, and the palm box (depth along x, width along
+        y, height along z) behind the palm face, which lies at x = pad_length / 2 - finger_length."""
+        depth, width, height = self.palm
+        return {"name": self.name, "max_width": self.max_width, "convention": CONVENTION,
+                "finger_length": self.finger_length, "finger_width": self.finger_width,
+                "finger_thickness": self.finger_thickness, "pad_length": self.pad_length,
+                "palm_depth": depth, "palm_width": width, "palm_height": height, "clearance": self.clearance}
 
 
 GRIPPERS: dict[str, Gripper] = {

@@ -149,19 +149,24 @@ class Result:
     reconstruction: Reconstruction
     g: np.ndarray  # (M,) transferred task function
     u: np.ndarray  # (M,) utility, eq. (8)
-    region: np.ndarray  # (M,) bool
-    params: dict = field(default_factory=dict)
+    region: np.ndarray  # (M,) bool, the graspable region the grasps were planned in
+    params: dict = field(default_factory=dict)  # PlanParams.to_dict() of the request
 
     def to_dict(self) -> dict:
+        """The API.md Result; ``params`` holds the effective request parameters (defaults filled in), so a
+        reviewer sees exactly which k_u, epsilon and region mode gave the ``region.npy`` artifact."""
         return {"task": self.task, "frame_id": self.frame_id, "units": "m", "quaternion_order": "xyzw",
-                "gripper": self.gripper.to_dict(), "grasps": self.grasps, "stats": self.stats}
+                "gripper": self.gripper.to_dict(), "params": self.params, "grasps": self.grasps,
+                "stats": self.stats}
 
     def artifacts(self) -> dict[str, bytes]:
-        """API.md artifact names -> file contents."""
+        """API.md artifact names -> file contents; every per-vertex array follows reconstruction.ply's
+        vertex order."""
         mesh = self.reconstruction
         return {"reconstruction.ply": coloured_ply(mesh.vertices, mesh.faces, self.u),
                 "task_values.npy": _npy(self.g), "variance.npy": _npy(self.reconstruction.variance),
-                "utility.npy": _npy(self.u), "observed.npy": _npy(self.observed)}
+                "utility.npy": _npy(self.u), "region.npy": _npy(np.asarray(self.region, bool)),
+                "observed.npy": _npy(self.observed)}
 
 
 def _npy(array: np.ndarray) -> bytes:

@@ -9,6 +9,7 @@ import json
 import numpy as np
 import pytest
 import trimesh
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from bench.dataset import by_name, load_dataset, part_success
@@ -16,7 +17,9 @@ from pipeline.cloud import Cloud
 from pipeline.run import PlanError, PlanParams, Reference, plan_grasps
 from pipeline.taskfn import task_function
 
-API_RESULT_KEYS = {"task", "frame_id", "units", "quaternion_order", "gripper", "grasps", "stats"}
+API_RESULT_KEYS = {"task", "frame_id", "units", "quaternion_order", "gripper", "params", "grasps", "stats"}
+GRIPPER_DIMENSIONS = ("finger_length", "finger_width", "finger_thickness", "pad_length", "palm_depth",
+                      "palm_width", "palm_height", "clearance")
 API_GRASP_KEYS = {"rank", "score", "position", "orientation", "rotation", "width", "approach", "closing",
                   "contacts", "task_value", "uncertainty"}
 
@@ -60,6 +63,8 @@ def test_result_follows_the_api(planned):
     assert set(d) == API_RESULT_KEYS
     assert d["units"] == "m" and d["quaternion_order"] == "xyzw" and d["task"] == "pour"
     assert d["gripper"]["name"] == "pg70" and d["gripper"]["max_width"] == pytest.approx(0.07)
+    assert all(0.0 < d["gripper"][key] < 0.25 for key in GRIPPER_DIMENSIONS)  # metres, the hand's real size
+    assert d["gripper"]["finger_length"] == pytest.approx(0.06)
     assert 1 <= len(d["grasps"]) <= 10
     assert [g["rank"] for g in d["grasps"]] == list(range(len(d["grasps"])))
     for key in ("n_points", "n_reconstruction_vertices", "graspable_fraction"):
@@ -96,14 +101,31 @@ def test_timings_and_progress(planned):
     assert fractions == sorted(fractions) and stages[-1] == ("done", 1.0)
 
 
+def test_result_names_its_effective_params(planned, view):
+    result, _ = planned
+    params = result.to_dict()["params"]
+    assert params == {"k_u": 0.8, "epsilon": 0.5, "region": "uncertainty", "max_grasps": 10,
+                      "gripper": "pg70", "support_plane": [0.0, 0.0, 1.0, 0.0],
+                      "viewpoint": view.viewpoint.tolist(), "transfer": "default"}
+    assert PlanParams.from_dict(params).to_dict() == params  # the job can be replayed from its Result
+
+
 def test_artifacts(planned):
     result, _ = planned
     files = result.artifacts()
     assert set(files) == {"reconstruction.ply", "task_values.npy", "variance.npy", "utility.npy",
-                          "observed.npy"}
+                          "region.npy", "observed.npy"}
     m = len(result.reconstruction.vertices)
     for name in ("task_values.npy", "variance.npy", "utility.npy"):
         assert np.load(io.BytesIO(files[name]), allow_pickle=False).shape == (m,)
+    region = np.load(io.BytesIO(files["region.npy"]), allow_pickle=False)
+    u = np.load(io.BytesIO(files["utility.npy"]), allow_pickle=False)
+    assert region.dtype == bool and region.shape == (m,)
+    np.testing.assert_array_equal(region, u > result.params["epsilon"])  # region=uncertainty: eq. (9)
+    assert region.sum() == result.stats["n_region_vertices"] > 0
+    for grasp in result.grasps:  # every contact lies in the region it was planned in
+        _, nearest = cKDTree(result.reconstruction.vertices).query(grasp["contacts"])
+        assert region[nearest].all()
     assert np.load(io.BytesIO(files["observed.npy"]), allow_pickle=False).shape[1] == 3
     mesh = trimesh.load(io.BytesIO(files["reconstruction.ply"]), file_type="ply", process=False)
     assert len(mesh.vertices) == m and len(mesh.faces) == len(result.reconstruction.faces)
