@@ -8,7 +8,21 @@
 """
 
 from client.api import TigraspClient
-from client.models import ApiError, Event, Grasp, Health, Job, JobError, Key, ObjectInfo, Result, Review, Task
+from client.models import (
+    ARTIFACTS,
+    ApiError,
+    Event,
+    Grasp,
+    Health,
+    Identity,
+    Job,
+    JobError,
+    Key,
+    ObjectInfo,
+    Result,
+    Review,
+    Task,
+)
 
-__all__ = ["TigraspClient", "ApiError", "Event", "Grasp", "Health", "Job", "JobError", "Key", "ObjectInfo",
-           "Result", "Review", "Task"]
+__all__ = ["ARTIFACTS", "TigraspClient", "ApiError", "Event", "Grasp", "Health", "Identity", "Job",
+           "JobError", "Key", "ObjectInfo", "Result", "Review", "Task"]

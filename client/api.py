@@ -19,10 +19,12 @@ import httpx
 import numpy as np
 
 from client.models import (
+    ARTIFACTS,
     TERMINAL,
     ApiError,
     Event,
     Health,
+    Identity,
     Job,
     JobError,
     Key,
@@ -97,6 +99,10 @@ class TigraspClient:
 
     def health(self) -> Health:
         return Health.from_dict(self._json("GET", "/health"))
+
+    def me(self) -> Identity:
+        """This client's key: id, name and role (any role may ask); ApiError 401 for an unknown key."""
+        return Identity.from_dict(self._json("GET", "/v1/me"))
 
     def create_key(self, name: str, role: str) -> Key:
         """A new key (admin only); ``Key.key`` is the secret, shown this once."""
@@ -258,12 +264,25 @@ class TigraspClient:
                     data.append(line[5:].strip())
 
     def get_artifact(self, job_id: int, name: str) -> bytes:
-        """Bytes of reconstruction.ply, task_values.npy, variance.npy, utility.npy or observed.npy."""
+        """Bytes of one of a succeeded job's ARTIFACTS (reconstruction.ply, task_values.npy, variance.npy,
+        utility.npy, region.npy, observed.npy)."""
         return self._request("GET", f"/v1/jobs/{job_id}/artifacts/{name}").content
 
     def get_artifact_array(self, job_id: int, name: str) -> np.ndarray:
-        """A ``.npy`` artifact as an array (loaded without pickle)."""
+        """A ``.npy`` artifact as an array (loaded without pickle): float64 (M,) for the per-vertex values,
+        bool (M,) for region.npy, (N, 3) for observed.npy."""
         return np.load(io.BytesIO(self.get_artifact(job_id, name)), allow_pickle=False)
+
+    def get_artifacts(self, job_id: int) -> dict[str, bytes]:
+        """All of a succeeded job's ARTIFACTS by name (a result stored before region.npy existed lacks it)."""
+        out = {}
+        for name in ARTIFACTS:
+            try:
+                out[name] = self.get_artifact(job_id, name)
+            except ApiError as exc:
+                if exc.code != "artifact_not_found":
+                    raise
+        return out
 
     # ------------------------------------------------------------------------------------------------------
     # reviews

@@ -8,6 +8,10 @@ from typing import Any
 import numpy as np
 
 TERMINAL = ("succeeded", "failed", "cancelled")
+# The files of a succeeded job (GET /v1/jobs/{id}/artifacts/{name}); the arrays follow reconstruction.ply's
+# vertex order, but observed.npy, the cleaned input cloud (N, 3).
+ARTIFACTS = ("reconstruction.ply", "task_values.npy", "variance.npy", "utility.npy", "region.npy",
+             "observed.npy")
 
 
 class ApiError(Exception):
@@ -55,6 +59,19 @@ class Key:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Key:
         return cls(d["id"], d["name"], d["role"], d["created_at"], d.get("key"))
+
+
+@dataclass(frozen=True)
+class Identity:
+    """The calling key (``GET /v1/me``): its id, name and role."""
+
+    id: int
+    name: str
+    role: str
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Identity:
+        return cls(d["id"], d["name"], d["role"])
 
 
 @dataclass(frozen=True)
@@ -136,18 +153,25 @@ class Grasp:
 
 @dataclass(frozen=True)
 class Result:
+    """A job's answer. gripper: name, max_width, convention and the hand's dimensions in metres
+    (finger_length, finger_width, finger_thickness, pad_length, palm_depth, palm_width, palm_height);
+    params: the effective request parameters (k_u, epsilon, region, ...; empty for results stored before the
+    service reported them)."""
+
     reference_object_id: int
     task: str
     frame_id: str
     gripper: dict[str, Any]
     grasps: list[Grasp]
     stats: dict[str, Any]
+    params: dict[str, Any]
     raw: dict[str, Any] = field(repr=False)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Result:
         return cls(d["reference_object_id"], d["task"], d.get("frame_id", ""), d.get("gripper", {}),
-                   [Grasp.from_dict(g) for g in d.get("grasps", [])], d.get("stats", {}), d)
+                   [Grasp.from_dict(g) for g in d.get("grasps", [])], d.get("stats", {}),
+                   dict(d.get("params") or {}), d)
 
 
 @dataclass(frozen=True)

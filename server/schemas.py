@@ -67,6 +67,14 @@ class KeyCreated(KeyOut):
     key: str = Field(description="the secret: shown this once, stored only as a hash")
 
 
+class Me(BaseModel):
+    """The calling key: what a client shows as the logged-in identity and uses to pick its role's views."""
+
+    id: int = Field(description="the key's id (as in GET /v1/keys)")
+    name: str
+    role: Role
+
+
 # ---------------------------------------------------------------------------------------------------------
 # objects and tasks
 # ---------------------------------------------------------------------------------------------------------

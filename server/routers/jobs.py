@@ -27,7 +27,8 @@ from server.schemas import JobErrorOut, JobOut, JobStatus, iso
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 Reader = Annotated[Caller, Depends(require("reviewer", "robot"))]
 Canceller = Annotated[Caller, Depends(require("robot"))]
-ARTIFACTS = ("reconstruction.ply", "task_values.npy", "variance.npy", "utility.npy", "observed.npy")
+ARTIFACTS = ("reconstruction.ply", "task_values.npy", "variance.npy", "utility.npy", "region.npy",
+             "observed.npy")
 ArtifactName = Annotated[str, Path(pattern=r"^[A-Za-z0-9_.\-]{1,64}$", description=", ".join(ARTIFACTS))]
 Wait = Annotated[float | None, Query(ge=0, le=60, description="hold the answer up to S seconds for the end")]
 POLL_SECONDS = 0.05

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from tigrasp_live import PLAN, World, live_server, middle_band, pg_schema
 
-from client import ApiError
+from client import ARTIFACTS, ApiError
 
 
 @pytest.fixture(scope="module", params=["sqlite", "postgresql"])
@@ -59,6 +59,21 @@ def test_only_admin_manages_keys(world: World, role: str, allowed: bool) -> None
     with pytest.raises(ApiError) as err:
         world.client(role).list_keys()
     assert err.value.status == 403 and err.value.code == "forbidden"
+
+
+@pytest.mark.parametrize("role", ["admin", "annotator", "reviewer", "robot"])
+def test_me_names_the_calling_key(world: World, role: str) -> None:
+    me = (world.admin if role == "admin" else world.client(role)).me()
+    assert me.role == role
+    if role != "admin":
+        assert (me.id, me.name) == (world.keys[role].id, world.keys[role].name)
+    for headers in ({}, {"X-API-Key": "tg_not-a-key"}):
+        response = httpx.get(world.url + "/v1/me", headers=headers)
+        assert response.status_code == 401 and response.json()["error"]["code"].endswith("api_key")
+    schema = httpx.get(world.url + "/openapi.json").json()
+    me_schema = schema["paths"]["/v1/me"]["get"]["responses"]["200"]["content"]["application/json"]["schema"]
+    assert set(schema["components"]["schemas"][me_schema["$ref"].rsplit("/", 1)[1]]["properties"]) == {
+        "id", "name", "role"}
 
 
 def test_objects_report_their_mesh(world: World, mesh) -> None:
@@ -131,9 +146,20 @@ def test_grasp_job_result_and_artifacts(world: World, finished_job) -> None:
     np.testing.assert_allclose(best.rotation @ best.rotation.T, np.eye(3), atol=1e-6)
     assert result.stats["n_points"] == len(world.cloud)
     assert set(finished_job.timings) >= {"queue_wait", "plan_grasps"}
+    # the effective parameters: the request's, defaults filled in
+    assert result.params["support_plane"] == PLAN["support_plane"]
+    assert result.params["max_grasps"] == PLAN["max_grasps"]
+    params = result.params
+    assert (params["region"], params["epsilon"], params["k_u"]) == ("uncertainty", 0.5, 0.8)
+    assert 0 < result.gripper["finger_length"] < 0.2 and 0 < result.gripper["palm_width"] < 0.3
+    files = world.reviewer.get_artifacts(finished_job.id)
+    assert set(files) == set(ARTIFACTS)
     g = world.robot.get_artifact_array(finished_job.id, "task_values.npy")
     u = world.robot.get_artifact_array(finished_job.id, "utility.npy")
-    assert g.shape == u.shape == (result.stats["n_reconstruction_vertices"],)
+    region = world.robot.get_artifact_array(finished_job.id, "region.npy")
+    assert g.shape == u.shape == region.shape == (result.stats["n_reconstruction_vertices"],)
+    assert region.dtype == bool and region.sum() == result.stats["n_region_vertices"]
+    np.testing.assert_array_equal(region, u > result.params["epsilon"])
     assert world.robot.get_artifact(finished_job.id, "reconstruction.ply")[:3] == b"ply"
     with pytest.raises(ApiError) as err:
         world.robot.get_artifact(finished_job.id, "secret.txt")
