@@ -66,12 +66,6 @@ def wks(spec: Spectrum, n: int = 100) -> np.ndarray:
     return d / np.sqrt((spec.mass[:, None] * d**2).sum(0))[None, :]
 
 
-def height_bands(heights: np.ndarray, n: int = 8, width: float = 0.08) -> np.ndarray:
-    """Gaussian bands (len(heights), n) of normalised height h in [0, 1] above the support (gravity-aware)."""
-    centres = np.linspace(0.0, 1.0, n)
-    return np.exp(-((heights[:, None] - centres[None, :]) ** 2) / (2 * width**2))
-
-
 def _trimesh(spec: Spectrum):
     from pyFM.mesh import TriMesh
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import io
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -47,7 +48,7 @@ class ReferenceModel:
     frame_R, frame_t: the upright canonical frame (x_c = R x + t). samples (P, 3) / sample_normals: an area-
     uniform surface sample in the canonical frame, sample_face (P,) / sample_bary (P, 3) locate it on the
     stored mesh. working_*: the closed, connected working remesh (canonical frame) with maps to/from the
-    stored vertices; evals/evecs/mass: its unit-area LB spectrum; wks (W, n) its WKS; heights (W,) normalised.
+    stored vertices; evals/evecs/mass: its unit-area LB spectrum; wks (W, n) its WKS.
     """
 
     vertices: np.ndarray
@@ -68,7 +69,6 @@ class ReferenceModel:
     mass: np.ndarray
     spectral_scale: float
     wks: np.ndarray
-    heights: np.ndarray
     meta: dict = field(default_factory=dict)
 
     @property
@@ -167,7 +167,6 @@ def prepare_reference(vertices: np.ndarray, faces: np.ndarray, up=(0, 0, 1), n_s
         sample_normals=sample_normals, sample_face=face, sample_bary=bary, working_vertices=work.vertices,
         working_faces=work.faces, to_working=work.to_working, to_stored=work.to_stored, evals=spec.evals,
         evecs=spec.evecs, mass=spec.mass, spectral_scale=spec.scale, wks=fmap.wks(spec, params.n_wks),
-        heights=np.clip(work.vertices[:, 2] / height, 0.0, 1.0),
         meta={"n_stored": len(vertices), "n_working": len(work.vertices), "delta": work.delta,
               "height": float(height), "seconds": {"samples": t1 - t0, "working_mesh": t2 - t1,
                                                    "spectrum": t3 - t2}})
@@ -199,7 +198,7 @@ class Request:
     vertices: np.ndarray
     faces: np.ndarray
     observed: np.ndarray
-    free_clearance: object = None
+    free_clearance: Callable[[np.ndarray], np.ndarray] | None = None
 
 
 def prepare_request(target, observed_points: np.ndarray, support_plane=None, up=None,
