@@ -134,6 +134,10 @@ def _reconstruct(cloud: Cloud, support_plane: np.ndarray | None, viewpoint: np.n
     box_lo, box_hi = lo - margin, hi + margin
     extent = float((box_hi - box_lo).max())  # min_cell gives way on tiny objects: at least 24 cells across
     cell = max(extent / params.resolution, min(params.min_cell, extent / 24))
+    if plane is not None:  # the surface closes on the table, so the grid must reach down to it
+        foot = training.surface - np.outer(training.surface @ plane[:3] + plane[3], plane[:3])
+        box_lo = np.minimum(box_lo, foot.min(axis=0) - 2 * cell)
+        box_hi = np.maximum(box_hi, foot.max(axis=0) + 2 * cell)
 
     def field_at(Q: np.ndarray) -> np.ndarray:
         """The trained field in metres (approximate signed distance) at Q (q, 3), clipped where the scene says

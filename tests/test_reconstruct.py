@@ -252,16 +252,20 @@ def test_bad_inputs(half_sphere):
 
 
 @pytest.mark.skipif(not (DEFAULT_DATASET / "index.json").exists(), reason="dataset not present")
-def test_real_view_of_a_bottle():
-    obj = by_name(load_dataset())["ycb_006_mustard_bottle"]
-    view = obj.views()[1]
+@pytest.mark.parametrize("name, index, limit_mm", [("ycb_006_mustard_bottle", 1, 3.0), ("ycb_017_orange", 0, 2.5)])
+def test_real_view(name, index, limit_mm):
+    """A bottle, and an orange whose lowest seen point is well above the table: closed, and close to the
+    true mesh."""
+    obj = by_name(load_dataset())[name]
+    view = obj.views()[index]
     cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint, support_plane=view.support_plane)
     result = reconstruct(cloud, support_plane=view.support_plane, viewpoint=view.viewpoint,
                          params=GPISParams())
     T = view.T_world_object
     true_vertices = obj.mesh.vertices @ T[:3, :3].T + T[:3, 3]
-    assert chamfer_mm(result.vertices, result.faces, true_vertices, np.asarray(obj.mesh.faces)) < 3.0
+    assert chamfer_mm(result.vertices, result.faces, true_vertices, np.asarray(obj.mesh.faces)) < limit_mm
     assert result.diagnostics["symmetry_centre"] is not None
+    assert _closed(result.faces)
 
 
 @pytest.mark.skipif(not (DEFAULT_DATASET / "index.json").exists(), reason="dataset not present")
