@@ -252,7 +252,8 @@ def test_bad_inputs(half_sphere):
 
 
 @pytest.mark.skipif(not (DEFAULT_DATASET / "index.json").exists(), reason="dataset not present")
-@pytest.mark.parametrize("name, index, limit_mm", [("ycb_006_mustard_bottle", 1, 3.0), ("ycb_017_orange", 0, 2.5)])
+@pytest.mark.parametrize("name, index, limit_mm",
+                         [("ycb_006_mustard_bottle", 1, 3.0), ("ycb_017_orange", 0, 2.5)])
 def test_real_view(name, index, limit_mm):
     """A bottle, and an orange whose lowest seen point is well above the table: closed, and close to the
     true mesh."""
