@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 DATASET ?= data/dataset
 OUT ?= results
 
-.PHONY: setup run test lint bench eval
+.PHONY: setup run test lint bench eval sim
 
 setup:
 	@bash scripts/setup.sh
@@ -29,3 +29,7 @@ eval: setup
 	@mkdir -p $(OUT)
 	$(VENV)/bin/tigrasp eval transfer --dataset $(DATASET) --out $(OUT)/eval_transfer.json
 	$(VENV)/bin/tigrasp eval grasps --dataset $(DATASET) --out $(OUT)/eval_grasps.json
+
+sim: setup
+	@mkdir -p $(OUT)
+	$(VENV)/bin/tigrasp sim --dataset $(DATASET) --out $(OUT)/sim.json
