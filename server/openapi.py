@@ -16,6 +16,7 @@ ERROR_BODY = {
         "message": {"type": "string", "description": "what went wrong and how to fix it"},
         "details": {"type": "object"}}}},
 }
+ANY_ROLE = ("/v1/me",)  # routes every valid key may call: no 403
 _ERROR_REF = {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorBody"}}}
 
 
@@ -31,7 +32,8 @@ def document(app: FastAPI) -> dict[str, Any]:
             responses = operation.setdefault("responses", {})
             if path.startswith("/v1"):
                 responses.setdefault("401", {"description": "missing or unknown API key"})
-                responses.setdefault("403", {"description": "the key's role may not do this"})
+                if path not in ANY_ROLE:
+                    responses.setdefault("403", {"description": "the key's role may not do this"})
             if operation.get("parameters") or operation.get("requestBody"):
                 responses.setdefault("422", {"description": "invalid input"})
             for code, response in responses.items():

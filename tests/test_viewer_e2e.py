@@ -301,6 +301,8 @@ def test_reviewer_approves_grasp_zero(stack: dict, browser: tuple) -> None:
     assert page.get_by_text("Paint a task function").count() == 0  # a reviewer cannot paint
     page.get_by_text(f"Grasp 1 of {len(job.result.grasps)}").wait_for()
     assert page.get_by_role("combobox", name="Job").input_value().startswith(f"#{job.id} succeeded")
+    # the surface is greyed outside the region the job itself used (region.npy), named with its params
+    page.get_by_text(re.compile(r"The job's region \(u > 0\.50, k_u = 0\.80\)")).wait_for()
     time.sleep(2.0)  # the reconstruction and glyphs reach the browser after the panel text
     _shot(page, "08_reviewer_job")
     _field(page, "Comment").fill("stable, clear of the handle")

@@ -1,11 +1,14 @@
 """Colour mapping and legends of the viewer, and the gripper glyph geometry."""
 
+from dataclasses import astuple
+
 import numpy as np
 import pytest
 
 from client import Grasp
+from pipeline.grippers import GRIPPERS
 from web.colormap import NEUTRAL, colorbar_html, overlay_colors, overlay_legend_html, task_color, viridis
-from web.glyphs import grasps_segments, gripper_segments, score_colors
+from web.glyphs import SEGMENTS, HandShape, grasps_segments, gripper_segments, score_colors
 
 
 def test_viridis_ends_clipping_and_nan() -> None:
@@ -67,32 +70,60 @@ def _grasp(rank: int, score: float, position, approach, closing, width: float) -
     )
 
 
-def test_gripper_glyph_geometry() -> None:
+PG70 = GRIPPERS["pg70"].to_dict()  # a Result's gripper object, as the pipeline writes it
+
+
+def test_gripper_glyph_is_true_to_size() -> None:
     # Approach straight down onto a point, closing along world x, 4 cm wide.
     g = _grasp(0, 0.8, [0.1, 0.2, 0.3], [0, 0, -1], [1, 0, 0], 0.04)
-    segs = gripper_segments(g.position, g.rotation, g.width, finger_length=0.03)
-    assert segs.shape == (5, 2, 3)
-    left, right, palm, stem, _ = segs
-    # Each contact lies on its finger, the palm is 3 cm behind the grasp centre (against the approach).
+    shape = HandShape.from_gripper(PG70)
+    segs = gripper_segments(g.position, g.rotation, g.width, shape)
+    assert segs.shape == (SEGMENTS, 2, 3)
+    left, right, tip_left, tip_right, face, back, side_left, side_right, roll = segs
+    # Each contact lies on its finger; the fingers are 6 cm long and reach 1 cm (half the pad) past it.
     for finger, contact in ((left, g.contacts[0]), (right, g.contacts[1])):
         a, b = finger
         t = np.dot(contact - a, b - a) / np.dot(b - a, b - a)
         assert 0 < t < 1 and np.allclose(a + t * (b - a), contact)
-    assert np.allclose(palm.mean(axis=0), [0.1, 0.2, 0.33])
-    assert np.linalg.norm(palm[1] - palm[0]) == pytest.approx(0.04)
-    assert stem[1][2] > stem[0][2]  # the stem points away from the object, up
+        assert np.linalg.norm(b - a) == pytest.approx(0.06)
+        assert b[2] == pytest.approx(0.3 - 0.01)  # the tip, below the grasp centre (approach is -z)
+    for pad, finger in ((tip_left, left), (tip_right, right)):  # the pads' breadth, along z = x cross y
+        assert np.linalg.norm(pad[1] - pad[0]) == pytest.approx(0.03) and np.allclose(pad.mean(0), finger[1])
+    # The palm face 5 cm above the centre (6 cm finger minus the 1 cm past the contacts), its box
+    # 9.5 cm wide along the closing axis and 8.5 cm deep along the approach.
+    assert np.allclose(face.mean(axis=0), [0.1, 0.2, 0.35])
+    assert np.linalg.norm(face[1] - face[0]) == pytest.approx(0.095)
+    assert np.allclose(back.mean(axis=0), [0.1, 0.2, 0.435])
+    for side in (side_left, side_right):
+        assert np.linalg.norm(side[1] - side[0]) == pytest.approx(0.085)
+    assert np.linalg.norm(roll[1] - roll[0]) == pytest.approx(0.0375)  # half the palm's height
     with pytest.raises(ValueError):
-        gripper_segments(np.zeros(2), np.eye(3), 0.04, 0.03)
+        gripper_segments(np.zeros(2), np.eye(3), 0.04, shape)
+
+
+def test_glyph_size_follows_the_result_gripper() -> None:
+    franka = GRIPPERS["franka"].to_dict()
+    g = _grasp(0, 0.8, [0, 0, 0], [1, 0, 0], [0, 1, 0], 0.05)
+    segs = gripper_segments(g.position, g.rotation, g.width, HandShape.from_gripper(franka))
+    assert np.linalg.norm(segs[0, 1] - segs[0, 0]) == pytest.approx(0.054)
+    assert np.linalg.norm(segs[4, 1] - segs[4, 0]) == pytest.approx(0.204)
+    # A Result stored before the service reported dimensions: the PG-70's, scaled to its opening.
+    old = HandShape.from_gripper({"name": "x", "max_width": 0.035, "convention": ""})
+    assert old.finger_length == pytest.approx(0.03) and old.palm_width == pytest.approx(0.0475)
+    scaled = HandShape.from_gripper({"max_width": 0.07})
+    assert np.allclose(astuple(scaled), astuple(HandShape.from_gripper(PG70)))
 
 
 def test_all_glyphs_colour_by_score_and_mark_the_selection() -> None:
     grasps = [
         _grasp(i, s, [0, 0, 0.1 * i], [1, 0, 0], [0, 1, 0], 0.05) for i, s in enumerate([0.9, 0.45, 0.1])
     ]
-    segs, colors = grasps_segments(grasps, 0.03, selected=1)
-    assert segs.shape == (15, 2, 3) and colors.shape == (15, 2, 3)
+    segs, colors = grasps_segments(grasps, HandShape.from_gripper(PG70), selected=1)
+    n = SEGMENTS
+    assert segs.shape == (3 * n, 2, 3) and colors.shape == (3 * n, 2, 3)
     assert colors[0, 0].tolist() == [68, 1, 84]  # the best grasp is drawn dark
-    assert (colors[5:10] == [230, 30, 30]).all()  # the selected one red
+    assert (colors[n : 2 * n] == [230, 30, 30]).all()  # the selected one red
+    assert not (colors[: n] == [230, 30, 30]).all()
     assert score_colors([]).shape == (0, 3)
-    empty_segs, empty_colors = grasps_segments([], 0.03)
+    empty_segs, empty_colors = grasps_segments([], HandShape.from_gripper(PG70))
     assert empty_segs.shape == (0, 2, 3) and empty_colors.shape == (0, 2, 3)

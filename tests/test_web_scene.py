@@ -9,9 +9,10 @@ import trimesh
 import viser
 
 from client import Job, ObjectInfo
-from web.glyphs import grasps_segments
+from pipeline.grippers import GRIPPERS
+from web.glyphs import FRONT, SEGMENTS, HandShape, grasps_segments
 from web.picking import quaternion_to_matrix
-from web.review import job_label, timings_markdown
+from web.review import JOB_REGION, NO_REGION, WHAT_IF, job_label, region_rule, shown_region, timings_markdown
 from web.scene import (
     SceneDataError,
     by_category,
@@ -98,7 +99,8 @@ def _result(n_grasps: int) -> dict:
         "frame_id": "base_link",
         "units": "m",
         "quaternion_order": "xyzw",
-        "gripper": {"name": "pg70", "max_width": 0.068, "convention": ""},
+        "gripper": GRIPPERS["pg70"].to_dict(),
+        "params": {"k_u": 0.8, "epsilon": 0.5, "region": "uncertainty", "max_grasps": 20, "gripper": "pg70"},
         "grasps": grasps,
         "stats": {"n_points": 500},
     }
@@ -119,6 +121,35 @@ def test_artifacts_are_read_and_checked(mug: trimesh.Trimesh) -> None:
     assert "expected" in str(err.value)
     with pytest.raises(SceneDataError):
         read_npy(b"garbage", "variance.npy", (None,))
+    buf = io.BytesIO()
+    np.save(buf, np.arange(len(V)) % 3 == 0)
+    region = read_npy(buf.getvalue(), "region.npy", (len(V),), bool)
+    assert region.dtype == bool and region.sum() == (len(V) + 2) // 3
+    with pytest.raises(SceneDataError) as err:  # a float array is no region mask
+        read_npy(_npy(np.linspace(0, 1, len(V))), "region.npy", (len(V),), bool)
+    assert "bool" in str(err.value)
+
+
+def _npy(array: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, array)
+    return buf.getvalue()
+
+
+def test_review_greys_out_what_the_job_left_out() -> None:
+    u = np.array([0.1, 0.45, 0.55, 0.9])
+    job_region = np.array([False, True, True, True])  # e.g. the job ran with epsilon = 0.4
+    fields = {"utility.npy": u, "region.npy": job_region}
+    params = {"k_u": 0.8, "epsilon": 0.4, "region": "uncertainty"}
+    inside, caption = shown_region(fields, params, JOB_REGION, what_if=0.8)
+    assert inside is job_region and "u > 0.40" in caption and "k_u = 0.80" in caption
+    inside, caption = shown_region(fields, params, WHAT_IF, what_if=0.5)
+    assert inside.tolist() == [False, False, True, True] and "0.50" in caption
+    assert shown_region(fields, params, NO_REGION, 0.5) == (None, "")
+    # A job from before region.npy: u > its epsilon (API.md's 0.5 when it had no params either).
+    inside, caption = shown_region({"utility.npy": u}, {}, JOB_REGION, what_if=0.1)
+    assert inside.tolist() == [False, False, True, True] and "predates" in caption
+    assert region_rule({"region": "observed", "epsilon": 0.3}) == "g > 0.30 on observed points"
 
 
 def test_objects_grouped_by_category() -> None:
@@ -160,9 +191,14 @@ def test_show_grasps_draws_glyphs_and_selected_label(server: viser.ViserServer) 
     assert job_label(job) == "#7 succeeded - drink, 3 grasps"
     show_grasps(server.scene, "/job/grasps", job.result, selected=2)
     nodes = server.scene._handle_from_node_name
-    expected, _ = grasps_segments(job.result.grasps, 0.034, selected=2)
-    assert np.allclose(nodes["/job/grasps/glyphs"].points, expected[:10], atol=1e-6)  # grasps 0 and 1
-    assert np.allclose(nodes["/job/grasps/selected"].points, expected[10:], atol=1e-6)
+    expected, _ = grasps_segments(job.result.grasps, HandShape.from_gripper(job.result.gripper), selected=2)
+    n = SEGMENTS
+    front = expected[: 2 * n].reshape(2, n, 2, 3)[:, :FRONT].reshape(-1, 2, 3)  # grasps 0 and 1, no palm box
+    assert np.allclose(nodes["/job/grasps/glyphs"].points, front, atol=1e-6)
+    assert np.allclose(nodes["/job/grasps/selected"].points, expected[2 * n :], atol=1e-6)
+    # drawn to the Result's gripper: the first finger is its finger_length long
+    finger = nodes["/job/grasps/selected"].points[0]
+    assert np.linalg.norm(finger[1] - finger[0]) == pytest.approx(0.06, abs=1e-6)
     assert (nodes["/job/grasps/selected"].colors == [230, 30, 30]).all()
     assert nodes["/job/grasps/label"].text == "#2  score 0.800"
     show_grasps(server.scene, "/job/grasps", _job(_result(0)).result, selected=None)

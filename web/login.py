@@ -1,9 +1,9 @@
 """Login panel: nothing but a key field until the API accepts the key, then the panels of that key's role.
 
-Story: a browser connects and sees only the key field; "Log in" asks the API what role the key has; on
-success the field goes and the role's panels are built in this client's own GUI and scene (annotator:
-browse + paint; reviewer: browse + review; admin: all; robot: browse). "Log out" clears this client's
-scene and GUI and shows the key field again.
+Story: a browser connects and sees only the key field; "Log in" asks the API whose key it is (``GET /v1/me``:
+name and role); on success the field goes and the role's panels are built in this client's own GUI and scene
+(annotator: browse + paint; reviewer: browse + review; admin: all; robot: browse). "Log out" clears this
+client's scene and GUI and shows the key field again.
 """
 
 from __future__ import annotations
@@ -15,21 +15,9 @@ from client import ApiError, TigraspClient
 from web.browse import BrowsePanel
 from web.paint import PaintPanel
 from web.review import ReviewPanel
-from web.session import CAPABILITIES, Session
+from web.session import Session
 
 TITLE = "### tigrasp viewer\nTask-informed grasping: reference objects, task functions and grasp reviews."
-
-
-def key_role(api: TigraspClient) -> str:
-    """The role of the client's key. API.md has no "who am I" route, so ask for an admin-only list: an
-    admin gets it, any other valid key gets 403 whose details name its role; an unknown key raises 401."""
-    try:
-        api.list_keys()
-    except ApiError as exc:
-        if exc.status == 403 and exc.details.get("role") in CAPABILITIES:
-            return str(exc.details["role"])
-        raise
-    return "admin"
 
 
 class LoginPanel:
@@ -57,14 +45,14 @@ class LoginPanel:
             return
         api = TigraspClient(self.api_url, key, retries=1)
         try:
-            role = key_role(api)
+            me = api.me()
         except (ApiError, httpx.HTTPError) as exc:
             api.close()
             reason = exc.message if isinstance(exc, ApiError) else f"the API at {self.api_url} did not answer"
             self.error.content = f"**Login failed:** {reason}"
             return
         self.client.gui.reset()
-        self.session = Session(self.client, api, role)
+        self.session = Session(self.client, api, me.role, me.name)
         self.build()
 
     def build(self) -> None:
@@ -72,7 +60,7 @@ class LoginPanel:
         s = self.session
         assert s is not None
         gui = self.client.gui
-        gui.add_markdown(f"{TITLE}\n\nLogged in as **{s.role}**.")
+        gui.add_markdown(f"{TITLE}\n\nLogged in as *{s.name}* (**{s.role}**).")
         gui.add_button("Log out", icon=viser.Icon.LOGOUT).on_click(lambda _: self.log_out())
         try:
             if s.can("browse"):

@@ -3,8 +3,9 @@
 Story: a background thread polls the job list, so jobs appear as robots submit them; a running job's progress
 follows its Server-Sent Events stream. Selecting a finished job fetches its artifacts and draws, under
 ``/job`` in this client's scene, the observed cloud, the reconstruction coloured by g, the variance or u, the
-graspable region, and the ranked grasps as gripper glyphs. The reviewer steps through the grasps and approves
-or rejects each with a comment (stored through the reviews API).
+graspable region the job used (``region.npy``, its epsilon and k_u from the Result's params; a what-if epsilon
+on u is a choice), and the ranked grasps as glyphs of the job's gripper, to size. The reviewer steps through
+the grasps and approves or rejects each with a comment (stored through the reviews API).
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ from web.scene import (
 from web.session import Quiet, Session
 
 FIELDS = {"u (utility)": "utility.npy", "g (task value)": "task_values.npy", "variance": "variance.npy"}
+JOB_REGION, WHAT_IF, NO_REGION = "outside the job's region", "u <= what-if epsilon", "nothing"
+DEFAULT_EPSILON = 0.5  # API.md's default, for results stored before they carried their params
 POLL_SECONDS = 2.0
 NO_JOBS = "(no jobs yet)"
 NO_GRASPS = "(no grasps)"
@@ -50,6 +53,33 @@ def timings_markdown(timings: dict[str, float]) -> str:
         return ""
     rows = "\n".join(f"| {stage} | {seconds:.3f} |" for stage, seconds in timings.items())
     return f"| stage | s |\n|---|---:|\n{rows}\n| **total** | **{sum(timings.values()):.3f}** |"
+
+
+def region_rule(params: dict) -> str:
+    """The rule that made a job's graspable region, from its Result's params (API.md's region modes)."""
+    eps, mode = float(params.get("epsilon", DEFAULT_EPSILON)), params.get("region", "uncertainty")
+    if mode == "uncertainty":
+        return f"u > {eps:.2f}, k_u = {float(params.get('k_u', 0.8)):.2f}"
+    return f"g > {eps:.2f}" + (" on observed points" if mode == "observed" else "")
+
+
+def shown_region(
+    fields: dict[str, np.ndarray], params: dict, choice: str, what_if: float
+) -> tuple[np.ndarray | None, str]:
+    """(vertices drawn in colour, (M,) bool, or None to grey nothing; a caption) for a grey-out choice.
+
+    fields: the job's per-vertex artifacts by name (``region.npy`` bool, absent for a job that predates it:
+    u > the job's epsilon stands in, which is its region whenever region = uncertainty); params: the Result's
+    effective parameters; what_if: the epsilon for the WHAT_IF choice.
+    """
+    if choice == NO_REGION:
+        return None, ""
+    if choice == WHAT_IF:
+        return fields["utility.npy"] > what_if, f"What-if region u > {what_if:.2f}"
+    if "region.npy" in fields:
+        return fields["region.npy"], f"The job's region ({region_rule(params)})"
+    eps = float(params.get("epsilon", DEFAULT_EPSILON))
+    return fields["utility.npy"] > eps, f"u > {eps:.2f} (the job predates region.npy)"
 
 
 class ReviewPanel:
@@ -74,8 +104,10 @@ class ReviewPanel:
             self.state = gui.add_markdown("")
             with gui.add_folder("Display"):
                 self.color_by = gui.add_dropdown("Colour surface by", list(FIELDS))
-                self.region = gui.add_checkbox("Grey out u <= epsilon", True)
-                self.epsilon = gui.add_slider("epsilon", 0.0, 1.0, 0.05, 0.5)
+                self.region = gui.add_dropdown("Grey out", [JOB_REGION, WHAT_IF, NO_REGION])
+                self.epsilon = gui.add_slider(
+                    "What-if epsilon", 0.0, 0.99, 0.01, DEFAULT_EPSILON, disabled=True
+                )
                 self.cloud = gui.add_checkbox("Observed cloud", True)
                 self.legend = gui.add_html("")
             with gui.add_folder("Grasps"):
@@ -89,7 +121,7 @@ class ReviewPanel:
                 self.timings = gui.add_markdown("")
         self.job_list.on_update(lambda _: self.quiet or self.select(self.job_list.value))
         for widget in (self.color_by, self.region, self.epsilon, self.cloud):
-            widget.on_update(lambda _: self.draw())
+            widget.on_update(lambda _: self.quiet or self.draw())
         self.step.on_click(lambda _: self.move(-1 if self.step.value == "Previous" else 1))
         self.grasp_list.on_update(lambda _: self.quiet or self._pick())
         self.verdict.on_click(
@@ -174,22 +206,34 @@ class ReviewPanel:
                 fresh_group(self.session.client.scene, "/job/data")
                 return
             try:
-                self.vertices, self.faces = read_ply_mesh(api.get_artifact(job.id, "reconstruction.ply"))
+                files = api.get_artifacts(job.id)
+                needed = ("reconstruction.ply", "observed.npy", *FIELDS.values())
+                missing = [k for k in needed if k not in files]
+                if missing:
+                    raise SceneDataError("missing_artifact", f"the job has no {', '.join(missing)}")
+                self.vertices, self.faces = read_ply_mesh(files["reconstruction.ply"])
                 n = len(self.vertices)
-                self.fields = {k: read_npy(api.get_artifact(job.id, k), k, (n,)) for k in FIELDS.values()}
-                observed = read_npy(api.get_artifact(job.id, "observed.npy"), "observed.npy", (None, None))
+                self.fields = {k: read_npy(files[k], k, (n,)) for k in FIELDS.values()}
+                if "region.npy" in files:
+                    self.fields["region.npy"] = read_npy(files["region.npy"], "region.npy", (n,), bool)
+                observed = read_npy(files["observed.npy"], "observed.npy", (None, None))
             except (ApiError, SceneDataError) as exc:
                 self.fields = {}
                 self.state.content = f"**Cannot show job {job.id}:** {exc}"
                 fresh_group(self.session.client.scene, "/job/data")
                 return
             self.observed = observed[:, :3]
-            stats = job.result.stats
+            result = job.result
+            stats, params = result.stats, result.params
             reason = f" ({stats['reason']})" if "reason" in stats else ""
             self.state.content = (
-                f"**succeeded**: task *{job.result.task}*, {len(job.result.grasps)} grasps{reason}, "
-                f"{stats.get('n_points', len(self.observed))} points observed, frame `{job.result.frame_id}`"
+                f"**succeeded**: task *{result.task}*, {len(result.grasps)} grasps{reason}, "
+                f"{stats.get('n_points', len(self.observed))} points observed, frame `{result.frame_id}`, "
+                f"gripper {result.gripper.get('name', '?')}; region *{params.get('region', 'uncertainty')}*: "
+                f"{region_rule(params)}"
             )
+            with self.quiet:  # a what-if starts from the job's own epsilon
+                self.epsilon.value = float(params.get("epsilon", DEFAULT_EPSILON))
             self.draw()
             aim_camera(self.session.client.camera, self.vertices.min(axis=0), self.vertices.max(axis=0))
             self.show_reviews()
@@ -206,12 +250,14 @@ class ReviewPanel:
             lo, hi = (0.0, 1.0) if name != "variance" else (float(values.min()), float(values.max()))
             colors = viridis(values, lo, hi)
             legend = colorbar_html(name, lo, hi, fmt="{:.2f}" if name != "variance" else "{:.2g}")
-            if self.region.value:
-                outside = self.fields["utility.npy"] <= float(self.epsilon.value)
-                colors[outside] = np.round(0.35 * colors[outside] + 0.65 * NEUTRAL).astype(np.uint8)
-                share = 100 * float(np.mean(~outside))
+            self.epsilon.disabled = self.region.value != WHAT_IF
+            inside, caption = shown_region(
+                self.fields, self.job.result.params, self.region.value, float(self.epsilon.value)
+            )
+            if inside is not None:
+                colors[~inside] = np.round(0.35 * colors[~inside] + 0.65 * NEUTRAL).astype(np.uint8)
                 legend += (
-                    f"<div style='font-size:0.85em'>Region u > {self.epsilon.value:.2f}: {share:.0f} % "
+                    f"<div style='font-size:0.85em'>{caption}: {100 * float(np.mean(inside)):.0f} % "
                     "of vertices in colour, the rest greyed</div>"
                 )
             show_mesh(scene, "/job/data/reconstruction", self.vertices, self.faces, colors)

@@ -15,7 +15,7 @@ import trimesh
 import viser
 
 from client import ObjectInfo, Result
-from web.glyphs import finger_length_for, grasps_segments
+from web.glyphs import FRONT, LABEL_SEGMENT, SEGMENTS, HandShape, grasps_segments
 
 
 class SceneDataError(ValueError):
@@ -35,15 +35,18 @@ def read_ply_mesh(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
 
 
-def read_npy(data: bytes, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
-    """A float64 array from ``.npy`` artifact bytes, checked against shape (None = any length)."""
+def read_npy(data: bytes, name: str, shape: tuple[int | None, ...], dtype: type = np.float64) -> np.ndarray:
+    """An array of dtype (float64, or bool for region.npy) from ``.npy`` artifact bytes, checked against
+    shape (None = any length)."""
     try:
         arr = np.load(io.BytesIO(data), allow_pickle=False)
     except ValueError as exc:
         raise SceneDataError("bad_artifact", f"{name} is not a plain .npy array: {exc}") from exc
     if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)):
         raise SceneDataError("bad_artifact", f"{name} has shape {arr.shape}, expected {shape}")
-    return arr.astype(np.float64)
+    if dtype is bool and arr.dtype != bool:
+        raise SceneDataError("bad_artifact", f"{name} holds {arr.dtype} values, expected bool")
+    return arr.astype(dtype)
 
 
 def by_category(objects: Sequence[ObjectInfo]) -> dict[str, list[ObjectInfo]]:
@@ -111,23 +114,26 @@ def show_points(
 
 
 def show_grasps(scene: viser.SceneApi, name: str, result: Result, selected: int | None) -> None:
-    """The ranked grasps of a Result as gripper glyphs: the others thin in score colours, the selected one
-    thick, red and labelled with its rank and score (labels on all would hide the object)."""
+    """The ranked grasps of a Result as glyphs of its gripper, to size: the selected one whole (palm box
+    included), thick, red and labelled with its rank and score; the others thin in score colours, fingers and
+    palm face only (twenty palm boxes would bury the object, labels on all would hide it)."""
     fresh_group(scene, name)
-    segs, colors = grasps_segments(result.grasps, finger_length_for(result.gripper), selected)
+    segs, colors = grasps_segments(result.grasps, HandShape.from_gripper(result.gripper), selected)
     mine = np.zeros(len(segs), dtype=bool)
     if selected is not None:
-        mine[5 * selected : 5 * selected + 5] = True
-    if (~mine).any():
+        mine[SEGMENTS * selected : SEGMENTS * (selected + 1)] = True
+    others = ~mine & (np.arange(len(segs)) % SEGMENTS < FRONT)
+    if others.any():
         scene.add_line_segments(
-            f"{name}/glyphs", segs[~mine], colors[~mine], thickness=1.5, thickness_units="screen"
+            f"{name}/glyphs", segs[others], colors[others], thickness=1.5, thickness_units="screen"
         )
     if selected is not None:
         g = result.grasps[selected]
         scene.add_line_segments(
             f"{name}/selected", segs[mine], colors[mine], thickness=5.0, thickness_units="screen"
         )
-        # At the end of the stem, behind the palm, where the label hides no surface.
         scene.add_label(
-            f"{name}/label", f"#{g.rank}  score {g.score:.3f}", position=segs[5 * selected + 3, 1]
+            f"{name}/label",
+            f"#{g.rank}  score {g.score:.3f}",
+            position=segs[SEGMENTS * selected + LABEL_SEGMENT, 1],
         )

@@ -44,11 +44,12 @@ class Quiet:
 
 @dataclass
 class Session:
-    """A logged-in browser tab. api: the REST client under this login's key; role: that key's role."""
+    """A logged-in browser tab. api: the REST client under this login's key; role and name: that key's."""
 
     client: viser.ClientHandle
     api: TigraspClient
     role: str
+    name: str = ""
     lock: threading.RLock = field(default_factory=threading.RLock)
     closed: threading.Event = field(default_factory=threading.Event)
     roots: dict[str, viser.FrameHandle] = field(default_factory=dict)

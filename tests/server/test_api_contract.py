@@ -71,7 +71,9 @@ def test_me_names_the_calling_key(world: World, role: str) -> None:
         response = httpx.get(world.url + "/v1/me", headers=headers)
         assert response.status_code == 401 and response.json()["error"]["code"].endswith("api_key")
     schema = httpx.get(world.url + "/openapi.json").json()
-    me_schema = schema["paths"]["/v1/me"]["get"]["responses"]["200"]["content"]["application/json"]["schema"]
+    responses = schema["paths"]["/v1/me"]["get"]["responses"]
+    assert "401" in responses and "403" not in responses  # every valid key may ask
+    me_schema = responses["200"]["content"]["application/json"]["schema"]
     assert set(schema["components"]["schemas"][me_schema["$ref"].rsplit("/", 1)[1]]["properties"]) == {
         "id", "name", "role"}
 
