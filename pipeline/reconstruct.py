@@ -46,9 +46,10 @@ class GPISParams:
     noise_observed: float = 1e-5
     noise_mirrored: float = 1e-3
     noise_free: float = 1e-3
-    # V(x) at the vertices by eq. (2) conditioned on every training point, or (default) on all but the shell:
-    # the shell sits 2 mm off the surface points and only fixes the field's gradient, so leaving it out moves
-    # the normalised variance by at most ~0.08 (mean ~0.005, ycb_025_mug view0) at a third of the cost
+    # V(x) at the vertices by eq. (2) conditioned on the evidence: never on the mirrored points (they are a
+    # guess about the unseen back; conditioning on them would report that guess as certain), and by default
+    # not on the shell either: it sits 2 mm off the surface points and only fixes the field's gradient, so
+    # leaving it out moves the normalised variance by at most ~0.08 (ycb_025_mug view0) at a third of the cost
     variance_with_shell: bool = False
     symmetry: bool = True  # complete the unseen back by symmetry (needs viewpoint and support plane)
     # skip the completion when a larger fraction of the turned points lands in seen-free space
@@ -122,12 +123,13 @@ def _reconstruct(cloud: Cloud, support_plane: np.ndarray | None, viewpoint: np.n
     centre, scale = 0.5 * (lo + hi), 0.5 * float((hi - lo).max())
     t0 = time.perf_counter()
     with ThreadPoolExecutor(1) as pool:  # the variance's GP factorises on a second core meanwhile
-        subset = training.kind != SHELL
-        subset_fit = None if params.variance_with_shell else pool.submit(
-            GPIS.fit, (training.X[subset] - centre) / scale, training.y[subset] / scale,
-            training.noise[subset], workers)
+        evidence = training.kind != MIRRORED
+        if not params.variance_with_shell:
+            evidence &= training.kind != SHELL
+        evidence_fit = pool.submit(GPIS.fit, (training.X[evidence] - centre) / scale,
+                                   training.y[evidence] / scale, training.noise[evidence], workers)
         gp = GPIS.fit((training.X - centre) / scale, training.y / scale, training.noise, workers)
-        variance_gp = gp if subset_fit is None else subset_fit.result()
+        variance_gp = evidence_fit.result()
     timings["fit"] = time.perf_counter() - t0
 
     margin = params.box_margin * 2.0 * scale

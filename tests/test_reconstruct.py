@@ -267,6 +267,10 @@ def test_real_view(name, index, limit_mm):
     assert chamfer_mm(result.vertices, result.faces, true_vertices, np.asarray(obj.mesh.faces)) < limit_mm
     assert result.diagnostics["symmetry_centre"] is not None
     assert _closed(result.faces)
+    # the completed back is a guess, and the variance says so: well up the normalised scale of eq. (8)
+    v_tilde = (result.variance - result.variance.min()) / np.ptp(result.variance)
+    distance = cKDTree(view.points).query(result.vertices)[0]
+    assert np.median(v_tilde[distance > 0.01]) > 0.1 > 10 * np.median(v_tilde[distance < 0.003])
 
 
 @pytest.mark.skipif(not (DEFAULT_DATASET / "index.json").exists(), reason="dataset not present")
