@@ -147,18 +147,20 @@ def icp(poses: list[Pose], observed: np.ndarray, reconstruction: np.ndarray, ref
         wk = weights[None, :] * keep
         H = np.einsum("sqk,sql->skl", J * wk[..., None], J)
         g = np.einsum("sqk,sq->sk", J, wk * r)
-        damping = np.maximum(np.trace(H, axis1=1, axis2=2), 1e-12) * 1e-3  # Levenberg, relative to the data
+        # Levenberg damping relative to the data; the floor keeps a start with no pair in reach solvable
+        damping = np.maximum(np.trace(H, axis1=1, axis2=2) * 1e-3, 1e-9)
         H = H + damping[:, None, None] * np.eye(5)
+        stiff = 1e9 * damping[:, None, None]  # pins what must not move, well above the data's curvature
         if scale:
             lam = wk.sum(1) * 1e-4  # prior strength in units of squared residuals of 1 cm
             prior = np.eye(2) / params.log_scale_sigma**2 + np.outer(a, a) / params.anisotropy_sigma**2
             H[:, 3:, 3:] += lam[:, None, None] * prior
             if not params.anisotropic:  # equal steps from equal starts keep s_xy = s_z
-                H[:, 3:, 3:] += 1e12 * np.outer(a, a)
+                H[:, 3:, 3:] += stiff * np.outer(a, a)
             g[:, 3:] += lam[:, None] * ((log_s - log_s0) / params.log_scale_sigma**2
                                         + np.outer(log_s @ a, a) / params.anisotropy_sigma**2)
         else:
-            H[:, 3:, 3:] += 1e12 * np.eye(2)
+            H[:, 3:, 3:] += stiff * np.eye(2)
         step = -np.linalg.solve(H, g[..., None])[..., 0]
         theta, t, log_s = theta + step[:, 0], t + step[:, 1:3], log_s + step[:, 3:]
     return [Pose(float(theta[i]), t[i].copy(), log_s[i].copy()) for i in range(len(poses))]

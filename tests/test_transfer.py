@@ -179,3 +179,17 @@ def test_far_points_are_not_matched(shape):
     ones = np.ones(len(vertices))
     assert np.allclose(model.to_working @ ones, 1.0)
     assert cKDTree(model.samples).query(model.frame.to_canonical(vertices))[0].max() < 0.01
+
+
+def test_icp_start_with_no_pair_in_reach_stays_put():
+    """A start whose points all lie beyond the trim distance (seen on a 35 % cut) must not break the solve."""
+    from pipeline import baselines as bl
+
+    rng = np.random.default_rng(0)
+    ref = rng.normal(size=(300, 3)) * 0.05
+    normals = ref / np.linalg.norm(ref, axis=1, keepdims=True)
+    for anisotropic in (False, True):
+        for scale in (False, True):
+            (pose,) = bl.icp([bl.Pose(0.3)], ref[:50] + 1.0, ref[:0], cKDTree(ref), ref, normals, 4,
+                             bl.AlignParams(anisotropic=anisotropic), scale, np.zeros(2))
+            assert pose.theta == pytest.approx(0.3) and np.allclose(pose.log_s, 0.0)
