@@ -1,0 +1,140 @@
+"""``tigrasp sim``: the paper's simulation experiment (IV-A) in PyBullet, per class and overall.
+
+For each test object (class transfer from its record's reference) and trial: a random placement, one depth
+view, then for every task the planned grasps are tried best first and the first with a free approach is
+executed (lift, rotate, shake). Reported per class: right part %, held through lift + rotate + shake %, both
+(the paper's overall success: "the combined performance across all three tests, along with verification to
+ensure the grasp fell within the correct region", IV-A), no-grasp %, beside the paper's Table II figures.
+Writes JSON (with one row per trial and task) and a Markdown table next to it.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from bench.dataset import DEFAULT_DATASET
+
+# the paper's Table II (simulation, PG-70): right part and lift + rotate + shake success, per class
+PAPER = {"bottle": {"right_part": 96.1, "success": 88.8}, "mug": {"right_part": 92.8, "success": 85.9},
+         "fruit": {"right_part": 90.0, "success": 86.8}}
+CLASSES = ("bottle", "mug", "cup", "fruit", "pitcher")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--dataset", type=Path, default=DEFAULT_DATASET, help="dataset folder")
+    parser.add_argument("--out", required=True, type=Path, help="JSON to write (and a Markdown table beside)")
+    parser.add_argument("--trials", type=int, default=1, help="random placements per test object")
+    parser.add_argument("--objects", nargs="+", help="test objects (default: every test object)")
+    parser.add_argument("--gripper", default="pg70", help="pg70 (the paper's), franka or wsg50")
+    parser.add_argument("--seed", type=int, default=0, help="placements and views depend only on this")
+
+
+def summarise(rows: list[dict]) -> dict:
+    """Percentages over trial-task rows; a request without an executed grasp fails every measure."""
+    import numpy as np
+
+    if not rows:
+        return {"n": 0}
+    executed = np.array([r["executed_rank"] is not None for r in rows])
+
+    def pct(key: str, among: np.ndarray | None = None) -> float | None:
+        values = np.array([bool(r[key]) for r in rows])
+        if among is not None:
+            values = values[among]
+        return float(100 * values.mean()) if len(values) else None
+
+    both = np.array([r["success"] and r["right_part"] for r in rows])
+    return {"n": len(rows), "right_part": pct("right_part"), "held": pct("success"),
+            "success": float(100 * both.mean()),
+            "no_grasp": float(100 * np.mean([r["n_grasps"] == 0 for r in rows])),
+            "no_free_approach": float(100 * np.mean([r["reason_code"] == "no_free_approach" for r in rows])),
+            "held_given_grasp": pct("success", executed),
+            "right_part_given_grasp": pct("right_part", executed),
+            "top1_right_part": pct("top1_right_part"),
+            "top_reachable_used": pct("top_reachable_used", executed),
+            "held_after_lift": pct("held_after_lift", executed),
+            "held_after_rotate": pct("held_after_rotate", executed),
+            "approach_collisions": int(sum(r["n_approach_collisions"] for r in rows)),
+            "unreachable": int(sum(r["n_unreachable"] for r in rows))}
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import time
+
+    from bench.cases import prepare
+    from bench.dataset import by_name, load_dataset
+    from pipeline.grippers import GRIPPERS
+    from sim.trial import run_trial
+
+    if args.trials < 1:
+        raise SystemExit("--trials must be at least 1")
+    if args.gripper not in GRIPPERS:
+        raise SystemExit(f"--gripper must be one of {', '.join(GRIPPERS)}")
+    objects = by_name(load_dataset(args.dataset))
+    tests = [o for o in objects.values() if o.role == "test" and o.reference in objects]
+    if args.objects:
+        unknown = sorted(set(args.objects) - {o.name for o in tests})
+        if unknown:
+            raise SystemExit(f"not test objects of {args.dataset}: {', '.join(unknown)}; "
+                             f"choose from {', '.join(o.name for o in tests)}")
+        tests = [o for o in tests if o.name in args.objects]
+    start = time.perf_counter()
+    references: dict = {}
+    rows: list[dict] = []
+    for obj in tests:
+        if obj.reference not in references:
+            references[obj.reference] = prepare(objects[obj.reference])
+        reference = references[obj.reference]
+        tasks = [t for t in obj.tasks if t in reference.task_values]
+        for trial in range(args.trials):
+            trial_rows = run_trial(obj, reference, tasks, trial, args.seed, args.gripper)
+            rows += trial_rows
+            print(f"{obj.name} trial {trial}: " + ", ".join(
+                f"{r['task']} {_verdict(r)}" for r in trial_rows), flush=True)
+    classes = [c for c in CLASSES if any(r["class"] == c for r in rows)]
+    report = {"dataset": str(args.dataset), "gripper": args.gripper, "trials": args.trials, "seed": args.seed,
+              "objects": [o.name for o in tests], "seconds": time.perf_counter() - start,
+              "overall": summarise(rows),
+              "per_class": {c: {**summarise([r for r in rows if r["class"] == c]), "paper": PAPER.get(c)}
+                            for c in classes},
+              "paper": {"table": "II (simulation, PG-70)", **PAPER}, "rows": rows}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=1))
+    markdown = to_markdown(report)
+    args.out.with_suffix(".md").write_text(markdown)
+    print(markdown)
+    return 0
+
+
+def _verdict(row: dict) -> str:
+    if row["executed_rank"] is None:
+        return row["reason_code"] or "no grasp"
+    return ("held" if row["success"] else f"dropped ({row['stage']})") + \
+        (", right part" if row["right_part"] else ", wrong part")
+
+
+def _pct(value) -> str:
+    return "-" if value is None else f"{value:.1f}"
+
+
+def to_markdown(report: dict) -> str:
+    """The per-class table, the paper's figures beside ours."""
+    lines = [f"# Simulation (PyBullet, {report['gripper']}, {report['trials']} trial(s) per object, "
+             f"seed {report['seed']})", "",
+             "| class | requests | right part % | paper | held (lift+rotate+shake) % | "
+             "held in right part % | paper | no grasp % | no free approach % | held given a grasp % | "
+             "top reachable used % | approach collisions |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, s in [*report["per_class"].items(), ("overall", report["overall"])]:
+        paper = s.get("paper") or {}
+        lines.append(f"| {name} | {s['n']} | {_pct(s['right_part'])} | {_pct(paper.get('right_part'))} | "
+                     f"{_pct(s['held'])} | {_pct(s['success'])} | {_pct(paper.get('success'))} | "
+                     f"{_pct(s['no_grasp'])} | {_pct(s['no_free_approach'])} | "
+                     f"{_pct(s['held_given_grasp'])} | "
+                     f"{_pct(s['top_reachable_used'])} | {s['approach_collisions']} |")
+    lines += ["", f"{report['seconds']:.0f} s. Right part: both planned contacts within 1 cm of the task's "
+              "true part. Held in right part is the paper's overall success. A request with no executed "
+              "grasp fails every measure.", ""]
+    return "\n".join(lines)

@@ -1,0 +1,117 @@
+"""One simulated trial: place a test object at random on the table, take one depth view, plan task-informed
+grasps with the class reference (pipeline.run.plan_grasps) for each task, and execute the best grasp whose
+approach is free, then score it.
+
+Per task: right part (both planned contacts within 1 cm of the task's true part, dataset README), protocol
+success (sim.protocol), whether the top-ranked reachable grasp was the one used, how many grasps were skipped
+because the approach ran into the object or under the table.
+"""
+
+from __future__ import annotations
+
+import time
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pybullet as pb
+
+from bench.cases import PreparedReference
+from bench.dataset import DatasetObject, part_success
+from pipeline.cloud import Cloud, CloudError
+from pipeline.grippers import GRIPPERS
+from pipeline.run import PlanParams, plan_grasps
+from sim.camera import capture, sample_viewpoint
+from sim.protocol import check_approach, execute, grasp_pose
+from sim.scene import DEFAULT_CACHE, SimObject, load_object, new_world, pose, to_pybullet
+
+PLACEMENT_RADIUS = 0.05  # m: the object's table position, uniform in a disc about the origin
+
+
+def trial_rng(seed: int, name: str, trial: int) -> np.random.Generator:
+    """A generator that depends only on (seed, object, trial): runs are repeatable and independent of the
+    order or the subset of objects."""
+    return np.random.default_rng([seed, zlib.crc32(name.encode()), trial])
+
+
+def run_trial(obj: DatasetObject, reference: PreparedReference, tasks: list[str], trial: int, seed: int,
+              gripper: str = "pg70", cache: Path = DEFAULT_CACHE) -> list[dict]:
+    """One placement and view of obj, every task in tasks; one row (dict) per task."""
+    rng = trial_rng(seed, obj.name, trial)
+    yaw = rng.uniform(0.0, 2 * np.pi)
+    r, phi = PLACEMENT_RADIUS * np.sqrt(rng.uniform()), rng.uniform(0.0, 2 * np.pi)
+    client = new_world()
+    try:
+        body = load_object(client, obj.mesh_path, obj.up, yaw, np.array([r * np.cos(phi), r * np.sin(phi)]),
+                           cache)
+        T_world_object = body.T_world_object(client)
+        lo, hi = pb.getAABB(body.body, physicsClientId=client)
+        T_world_camera = sample_viewpoint(rng, 0.5 * (np.asarray(lo) + np.asarray(hi)))
+        points = capture(client, body.body, T_world_camera, rng)
+        base = {"object": obj.name, "class": obj.category, "trial": trial, "yaw": float(yaw),
+                "n_points": int(len(points)), "mass": body.mass}
+        params = PlanParams(support_plane=(0.0, 0.0, 1.0, 0.0), viewpoint=tuple(T_world_camera[:3, 3]),
+                            gripper=gripper)
+        return [{**base, "task": task,
+                 **_plan_and_execute(client, body, T_world_object, obj, reference, task, points, params)}
+                for task in tasks]
+    finally:
+        pb.disconnect(physicsClientId=client)
+
+
+def _plan_and_execute(client: int, body: SimObject, T_world_object: np.ndarray, obj: DatasetObject,
+                      reference: PreparedReference, task: str, points: np.ndarray,
+                      params: PlanParams) -> dict:
+    """Plan for one task on the captured cloud (N, 3), try grasps best first, execute the first free one."""
+    row: dict = {"n_grasps": 0, "reason_code": None, "executed_rank": None, "first_reachable_rank": None,
+                 "top_reachable_used": False, "n_approach_collisions": 0, "n_unreachable": 0,
+                 "right_part": False, "top1_right_part": False, "success": False, "stage": None,
+                 "held_after_lift": False, "held_after_rotate": False}
+    start = time.perf_counter()
+    try:
+        result = plan_grasps(reference.reference, reference.task_values[task], Cloud(points), params,
+                             task=task)
+    except CloudError as exc:
+        row.update(reason_code=exc.code, reason=str(exc), plan_seconds=time.perf_counter() - start)
+        return row
+    row["plan_seconds"] = time.perf_counter() - start
+    grasps = result.grasps
+    row["n_grasps"] = len(grasps)
+    if not grasps:
+        row.update(reason_code=result.stats.get("reason_code"), reason=result.stats.get("reason"))
+        return row
+    contacts = np.array([g["contacts"] for g in grasps], float).reshape(-1, 3)
+    T_object_world = np.linalg.inv(T_world_object)
+    contacts = (contacts @ T_object_world[:3, :3].T + T_object_world[:3, 3]).reshape(-1, 2, 3)
+    right = part_success(contacts, np.asarray(obj.mesh.vertices), obj.region(task))
+    row["top1_right_part"] = bool(right[0])
+    model = GRIPPERS[params.gripper]
+    for g in grasps:
+        T = grasp_pose(np.array(g["rotation"]), np.array(g["position"]))
+        blocked = check_approach(client, model, T, g["opening"], body.body)
+        if blocked == "table":
+            row["n_unreachable"] += 1
+            continue
+        if row["first_reachable_rank"] is None:
+            row["first_reachable_rank"] = g["rank"]
+        if blocked == "object":
+            row["n_approach_collisions"] += 1
+            continue
+        _reset(client, body, T_world_object)
+        outcome = execute(client, model, T, g["opening"], body.body)
+        row.update(executed_rank=g["rank"], top_reachable_used=g["rank"] == row["first_reachable_rank"],
+                   right_part=bool(right[g["rank"]]), success=outcome.success, stage=outcome.stage,
+                   held_after_lift=outcome.held_after_lift, held_after_rotate=outcome.held_after_rotate,
+                   closed_width=outcome.width, planned_width=g["width"])
+        break
+    else:
+        row["reason_code"] = "no_free_approach"
+    _reset(client, body, T_world_object)
+    return row
+
+
+def _reset(client: int, body: SimObject, T_world_object: np.ndarray) -> None:
+    """Put the object back where the camera saw it, at rest."""
+    position, quaternion = to_pybullet(T_world_object @ pose(np.eye(3), body.com))
+    pb.resetBasePositionAndOrientation(body.body, position, quaternion, physicsClientId=client)
+    pb.resetBaseVelocity(body.body, [0, 0, 0], [0, 0, 0], physicsClientId=client)

@@ -1,0 +1,114 @@
+"""sim/: the depth camera sees true surfaces, the floating PG-70 holds what it grasps and nothing else."""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as pb
+import pytest
+from scipy.spatial import cKDTree
+
+from bench.dataset import DEFAULT_DATASET, by_name, load_dataset
+from pipeline.grippers import GRIPPERS
+from sim.camera import capture, look_at, sample_viewpoint
+from sim.protocol import check_approach, execute
+from sim.scene import load_object, new_world, pose, table_id
+
+HALF = np.array([0.025, 0.025, 0.05])  # a 5 x 5 x 10 cm box standing on the table
+PG70 = GRIPPERS["pg70"]
+SIDE = np.eye(3)  # approach +x, closing +y
+TOP = np.stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]], axis=1)  # approach straight down
+
+
+def box_world(mass: float = 0.2) -> tuple[int, int]:
+    """A world with the box standing at the origin; (client, box body)."""
+    client = new_world()
+    shape = {"shapeType": pb.GEOM_BOX, "halfExtents": HALF.tolist(), "physicsClientId": client}
+    body = pb.createMultiBody(mass, pb.createCollisionShape(**shape), pb.createVisualShape(**shape),
+                              [0.0, 0.0, HALF[2]], physicsClientId=client)
+    pb.changeDynamics(body, -1, lateralFriction=1.0, physicsClientId=client)
+    return client, body
+
+
+def box_distance(points: np.ndarray) -> np.ndarray:
+    """Unsigned distance (N,) of points (N, 3) to the box's surface."""
+    q = np.abs(points - [0.0, 0.0, HALF[2]]) - HALF
+    return np.abs(np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0))
+
+
+@pytest.fixture()
+def box():
+    client, body = box_world()
+    yield client, body
+    pb.disconnect(physicsClientId=client)
+
+
+def test_camera_cloud_lies_on_the_box(box):
+    client, body = box
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        T = sample_viewpoint(rng, np.array([0.0, 0.0, HALF[2]]))
+        distance = np.linalg.norm(T[:3, 3] - [0.0, 0.0, HALF[2]])
+        assert 0.45 <= distance <= 0.65
+        points = capture(client, body, T, rng)
+        assert len(points) > 3000  # a 5 x 10 cm face at half a metre spans thousands of pixels
+        d = box_distance(points)
+        # sigma = 0.5 mm along the ray: mean |noise| 0.4 mm; nothing from the table or the background
+        assert d.mean() < 0.0008 and np.percentile(d, 99) < 0.002
+        # the points face the camera: all lie on faces the camera can see
+        assert (points[:, 2] > -1e-3).all()
+
+
+def test_camera_frame_matches_the_dataset_convention():
+    T = look_at(np.array([0.5, 0.0, 0.3]), np.zeros(3))
+    assert np.allclose(T[:3, :3].T @ T[:3, :3], np.eye(3))
+    assert T[:3, 2] @ (-T[:3, 3]) > 0  # z forward, towards the target
+    assert T[2, 1] < 0  # y down in the image: points downwards in the world
+    assert np.isclose(np.linalg.det(T[:3, :3]), 1.0)
+
+
+@pytest.mark.parametrize("R, centre", [(SIDE, [0.0, 0.0, 0.06]), (TOP, [0.0, 0.0, 0.08])])
+def test_gripper_holds_a_box_through_the_protocol(box, R, centre):
+    client, body = box
+    T = pose(R, np.array(centre))
+    assert check_approach(client, PG70, T, 0.07, body) is None
+    outcome = execute(client, PG70, T, 0.07, body)
+    assert outcome.success and outcome.held_after_lift and outcome.held_after_rotate
+    assert abs(outcome.width - 2 * HALF[1]) < 0.002  # closed on the box's 5 cm
+    z = pb.getBasePositionAndOrientation(body, physicsClientId=client)[0][2]
+    assert z > HALF[2] + 0.08  # lifted with the hand, not left on the table
+
+
+def test_grasp_in_empty_air_fails(box):
+    client, body = box
+    T = pose(SIDE, np.array([0.25, 0.2, 0.1]))
+    assert check_approach(client, PG70, T, 0.07, body) is None
+    outcome = execute(client, PG70, T, 0.07, body)
+    assert not outcome.success and outcome.stage == "close" and outcome.width < 0.005
+
+
+def test_approach_check_finds_the_object_and_the_table(box):
+    client, body = box
+    # fingers open 70 mm cannot straddle the box along its 10 cm height: they run into it
+    assert check_approach(client, PG70, pose(np.stack([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]], axis=1),
+                                                  np.array([0.0, 0.0, 0.05])), 0.07, body) == "object"
+    assert check_approach(client, PG70, pose(TOP, np.array([0.3, 0.0, 0.0])), 0.07, body) == "table"
+
+
+def test_dataset_object_pose_matches_its_cloud(tmp_path):
+    """The lemon placed by load_object: its camera cloud, taken into the object frame with T_world_object,
+    lies on the dataset mesh (the frame bookkeeping behind part success)."""
+    lemon = by_name(load_dataset(DEFAULT_DATASET))["ycb_014_lemon"]
+    client = new_world()
+    try:
+        obj = load_object(client, lemon.mesh_path, lemon.up, 1.0, np.array([0.03, -0.02]), tmp_path)
+        T = obj.T_world_object(client)
+        assert pb.getContactPoints(obj.body, table_id(), physicsClientId=client)  # resting on the table
+        rng = np.random.default_rng(0)
+        points = capture(client, obj.body, sample_viewpoint(rng, T[:3, 3]), rng)
+        T_inv = np.linalg.inv(T)
+        local = points @ T_inv[:3, :3].T + T_inv[:3, 3]
+        d, _ = cKDTree(np.asarray(lemon.mesh.vertices)).query(local)
+        assert len(points) > 500 and np.median(d) < 0.002
+        assert any(tmp_path.glob("*-vhacd.obj"))  # the decomposition is cached
+    finally:
+        pb.disconnect(physicsClientId=client)
