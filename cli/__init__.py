@@ -13,6 +13,7 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("worker", "cli.worker", "Celery worker(s) taking grasp jobs from Redis"),
     ("viewer", "cli.viewer", "browser viewer: log in, paint task functions, review grasp jobs"),
     ("plan", "cli.plan", "task-informed grasps on one partial cloud (reference mesh + task definition)"),
+    ("sim", "sim.cli", "PyBullet lift / rotate / shake trials of task-informed grasps, per class"),
 ]
 
 # Grouped commands: `tigrasp bench NAME`, `tigrasp eval NAME`.
