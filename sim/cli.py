@@ -59,6 +59,18 @@ def summarise(rows: list[dict]) -> dict:
             "unreachable": int(sum(r["n_unreachable"] for r in rows))}
 
 
+def protocol_settings() -> dict:
+    """The simulation's physical settings, recorded beside the figures they produced."""
+    from sim import gripper, protocol, scene
+
+    return {"pre_grasp_m": protocol.PRE_GRASP, "lift_m": protocol.LIFT, "yaw_deg": list(protocol.YAWS),
+            "tilt_deg": list(protocol.TILTS), "shake_amplitude_m": protocol.SHAKE_AMPLITUDE,
+            "shake_period_s": protocol.SHAKE_PERIOD, "shakes_per_axis": protocol.SHAKES,
+            "grip_force_n": gripper.GRIP_FORCE, "friction": scene.FRICTION,
+            "object_density_kg_m3": scene.DENSITY, "time_step_s": scene.TIME_STEP,
+            "collision_shape": "VHACD convex decomposition (pybullet.vhacd, resolution 1e6)"}
+
+
 def run(args: argparse.Namespace) -> int:
     import json
     import time
@@ -96,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
     classes = [c for c in CLASSES if any(r["class"] == c for r in rows)]
     report = {"dataset": str(args.dataset), "gripper": args.gripper, "trials": args.trials, "seed": args.seed,
               "objects": [o.name for o in tests], "seconds": time.perf_counter() - start,
+              "protocol": protocol_settings(),
               "overall": summarise(rows),
               "per_class": {c: {**summarise([r for r in rows if r["class"] == c]), "paper": PAPER.get(c)}
                             for c in classes},

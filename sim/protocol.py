@@ -23,6 +23,8 @@ LIFT = 0.12  # m
 SHAKE_AMPLITUDE = 0.03  # m
 SHAKE_PERIOD = 0.5  # s
 SHAKES = 3
+YAWS = (90.0, -90.0, 0.0)  # degrees about the vertical, in turn
+TILTS = (30.0, 0.0)  # degrees about the horizontal across the approach, in turn
 
 
 @dataclass(frozen=True)
@@ -103,8 +105,8 @@ def _rotations(T: np.ndarray) -> list[np.ndarray]:
     if np.linalg.norm(tilt_axis) < 1e-6:  # top-down approach: tilt about the closing axis
         tilt_axis = T[:3, 1]
     tilt_axis = tilt_axis / np.linalg.norm(tilt_axis)
-    yaw = [Rotation.from_euler("z", a, degrees=True).as_matrix() for a in (90.0, -90.0, 0.0)]
-    tilt = [Rotation.from_rotvec(np.radians(a) * tilt_axis).as_matrix() for a in (30.0, 0.0)]
+    yaw = [Rotation.from_euler("z", a, degrees=True).as_matrix() for a in YAWS]
+    tilt = [Rotation.from_rotvec(np.radians(a) * tilt_axis).as_matrix() for a in TILTS]
     return yaw + tilt
 
 

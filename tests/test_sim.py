@@ -112,3 +112,24 @@ def test_dataset_object_pose_matches_its_cloud(tmp_path):
         assert any(tmp_path.glob("*-vhacd.obj"))  # the decomposition is cached
     finally:
         pb.disconnect(physicsClientId=client)
+
+
+@pytest.fixture(scope="module")
+def lemon_and_apple():
+    from bench.cases import prepare
+
+    objects = by_name(load_dataset(DEFAULT_DATASET))
+    return objects["ycb_014_lemon"], prepare(objects["ycb_013_apple"])
+
+
+def test_trial_is_repeatable_for_a_seed(lemon_and_apple, tmp_path):
+    """A whole trial (placement, view, plan_grasps, approach checks, protocol) gives the same row twice."""
+    from sim.trial import run_trial
+
+    lemon, apple = lemon_and_apple
+    first, again = (run_trial(lemon, apple, ["stack"], 0, 7, cache=tmp_path) for _ in range(2))
+    assert len(first) == 1 and first[0]["task"] == "stack" and first[0]["n_points"] > 500
+    assert first[0]["n_grasps"] > 0 and first[0]["executed_rank"] is not None
+    drop = {"plan_seconds"}
+    assert {k: v for k, v in first[0].items() if k not in drop} == {k: v for k, v in again[0].items()
+                                                                     if k not in drop}
