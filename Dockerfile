@@ -16,6 +16,7 @@ COPY server server
 COPY client client
 COPY web web
 COPY bench bench
+COPY sim sim
 COPY data data
 RUN pip install --no-cache-dir .
 

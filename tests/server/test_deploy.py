@@ -43,8 +43,14 @@ def test_compose_commands_and_environment_are_valid() -> None:
 
 def test_dockerfile_copies_what_exists_and_runs_the_api() -> None:
     text = (ROOT / "Dockerfile").read_text()
-    for source in re.findall(r"^COPY (\S+) ", text, flags=re.M):
+    copied = re.findall(r"^COPY (\S+) ", text, flags=re.M)
+    for source in copied:
         assert (ROOT / source).exists(), source
+    # `tigrasp` imports every command's module to build its parser: the image needs each of their packages
+    from cli import COMMANDS, GROUPS
+
+    modules = [m for _, m, _ in COMMANDS] + [m for entries in GROUPS.values() for _, m, _ in entries]
+    assert {m.split(".")[0] for m in modules} <= set(copied)
     cmd = json.loads(re.search(r"^CMD (\[.*\])$", text, flags=re.M).group(1))
     assert cmd[:2] == ["tigrasp", "serve"]
     build_parser().parse_args(cmd[1:])
