@@ -12,6 +12,8 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from pipeline.meshmap import sample_surface
+
 DEFAULT_DATASET = Path(__file__).resolve().parent.parent / "data" / "dataset"
 
 
@@ -146,23 +148,11 @@ def by_name(objects: list[DatasetObject]) -> dict[str, DatasetObject]:
 # scoring (dataset README, "How to score a transfer")
 # ----------------------------------------------------------------------------------------------------------
 
-def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
-    """n points (n, 3) sampled uniformly by area on a triangle mesh; deterministic for a seed."""
-    tri = vertices[faces]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    rng = np.random.default_rng(seed)
-    chosen = rng.choice(len(faces), size=n, p=area / area.sum())
-    r1, r2 = rng.random((2, n))
-    s = np.sqrt(r1)
-    w = np.stack([1 - s, s * (1 - r2), s * r2], axis=1)
-    return np.einsum("nk,nki->ni", w, tri[chosen])
-
-
 def chamfer_mm(vertices_a: np.ndarray, faces_a: np.ndarray, vertices_b: np.ndarray, faces_b: np.ndarray,
                n: int = 20_000) -> float:
     """Symmetric mean Chamfer distance in millimetres between two meshes (metres), both sampled by area."""
-    a = sample_surface(vertices_a, faces_a, n, seed=1)
-    b = sample_surface(vertices_b, faces_b, n, seed=2)
+    a = sample_surface(vertices_a, faces_a, n, seed=1)[0]
+    b = sample_surface(vertices_b, faces_b, n, seed=2)[0]
     d_ab, _ = cKDTree(b).query(a)
     d_ba, _ = cKDTree(a).query(b)
     return float(500.0 * (d_ab.mean() + d_ba.mean()))

@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 
 from pipeline import baselines as bl
 from pipeline import fmap
-from pipeline.meshmap import closest_points, vertex_normals
+from pipeline.meshmap import closest_points, sample_surface, vertex_normals
 from pipeline.shapes import MeshError, working_mesh
 
 FORMAT_VERSION = 1
@@ -151,7 +151,7 @@ def prepare_reference(vertices: np.ndarray, faces: np.ndarray, up=(0, 0, 1), n_s
     up = up / np.linalg.norm(up)
     frame = bl.Frame.upright(vertices, up)
     canonical = frame.to_canonical(vertices)
-    samples, face, bary = _surface_sample(canonical, faces, n_samples)
+    samples, face, bary = sample_surface(canonical, faces, n_samples)
     normals = vertex_normals(canonical, faces)
     sample_normals = (normals[faces[face]] * bary[:, :, None]).sum(1)
     sample_normals /= np.maximum(np.linalg.norm(sample_normals, axis=1, keepdims=True), 1e-12)
@@ -170,18 +170,6 @@ def prepare_reference(vertices: np.ndarray, faces: np.ndarray, up=(0, 0, 1), n_s
         meta={"n_stored": len(vertices), "n_working": len(work.vertices), "delta": work.delta,
               "height": float(height), "seconds": {"samples": t1 - t0, "working_mesh": t2 - t1,
                                                    "spectrum": t3 - t2}})
-
-
-def _surface_sample(vertices: np.ndarray, faces: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
-    """n area-uniform points: (points (n, 3), face (n,), barycentric (n, 3)); deterministic."""
-    tri = vertices[faces]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    rng = np.random.default_rng(0)
-    face = rng.choice(len(faces), size=n, p=area / area.sum())
-    r1, r2 = rng.random((2, n))
-    s = np.sqrt(r1)
-    bary = np.stack([1 - s, s * (1 - r2), s * r2], axis=1)
-    return np.einsum("nk,nki->ni", bary, tri[face]), face, bary
 
 
 # ----------------------------------------------------------------------------------------------------------

@@ -13,20 +13,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.meshmap import sample_surface
+
 N_SAMPLES = 800
 N_BINS = 64
-
-
-def surface_sample(vertices: np.ndarray, faces: np.ndarray, n: int = N_SAMPLES, seed: int = 0) -> np.ndarray:
-    """(n, 3) points uniform by area on a mesh (vertices (V, 3) m, faces (F, 3))."""
-    tri = vertices[faces]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    rng = np.random.default_rng(seed)
-    chosen = rng.choice(len(faces), size=n, p=area / area.sum())
-    r1, r2 = rng.random((2, n))
-    s = np.sqrt(r1)
-    w = np.stack([1 - s, s * (1 - r2), s * r2], axis=1)
-    return np.einsum("nk,nki->ni", w, tri[chosen])
 
 
 def pair_distances(points: np.ndarray, n: int = N_SAMPLES, seed: int = 0) -> np.ndarray:
@@ -49,4 +39,5 @@ def d2_distance(a: np.ndarray, b: np.ndarray) -> float:
 def rank_references(cloud: np.ndarray, meshes: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     """D2 distances (K,) in metres from an observed cloud (N, 3) to each reference mesh (vertices, faces)."""
     observed = pair_distances(cloud)
-    return np.array([d2_distance(observed, pair_distances(surface_sample(v, f))) for v, f in meshes])
+    references = (pair_distances(sample_surface(v, f, N_SAMPLES)[0]) for v, f in meshes)
+    return np.array([d2_distance(observed, reference) for reference in references])
