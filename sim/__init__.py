@@ -1,1 +1,1 @@
-"""PyBullet evaluation of task-informed grasps: scene, depth camera, floating gripper, lift / rotate / shake."""
+"""PyBullet evaluation of task-informed grasps: scene, depth camera, floating gripper, lift/rotate/shake."""

@@ -24,7 +24,7 @@ CLASSES = ("bottle", "mug", "cup", "fruit", "pitcher")
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", type=Path, default=DEFAULT_DATASET, help="dataset folder")
     parser.add_argument("--out", required=True, type=Path, help="JSON to write (and a Markdown table beside)")
-    parser.add_argument("--trials", type=int, default=1, help="random placements per test object")
+    parser.add_argument("--trials", type=int, default=3, help="random placements per test object")
     parser.add_argument("--objects", nargs="+", help="test objects (default: every test object)")
     parser.add_argument("--gripper", default="pg70", help="pg70 (the paper's), franka or wsg50")
     parser.add_argument("--seed", type=int, default=0, help="placements and views depend only on this")

@@ -18,10 +18,17 @@ from scipy.spatial.transform import Rotation, Slerp
 from pipeline.grippers import Gripper
 from sim.scene import FRICTION, TIME_STEP, pose, to_pybullet
 
-GRIP_FORCE = 60.0  # N per finger; the PG 70 grips with up to 200 N
+# N per finger: the PG 70 grips with up to 200 N, set lower for light household objects. At 60 N, Bullet's
+# solver made 50 g fruit jitter out of the grasp during the shake (fruit held 44-72 % vs 94 % at 20 N).
+GRIP_FORCE = 20.0
 FINGER_SPEED = 0.08  # m/s, about the PG 70's jaw speed
 ARM_FORCE = 2000.0  # N the constraint may use to hold the hand on its path
 FINGERS = (0, 1)  # link indices of the -y and +y fingers
+# Torsional friction of a pad (m): a flat pad pressed on a curved surface touches over a patch of a few mm,
+# which resists turning about the grasp axis (about mu * 2/3 * patch radius); Bullet's convex contacts are
+# points without it. Bullet combines each body's coefficient times the other's lateral friction (1 here), and
+# objects carry none, so this is the pad-object value.
+PAD_TORSION = 0.003
 
 
 @dataclass
@@ -120,7 +127,8 @@ def spawn(client: int, model: Gripper, T: np.ndarray, q: float) -> SimGripper:
         linkParentIndices=[0, 0], linkJointTypes=[pb.JOINT_PRISMATIC] * 2,
         linkJointAxis=[[0, -1, 0], [0, 1, 0]], physicsClientId=client)
     for link in (-1, *FINGERS):
-        pb.changeDynamics(body, link, lateralFriction=FRICTION, spinningFriction=1e-3, physicsClientId=client)
+        pb.changeDynamics(body, link, lateralFriction=FRICTION, spinningFriction=PAD_TORSION,
+                          physicsClientId=client)
     constraint = pb.createConstraint(body, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], [0, 0, 0], position,
                                      childFrameOrientation=quaternion, physicsClientId=client)
     hand = SimGripper(client, body, constraint, model, T)

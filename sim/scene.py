@@ -131,8 +131,8 @@ def load_object(client: int, mesh_path: Path, up: np.ndarray, yaw: float, xy: np
     position, quaternion = to_pybullet(T_world_object)
     body = pb.createMultiBody(mass, collision, visual, position, quaternion,
                               baseInertialFramePosition=com.tolist(), physicsClientId=client)
-    pb.changeDynamics(body, -1, lateralFriction=FRICTION, rollingFriction=1e-4, spinningFriction=1e-3,
-                      physicsClientId=client)
+    # no spinning friction of its own: the pads carry the grasp's torsional friction (sim.gripper)
+    pb.changeDynamics(body, -1, lateralFriction=FRICTION, spinningFriction=0.0, physicsClientId=client)
     obj = SimObject(body, com, mass, mesh)
     settle(client, obj)
     return obj
