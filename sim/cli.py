@@ -66,7 +66,8 @@ def protocol_settings() -> dict:
     return {"pre_grasp_m": protocol.PRE_GRASP, "lift_m": protocol.LIFT, "yaw_deg": list(protocol.YAWS),
             "tilt_deg": list(protocol.TILTS), "shake_amplitude_m": protocol.SHAKE_AMPLITUDE,
             "shake_period_s": protocol.SHAKE_PERIOD, "shakes_per_axis": protocol.SHAKES,
-            "grip_force_n": gripper.GRIP_FORCE, "friction": scene.FRICTION,
+            "grip_force_n_per_kg": gripper.GRIP_PER_KG,
+            "grip_force_range_n": [gripper.GRIP_MIN, gripper.GRIP_MAX], "friction": scene.FRICTION,
             "object_density_kg_m3": scene.DENSITY, "time_step_s": scene.TIME_STEP,
             "collision_shape": "VHACD convex decomposition (pybullet.vhacd, resolution 1e6)"}
 

@@ -18,9 +18,11 @@ from scipy.spatial.transform import Rotation, Slerp
 from pipeline.grippers import Gripper
 from sim.scene import FRICTION, TIME_STEP, pose, to_pybullet
 
-# N per finger: the PG 70 grips with up to 200 N, set lower for light household objects. At 60 N, Bullet's
-# solver made 50 g fruit jitter out of the grasp during the shake (fruit held 44-72 % vs 94 % at 20 N).
-GRIP_FORCE = 20.0
+# Grip force per finger (N), set from the object's weight as an operator sets a PG 70 (up to 200 N) for the
+# part: GRIP_PER_KG x mass within [GRIP_MIN, GRIP_MAX]. A fixed 60 N made 50 g fruit jitter out of the
+# grasp in Bullet's solver (fruit held 44-72 % vs 94 % at 20 N); a fixed 20 N let the 0.43 kg bottle slip.
+GRIP_PER_KG = 100.0
+GRIP_MIN, GRIP_MAX = 10.0, 80.0
 FINGER_SPEED = 0.08  # m/s, about the PG 70's jaw speed
 ARM_FORCE = 2000.0  # N the constraint may use to hold the hand on its path
 FINGERS = (0, 1)  # link indices of the -y and +y fingers
@@ -40,6 +42,7 @@ class SimGripper:
     constraint: int
     model: Gripper
     T: np.ndarray
+    force: float  # N per finger
 
     def set_fingers(self, q: float) -> None:
         """Put both pads at q metres from the centre at once (before a motion starts)."""
@@ -48,7 +51,7 @@ class SimGripper:
             self._drive(link, q)
 
     def _drive(self, link: int, q: float) -> None:
-        pb.setJointMotorControl2(self.body, link, pb.POSITION_CONTROL, targetPosition=q, force=GRIP_FORCE,
+        pb.setJointMotorControl2(self.body, link, pb.POSITION_CONTROL, targetPosition=q, force=self.force,
                                  maxVelocity=FINGER_SPEED, physicsClientId=self.client)
 
     def teleport(self, T: np.ndarray) -> None:
@@ -107,8 +110,14 @@ def wait(client: int, seconds: float) -> None:
         pb.stepSimulation(physicsClientId=client)
 
 
-def spawn(client: int, model: Gripper, T: np.ndarray, q: float) -> SimGripper:
-    """A gripper body at pose T (4, 4), pads at q metres from the centre, held there by its constraint."""
+def grip_force(mass: float) -> float:
+    """Grip force per finger (N) for an object of mass kg."""
+    return float(np.clip(GRIP_PER_KG * mass, GRIP_MIN, GRIP_MAX))
+
+
+def spawn(client: int, model: Gripper, T: np.ndarray, q: float, force: float = GRIP_MIN) -> SimGripper:
+    """A gripper body at pose T (4, 4), pads at q metres from the centre, held there by its constraint;
+    force: the grip force per finger (N)."""
     x_face = model.tip - model.finger_length
     depth, width, height = model.palm
     palm = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[depth / 2, width / 2, height / 2],
@@ -131,7 +140,7 @@ def spawn(client: int, model: Gripper, T: np.ndarray, q: float) -> SimGripper:
                           physicsClientId=client)
     constraint = pb.createConstraint(body, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], [0, 0, 0], position,
                                      childFrameOrientation=quaternion, physicsClientId=client)
-    hand = SimGripper(client, body, constraint, model, T)
+    hand = SimGripper(client, body, constraint, model, T, force)
     hand.hold(T)
     hand.set_fingers(q)
     return hand

@@ -73,10 +73,10 @@ def held(hand: SimGripper, obj: int) -> bool:
         and not pb.getContactPoints(obj, table_id(), physicsClientId=hand.client)
 
 
-def execute(client: int, model: Gripper, T: np.ndarray, opening: float, obj: int) -> Outcome:
-    """Run the whole protocol for a grasp pose T (4, 4) with pre-grasp opening (m); the hand is removed after.
-    """
-    hand = spawn(client, model, approach_path(T)[0], 0.5 * opening)
+def execute(client: int, model: Gripper, T: np.ndarray, opening: float, obj: int, force: float) -> Outcome:
+    """Run the whole protocol for a grasp pose T (4, 4) with pre-grasp opening (m) and grip force (N per
+    finger); the hand is removed after."""
+    hand = spawn(client, model, approach_path(T)[0], 0.5 * opening, force)
     try:
         hand.move(T, 1.0)
         hand.close()

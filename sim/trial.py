@@ -22,6 +22,7 @@ from pipeline.cloud import Cloud, CloudError
 from pipeline.grippers import GRIPPERS
 from pipeline.run import PlanParams, plan_grasps
 from sim.camera import capture, sample_viewpoint
+from sim.gripper import grip_force
 from sim.protocol import check_approach, execute, grasp_pose
 from sim.scene import DEFAULT_CACHE, SimObject, load_object, new_world, pose, to_pybullet
 
@@ -98,7 +99,7 @@ def _plan_and_execute(client: int, body: SimObject, T_world_object: np.ndarray, 
             row["n_approach_collisions"] += 1
             continue
         _reset(client, body, T_world_object)
-        outcome = execute(client, model, T, g["opening"], body.body)
+        outcome = execute(client, model, T, g["opening"], body.body, grip_force(body.mass))
         row.update(executed_rank=g["rank"], top_reachable_used=g["rank"] == row["first_reachable_rank"],
                    right_part=bool(right[g["rank"]]), success=outcome.success, stage=outcome.stage,
                    held_after_lift=outcome.held_after_lift, held_after_rotate=outcome.held_after_rotate,

@@ -10,6 +10,7 @@ from scipy.spatial import cKDTree
 from bench.dataset import DEFAULT_DATASET, by_name, load_dataset
 from pipeline.grippers import GRIPPERS
 from sim.camera import capture, look_at, sample_viewpoint
+from sim.gripper import grip_force
 from sim.protocol import check_approach, execute
 from sim.scene import load_object, new_world, pose, table_id
 
@@ -71,7 +72,7 @@ def test_gripper_holds_a_box_through_the_protocol(box, R, centre):
     client, body = box
     T = pose(R, np.array(centre))
     assert check_approach(client, PG70, T, 0.07, body) is None
-    outcome = execute(client, PG70, T, 0.07, body)
+    outcome = execute(client, PG70, T, 0.07, body, grip_force(0.2))
     assert outcome.success and outcome.held_after_lift and outcome.held_after_rotate
     assert abs(outcome.width - 2 * HALF[1]) < 0.002  # closed on the box's 5 cm
     z = pb.getBasePositionAndOrientation(body, physicsClientId=client)[0][2]
@@ -82,7 +83,7 @@ def test_grasp_in_empty_air_fails(box):
     client, body = box
     T = pose(SIDE, np.array([0.25, 0.2, 0.1]))
     assert check_approach(client, PG70, T, 0.07, body) is None
-    outcome = execute(client, PG70, T, 0.07, body)
+    outcome = execute(client, PG70, T, 0.07, body, grip_force(0.2))
     assert not outcome.success and outcome.stage == "close" and outcome.width < 0.005
 
 
