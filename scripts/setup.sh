@@ -19,9 +19,11 @@ PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
+# Reinstall when the dependencies or the set of packages change (an editable install maps the packages it found).
 stamp=.venv/.tigrasp-installed
-if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+want=$( (cat pyproject.toml; ls -d */__init__.py) | sha256sum | cut -d' ' -f1)
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   .venv/bin/python -m pip install -q --upgrade pip
   .venv/bin/python -m pip install -q -e ".[dev]"
-  touch "$stamp"
+  echo "$want" > "$stamp"
 fi
