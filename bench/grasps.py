@@ -12,6 +12,7 @@ import argparse
 from pathlib import Path
 
 from bench.dataset import DEFAULT_DATASET
+from bench.report import write_report
 
 DEFAULT_SWEEP = "0,0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1"
 
@@ -80,7 +81,6 @@ def summarise(rows: list[dict]) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
     import time
 
     from bench.cases import PAPER_PART_SUCCESS, test_cases
@@ -112,10 +112,8 @@ def run(args: argparse.Namespace) -> int:
         "targets": {"top1": 95.0, "no_grasp": 2.0},
         "rows": rows,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=1))
     markdown = to_markdown(report)
-    args.out.with_suffix(".md").write_text(markdown)
+    write_report(args.out, report, markdown)
     print(markdown)
     return 0
 

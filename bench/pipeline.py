@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 
 from bench.dataset import DEFAULT_DATASET
+from bench.report import write_report
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,7 +22,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
     import os
     import platform
     import resource
@@ -60,10 +60,8 @@ def run(args: argparse.Namespace) -> int:
         "target_median_s": 1.5, "paper_seconds": 25.0, "seconds": time.perf_counter() - start,
         "requests": requests,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=1))
     markdown = to_markdown(report)
-    args.out.with_suffix(".md").write_text(markdown)
+    write_report(args.out, report, markdown)
     print(markdown)
     return 0
 

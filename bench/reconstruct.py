@@ -11,8 +11,9 @@ the wall time; the summary records the load average at the end.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
+
+from bench.report import write_report
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,10 +30,7 @@ def run(args: argparse.Namespace) -> int:
     if args.objects:
         objects = [o for o in objects if o.name in set(args.objects)]
     report = bench_reconstruct(objects, progress=lambda line: print(line, flush=True))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=1))
-    markdown = args.out.with_suffix(".md")
-    markdown.write_text(to_markdown(report))
+    markdown = write_report(args.out, report, to_markdown(report))
     s = report["summary"]
     print(f"median Chamfer {s['median_chamfer_mm']:.2f} mm (p90 {s['p90_chamfer_mm']:.2f}), "
           f"median {s['median_seconds']:.3f} s (p90 {s['p90_seconds']:.3f}), "

@@ -11,13 +11,14 @@ is reported beside it.
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+
+from bench.report import write_report
 
 DEFAULT_LEVELS = "1,4,16"
 
@@ -138,7 +139,5 @@ def run(args: argparse.Namespace) -> int:
                                                                  settings.blas_threads)}
     print(markdown(report))
     if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(report, indent=1))
-        Path(args.out).with_suffix(".md").write_text(markdown(report) + "\n")
+        write_report(args.out, report, markdown(report))
     return 0 if all(r["succeeded"] == r["requests"] for r in rows) else 1

@@ -12,10 +12,11 @@ is what its method added, so ``default`` (run first) carries the alignment's cos
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+from bench.report import write_report
 
 if TYPE_CHECKING:
     import numpy as np
@@ -50,10 +51,7 @@ def run(args: argparse.Namespace) -> int:
     with threadpool_limits(limits=1):  # as a worker does: BLAS threads oversubscribe busy cores badly
         report = evaluate(objects, methods, modes, args.objects,
                           progress=lambda line: print(line, flush=True))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=1))
-    markdown = args.out.with_suffix(".md")
-    markdown.write_text(to_markdown(report))
+    markdown = write_report(args.out, report, to_markdown(report))
     print(to_markdown(report))
     print(f"wrote {args.out} and {markdown}")
     return 0

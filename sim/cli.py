@@ -14,6 +14,7 @@ import argparse
 from pathlib import Path
 
 from bench.dataset import DEFAULT_DATASET
+from bench.report import write_report
 
 # the paper's Table II (simulation, PG-70): right part and lift + rotate + shake success, per class
 PAPER = {"bottle": {"right_part": 96.1, "success": 88.8}, "mug": {"right_part": 92.8, "success": 85.9},
@@ -73,7 +74,6 @@ def protocol_settings() -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
     import time
 
     from bench.cases import prepare
@@ -114,10 +114,8 @@ def run(args: argparse.Namespace) -> int:
               "per_class": {c: {**summarise([r for r in rows if r["class"] == c]), "paper": PAPER.get(c)}
                             for c in classes},
               "paper": {"table": "II (simulation, PG-70)", **PAPER}, "rows": rows}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=1))
     markdown = to_markdown(report)
-    args.out.with_suffix(".md").write_text(markdown)
+    write_report(args.out, report, markdown)
     print(markdown)
     return 0
 

@@ -1,0 +1,16 @@
+"""Where every benchmark's figures go: the JSON report, and its Markdown table beside it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+def write_report(out: str | Path, report: dict, markdown: str) -> Path:
+    """Write ``report`` as JSON to ``out`` and ``markdown`` beside it (same name, ``.md``); returns that."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=1))
+    table = out.with_suffix(".md")
+    table.write_text(markdown.rstrip("\n") + "\n")
+    return table
