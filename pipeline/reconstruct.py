@@ -26,7 +26,8 @@ from threadpoolctl import threadpool_limits
 from pipeline.cloud import Cloud, CloudError, voxel_downsample, voxel_for_count
 from pipeline.freespace import FreeSpace, Symmetry, find_symmetry, table_axes
 from pipeline.gpis import GPIS, available_workers
-from pipeline.isosurface import keep_components_near, sparse_marching_cubes, vertex_normals
+from pipeline.isosurface import keep_components_near, sparse_marching_cubes
+from pipeline.meshmap import vertex_normals
 
 
 @dataclass(frozen=True)
