@@ -14,17 +14,16 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
+from pipeline.errors import PipelineError
+
 MIN_POINTS = 50
 MAX_POINTS = 200_000
 
 
-class CloudError(ValueError):
+class CloudError(PipelineError):
     """A cloud that cannot be used; the message says what to fix. ``code`` is a stable snake_case name."""
 
-    def __init__(self, message: str, code: str = "invalid_cloud", details: dict | None = None) -> None:
-        super().__init__(message)
-        self.code = code
-        self.details = details or {}
+    default_code = "invalid_cloud"
 
 
 @dataclass(frozen=True)

@@ -8,16 +8,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.errors import PipelineError
+
 REGION_MODES = ("uncertainty", "observed", "reconstruction")
 
 
-class RegionError(ValueError):
+class RegionError(PipelineError):
     """Bad region parameters; ``code`` is stable snake_case."""
 
-    def __init__(self, message: str, code: str = "invalid_region", details: dict | None = None) -> None:
-        super().__init__(message)
-        self.code = code
-        self.details = details or {}
+    default_code = "invalid_region"
 
 
 def normalised_variance(variance: np.ndarray) -> np.ndarray:

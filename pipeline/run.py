@@ -18,6 +18,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from pipeline.cloud import Cloud, clean_cloud
+from pipeline.errors import PipelineError
 from pipeline.grippers import GRIPPERS, Gripper
 from pipeline.locomo import GraspSet, LocomoParams, plan
 from pipeline.reconstruct import Reconstruction, reconstruct
@@ -27,13 +28,10 @@ from pipeline.transfer import METHODS, ReferenceModel, prepare_reference, transf
 Progress = Callable[[str, float], None]
 
 
-class PlanError(ValueError):
+class PlanError(PipelineError):
     """Bad request parameters or task values; ``code`` is stable snake_case, the message says what to fix."""
 
-    def __init__(self, message: str, code: str = "invalid_params", details: dict | None = None) -> None:
-        super().__init__(message)
-        self.code = code
-        self.details = details or {}
+    default_code = "invalid_params"
 
 
 def _vector(value, n: int, name: str) -> tuple[float, ...] | None:

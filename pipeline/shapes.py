@@ -20,18 +20,16 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from pipeline.cloud import Cloud, CloudError, read_cloud, validate_cloud
+from pipeline.errors import PipelineError
 from pipeline.meshmap import barycentric_map, mesh_area
 
 MESH_FORMATS = ("obj", "ply", "stl", "off", "glb")
 
 
-class MeshError(ValueError):
+class MeshError(PipelineError):
     """A mesh that cannot be used; the message says what to fix. ``code`` is stable snake_case."""
 
-    def __init__(self, message: str, code: str = "invalid_mesh", details: dict | None = None) -> None:
-        super().__init__(message)
-        self.code = code
-        self.details = details or {}
+    default_code = "invalid_mesh"
 
 
 # ----------------------------------------------------------------------------------------------------------

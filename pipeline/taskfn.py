@@ -9,18 +9,17 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from pipeline.errors import PipelineError
+
 MAX_POINTS = 100
 MAX_SURFACE_DISTANCE = 0.02  # metres: a labelled point further than this from the mesh was clicked in the air
 NOISE_VARIANCE = 1e-4
 
 
-class TaskError(ValueError):
+class TaskError(PipelineError):
     """A task definition that cannot be used; the message says what to fix. ``code`` is stable snake_case."""
 
-    def __init__(self, message: str, code: str = "invalid_task", details: dict | None = None) -> None:
-        super().__init__(message)
-        self.code = code
-        self.details = details or {}
+    default_code = "invalid_task"
 
 
 def default_lengthscale(vertices: np.ndarray) -> float:

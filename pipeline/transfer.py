@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 
 from pipeline import baselines as bl
 from pipeline import fmap
+from pipeline.errors import PipelineError
 from pipeline.meshmap import closest_points, sample_surface, vertex_normals
 from pipeline.shapes import MeshError, working_mesh
 
@@ -32,13 +33,10 @@ ANISOTROPY_MARGIN = 0.9
 WARP_MARGIN = 0.97
 
 
-class TransferError(ValueError):
+class TransferError(PipelineError):
     """Bad transfer input; ``code`` is stable snake_case."""
 
-    def __init__(self, message: str, code: str = "invalid_transfer", details: dict | None = None) -> None:
-        super().__init__(message)
-        self.code = code
-        self.details = details or {}
+    default_code = "invalid_transfer"
 
 
 @dataclass
