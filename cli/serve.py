@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
+
+from cli.service_options import apply_overrides, configure_logging
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,7 +25,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import logging
 
     import uvicorn
 
@@ -34,12 +34,9 @@ def run(args: argparse.Namespace) -> int:
     from server.seed import DATASET, load_demo
     from server.settings import Settings
 
-    for flag, var in (("database_url", "TIGRASP_DATABASE_URL"), ("queue", "TIGRASP_QUEUE"),
-                      ("workers", "TIGRASP_WORKERS")):
-        if getattr(args, flag) is not None:
-            os.environ[var] = str(getattr(args, flag))
-    logging.basicConfig(level=args.log_level.upper(),
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    apply_overrides(args, {"database_url": "TIGRASP_DATABASE_URL", "queue": "TIGRASP_QUEUE",
+                           "workers": "TIGRASP_WORKERS"})
+    configure_logging(args.log_level)
     settings = Settings()
     db = Database(settings.database_url)
     db.migrate()

@@ -7,6 +7,8 @@ from __future__ import annotations
 import argparse
 import os
 
+from cli.service_options import apply_overrides, configure_logging
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--concurrency", type=int, default=1, help="worker processes (each runs one job)")
@@ -24,18 +26,14 @@ def _worker(log_level: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import logging
     import multiprocessing
 
     from db.session import Database
     from server.settings import Settings
 
-    for flag, var in (("database_url", "TIGRASP_DATABASE_URL"), ("redis_url", "TIGRASP_REDIS_URL"),
-                      ("blas_threads", "TIGRASP_BLAS_THREADS")):
-        if getattr(args, flag) is not None:
-            os.environ[var] = str(getattr(args, flag))
-    logging.basicConfig(level=args.log_level.upper(),
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    apply_overrides(args, {"database_url": "TIGRASP_DATABASE_URL", "redis_url": "TIGRASP_REDIS_URL",
+                           "blas_threads": "TIGRASP_BLAS_THREADS"})
+    configure_logging(args.log_level)
     os.environ["TIGRASP_QUEUE"] = "celery"
     Database(Settings().database_url).migrate()  # a worker may start before the API
     if args.concurrency <= 1:
