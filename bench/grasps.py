@@ -4,6 +4,11 @@ Part success (dataset README): both finger contacts within 1 cm of a vertex of t
 Top-1: the best grasp; top-5: the share of the (up to) five best grasps that succeed; a request with no grasp
 counts as a failure in both, and in the no-grasp rate. The K_u sweep (paper Fig. 5) repeats the region and
 grasp stages for K_u in [0, 1] on the same reconstruction and transfer (they do not depend on K_u).
+
+Feasibility: whether the gripper can grasp the true part at all, whatever the method. The planner runs on the
+true mesh as it rests on the table, with the true part as its region and the whole mesh as the obstacle: a
+part wider than the stroke everywhere (a pitcher's body for a 70 mm hand) has no grasp to find. Figures are
+given over all requests and over the feasible ones, so that the method and the hand are not confused.
 """
 
 from __future__ import annotations
@@ -26,6 +31,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epsilon", type=float, default=0.5)
     parser.add_argument("--k-u-sweep", default=DEFAULT_SWEEP, help="comma-separated K_u values for Fig. 5")
     parser.add_argument("--limit", type=int, help="only the first N test views (a quick look)")
+
+
+def feasible(case, task: str, gripper: str) -> bool:
+    """Whether the gripper has a collision-free antipodal grasp with both contacts in the true part of the
+    task, on the true mesh in its pose of the view (table included)."""
+    import numpy as np
+
+    from pipeline.grippers import GRIPPERS
+    from pipeline.locomo import plan
+    from pipeline.meshmap import vertex_normals
+
+    T = case.view.T_world_object
+    vertices = np.asarray(case.obj.mesh.vertices, float) @ T[:3, :3].T + T[:3, 3]
+    faces = np.asarray(case.obj.mesh.faces, np.int64)
+    grasps = plan(vertices, vertex_normals(vertices, faces), case.obj.region(task), GRIPPERS[gripper],
+                  vertices, case.view.support_plane, max_grasps=1)
+    return len(grasps) > 0
 
 
 def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[float]) -> list[dict]:
@@ -51,6 +73,7 @@ def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[f
     for t, task in enumerate(case.tasks):
         g = g_all[:, t]
         truth = case.obj.region(task)
+        can = feasible(case, task, gripper)
         for k_u in sweep:
             p = dataclasses.replace(params, k_u=k_u)
             u, _, region = task_region(recon, cleaned.points, g, p)
@@ -58,7 +81,7 @@ def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[f
             contacts = case.view.to_object(grasps.contacts.reshape(-1, 3)).reshape(-1, 2, 3)
             ok = part_success(contacts, true_vertices, truth)
             rows.append({"object": case.obj.name, "class": case.obj.category, "view": case.view.name,
-                         "task": task, "k_u": k_u, "n_grasps": len(grasps),
+                         "task": task, "k_u": k_u, "n_grasps": len(grasps), "feasible": can,
                          "top1": bool(ok[0]) if len(ok) else False,
                          "top5": float(ok[:5].mean()) if len(ok) else 0.0,
                          "reason_code": grasps.reason_code,
@@ -67,17 +90,22 @@ def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[f
 
 
 def summarise(rows: list[dict]) -> dict:
-    """Percentages over rows: top-1, top-5, no-grasp, top-1 among requests with a grasp; mean grasps found."""
+    """Percentages over rows: top-1, top-5, no-grasp, top-1 among requests with a grasp; mean grasps found;
+    the share of feasible requests (see feasible) and top-1 and no-grasp over them."""
     import numpy as np
 
     if not rows:
         return {"n": 0}
     top1 = np.array([r["top1"] for r in rows], float)
     found = np.array([r["n_grasps"] > 0 for r in rows])
+    can = np.array([r["feasible"] for r in rows])
     return {"n": len(rows), "top1": 100 * top1.mean(), "top5": 100 * np.mean([r["top5"] for r in rows]),
             "no_grasp": 100 * (1 - found.mean()),
             "top1_given_grasp": 100 * top1[found].mean() if found.any() else None,
-            "mean_grasps": float(np.mean([r["n_grasps"] for r in rows]))}
+            "mean_grasps": float(np.mean([r["n_grasps"] for r in rows])),
+            "n_feasible": int(can.sum()),
+            "top1_feasible": 100 * top1[can].mean() if can.any() else None,
+            "no_grasp_feasible": 100 * (1 - found[can].mean()) if can.any() else None}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -125,11 +153,15 @@ def _pct(value) -> str:
 def to_markdown(report: dict) -> str:
     lines = [f"# Grasp part success (class transfer, {report['gripper']}, transfer {report['transfer']}, "
              f"K_u = {report['k_u']}, epsilon = {report['epsilon']})", "",
-             "| class | requests | top-1 % | top-5 % | no grasp % | top-1 given a grasp % | paper top-1 % |",
-             "|---|---|---|---|---|---|---|"]
+             "| class | requests | top-1 % | top-5 % | no grasp % | top-1 given a grasp % | feasible | "
+             "top-1 % (feasible) | no grasp % (feasible) | paper top-1 % |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for name, s in [*report["per_class"].items(), ("overall", report["overall"])]:
         lines.append(f"| {name} | {s['n']} | {_pct(s['top1'])} | {_pct(s['top5'])} | {_pct(s['no_grasp'])} | "
-                     f"{_pct(s['top1_given_grasp'])} | {_pct(s.get('paper_top1'))} |")
+                     f"{_pct(s['top1_given_grasp'])} | {s['n_feasible']} | {_pct(s['top1_feasible'])} | "
+                     f"{_pct(s['no_grasp_feasible'])} | {_pct(s.get('paper_top1'))} |")
+    lines += ["", "Feasible: the gripper has a collision-free antipodal grasp on the true part of the true "
+              "mesh as it rests on the table; the other requests have no grasp for this hand to find."]
     lines += ["", "## K_u sweep (paper Fig. 5)", "", "| K_u | top-1 % | no grasp % | mean grasps found |",
               "|---|---|---|---|"]
     lines += [f"| {s['k_u']} | {_pct(s['top1'])} | {_pct(s['no_grasp'])} | {s['mean_grasps']:.1f} |"

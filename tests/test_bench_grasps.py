@@ -1,0 +1,39 @@
+"""The grasp evaluation's feasibility check: can this hand grasp the true part at all, on the true mesh?"""
+
+from __future__ import annotations
+
+import pytest
+
+from bench.cases import test_cases as dataset_cases
+from bench.dataset import load_dataset
+from bench.grasps import feasible, summarise
+
+
+@pytest.fixture(scope="module")
+def cases():
+    return {(c.obj.name, c.view.name): c for c in dataset_cases(load_dataset())}
+
+
+def test_a_part_wider_than_the_stroke_is_infeasible_for_that_hand_only(cases):
+    pitcher = cases[("ycb_019_pitcher_base", "view0")]  # body about 11-12 cm across
+    assert not feasible(pitcher, "handover", "pg70")  # 70 mm stroke
+    assert feasible(pitcher, "handover", "wsg50")  # 110 mm stroke
+    assert feasible(pitcher, "drink", "pg70")  # the handle fits
+
+
+def test_parts_that_fit_are_feasible(cases):
+    bleach = cases[("ycb_021_bleach_cleanser", "view1")]
+    assert feasible(bleach, "pour", "pg70")
+    assert feasible(cases[("ycb_065-a_cups", "view0")], "stack", "pg70")
+
+
+def test_summary_separates_the_hand_from_the_method():
+    rows = [{"top1": True, "top5": 1.0, "n_grasps": 3, "feasible": True},
+            {"top1": False, "top5": 0.0, "n_grasps": 0, "feasible": True},
+            {"top1": False, "top5": 0.0, "n_grasps": 0, "feasible": False},
+            {"top1": False, "top5": 0.0, "n_grasps": 0, "feasible": False}]
+    s = summarise(rows)
+    assert (s["n"], s["n_feasible"]) == (4, 2)
+    assert s["top1"] == pytest.approx(25.0) and s["top1_feasible"] == pytest.approx(50.0)
+    assert s["no_grasp"] == pytest.approx(75.0) and s["no_grasp_feasible"] == pytest.approx(50.0)
+    assert s["top1_given_grasp"] == pytest.approx(100.0)
