@@ -31,6 +31,11 @@ METHODS = ("default", "fm", "icp", "cpd")
 # by more freedom without being explained better.
 ANISOTROPY_MARGIN = 0.9
 WARP_MARGIN = 0.97
+# When the camera saw empty space above the object's top, its height is measured and the class's proportions
+# need not be assumed: an alignment with a loose prior on s_z / s_xy (a pitcher is a mug drawn out upwards)
+# competes, and is kept only when it explains the request much better.
+LOOSE_ANISOTROPY_SIGMA = 2.0
+LOOSE_MARGIN = 0.75
 
 
 class TransferError(PipelineError):
@@ -186,6 +191,14 @@ class Request:
     observed: np.ndarray
     free_clearance: Callable[[np.ndarray], np.ndarray] | None = None
 
+    def height_seen(self, above: float = 0.01, margin: float = 0.004) -> bool:
+        """Whether the camera saw free space ``above`` metres over most of the observed top (the points within
+        1 cm of the highest): then the observed height is the object's. False without a camera."""
+        if self.free_clearance is None:
+            return False
+        top = self.observed[self.observed[:, 2] > self.observed[:, 2].max() - 0.01]
+        return float((self.free_clearance(top + [0.0, 0.0, above]) > margin).mean()) > 0.5
+
 
 def prepare_request(target, observed_points: np.ndarray, support_plane=None, up=None,
                     viewpoint=None, max_observed: int = 600) -> Request:
@@ -262,13 +275,14 @@ def transfer(reference: ReferenceModel, values: np.ndarray, target, observed_poi
     return TransferResult(np.clip(g, 0.0, 1.0), method, diagnostics)
 
 
-def _align(reference: ReferenceModel, request: Request, scale: bool, cache: dict,
-           anisotropic: bool = True) -> bl.Alignment:
+def _align(reference: ReferenceModel, request: Request, scale: bool, cache: dict, anisotropic: bool = True,
+           anisotropy_sigma: float = bl.AlignParams.anisotropy_sigma) -> bl.Alignment:
     """The upright alignment; baselines use one scale factor (anisotropic=False), the default one per axis."""
-    key = ("alignment", id(reference), scale, anisotropic and scale)
+    key = ("alignment", id(reference), scale, anisotropic and scale, anisotropy_sigma)
     if key not in cache:
+        params = bl.AlignParams(anisotropic=anisotropic, anisotropy_sigma=anisotropy_sigma)
         cache[key] = bl.align(reference.samples, reference.sample_normals, request.observed, request.vertices,
-                              scale, bl.AlignParams(anisotropic=anisotropic), request.free_clearance)
+                              scale, params, request.free_clearance)
     return cache[key]
 
 
@@ -337,8 +351,9 @@ def transfer_fm(reference: ReferenceModel, values: np.ndarray, request: Request,
 def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Request, scale: bool,
                      cache: dict) -> tuple:
     """Upright multi-start ICP; between two objects (scale) both the one-scale and the per-axis alignment are
-    made and the more consistent one (score_pose) is kept, then the cylinder warp along gravity, kept when it
-    explains the request better still."""
+    made and the more consistent one (score_pose) is kept (and, when the height was seen, the per-axis one
+    with loose proportions), then the cylinder warp along gravity, kept when it explains the request better
+    still."""
     from pipeline.warp import fit_warp
 
     candidates = [_align(reference, request, scale, cache, anisotropic=a) for a in ((False, True) if scale
@@ -346,6 +361,10 @@ def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Req
     alignment = candidates[-1]
     if scale and candidates[1].score > ANISOTROPY_MARGIN * candidates[0].score:
         alignment = candidates[0]  # the second scale must earn its place: ambiguous views keep one scale
+    if scale and request.height_seen():
+        candidates.append(_align(reference, request, scale, cache, anisotropy_sigma=LOOSE_ANISOTROPY_SIGMA))
+        if candidates[-1].score < LOOSE_MARGIN * alignment.score:
+            alignment = candidates[-1]
     diagnostics = _alignment_diagnostics(alignment)
     diagnostics["alignment_scores"] = [c.score for c in candidates]
     pose = alignment.pose

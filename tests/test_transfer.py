@@ -193,3 +193,40 @@ def test_icp_start_with_no_pair_in_reach_stays_put():
             (pose,) = bl.icp([bl.Pose(0.3)], ref[:50] + 1.0, ref[:0], cKDTree(ref), ref, normals, 4,
                              bl.AlignParams(anisotropic=anisotropic), scale, np.zeros(2))
             assert pose.theta == pytest.approx(0.3) and np.allclose(pose.log_s, 0.0)
+
+
+@pytest.fixture(scope="module")
+def pitcher_view():
+    from pipeline.reconstruct import reconstruct
+
+    objects = by_name(load_dataset(DEFAULT_DATASET))
+    test, ref = objects["ycb_019_pitcher_base"], objects["ycb_025_mug"]
+    view = test.views()[0]
+    cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint, support_plane=view.support_plane)
+    recon = reconstruct(cloud, view.support_plane, view.viewpoint)
+    return test, ref, view, cloud, recon, prepare_reference(*load_mesh(ref.mesh_path), up=ref.up)
+
+
+def test_height_is_seen_only_when_the_camera_saw_above_the_top(pitcher_view):
+    from pipeline.transfer import prepare_request
+
+    _, _, view, cloud, recon, _ = pitcher_view
+    seen = prepare_request(recon, cloud.points, view.support_plane, viewpoint=view.viewpoint)
+    assert seen.height_seen()
+    below = view.viewpoint * np.array([1.0, 1.0, -1.0])  # a camera under the table saw nothing above the top
+    assert not prepare_request(recon, cloud.points, view.support_plane, viewpoint=below).height_seen()
+    assert not prepare_request(recon, cloud.points, view.support_plane).height_seen()  # no camera
+
+
+def test_class_transfer_across_proportions_mug_to_pitcher(pitcher_view):
+    """The pitcher is about 1.5 times the mug's width and 3 times its height: with the height seen, the
+    alignment must leave the class's proportions and find the handle."""
+    test, ref, view, cloud, recon, model = pitcher_view
+    values = np.stack([ref.function(t) for t in ("drink", "handover")], axis=1)
+    result = transfer(model, values, recon, cloud.points, view.support_plane, viewpoint=view.viewpoint)
+    s_xy, _, s_z = result.diagnostics["scale"]
+    assert 1.3 < s_xy < 1.7 and 2.6 < s_z < 3.3
+    for i, task in enumerate(("drink", "handover")):
+        mae, _ = function_mae(view.to_object(view.points), view.to_object(recon.vertices),
+                              result.values[:, i], np.asarray(test.mesh.vertices), test.function(task))
+        assert mae < 0.08, (task, mae)
