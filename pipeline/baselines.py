@@ -91,6 +91,9 @@ class AlignParams:
     n_coarse_points: int = 120
     n_fine_points: int = 600  # at most this many observed points in the fine stage
     trim: float = 0.015  # metres: pairs further apart do not pull (partial overlap, outliers)
+    # metres: the score's cap per observed point, wider than trim so that a distinctive part the pose leaves
+    # unexplained (a handle 3 cm away) costs more than one it nearly explains
+    score_trim: float = 0.03
     reconstruction_weight: float = 0.1  # the reconstruction's unseen part is a guess: it pulls less
     log_scale_sigma: float = 0.7  # prior on log s around its start
     anisotropy_sigma: float = 0.5  # prior on log s_z - log s_xy
@@ -180,8 +183,9 @@ def score_pose(pose: Pose, observed: np.ndarray, ref_points: np.ndarray, rec_tre
                free_clearance, params: AlignParams) -> tuple[float, dict]:
     """How well the posed reference explains the request (metres; lower is better).
 
-    observed: truncated mean distance of the observed points to the reference; reconstruction: truncated mean
-    distance of the reference to the reconstruction (its unseen part is a guess, so it weighs less);
+    observed: mean distance of the observed points to the reference, capped at score_trim; reconstruction:
+    mean distance of the reference to the reconstruction, capped at trim (its unseen part is a guess, so it
+    weighs less);
     free: the fraction of the reference that lies in space the camera saw empty (a handle turned to the
     camera's side would have been seen). free_clearance(X (q, 3) request-canonical) -> (q,) or None.
     """
@@ -191,7 +195,7 @@ def score_pose(pose: Pose, observed: np.ndarray, ref_points: np.ndarray, rec_tre
 def score_points(posed: np.ndarray, observed: np.ndarray, rec_tree: cKDTree | None, free_clearance,
                  params: AlignParams) -> tuple[float, dict]:
     """score_pose for reference samples already placed in the request's canonical frame (posed (P, 3))."""
-    d_obs = np.minimum(cKDTree(posed).query(observed)[0], params.trim).mean()
+    d_obs = np.minimum(cKDTree(posed).query(observed)[0], params.score_trim).mean()
     d_rec = 0.0 if rec_tree is None else np.minimum(rec_tree.query(posed)[0], params.trim).mean()
     free = 0.0 if free_clearance is None else float((free_clearance(posed) > params.free_margin).mean())
     score = d_obs + params.reconstruction_weight * d_rec + params.free_weight * free
