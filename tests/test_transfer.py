@@ -230,3 +230,26 @@ def test_class_transfer_across_proportions_mug_to_pitcher(pitcher_view):
         mae, _ = function_mae(view.to_object(view.points), view.to_object(recon.vertices),
                               result.values[:, i], np.asarray(test.mesh.vertices), test.function(task))
         assert mae < 0.08, (task, mae)
+
+
+def test_a_barely_seen_handle_decides_the_yaw():
+    """pybullet_mug's view 2 sees its handle with 4 % of the points: the yaw must put the reference mug's
+    handle there (within 20 degrees), not where the body alone fits a little better."""
+    from pipeline.reconstruct import reconstruct
+    from pipeline.transfer import prepare_request
+
+    objects = by_name(load_dataset(DEFAULT_DATASET))
+    test, ref = objects["pybullet_mug"], objects["ycb_025_mug"]
+    view = test.views()[2]
+    cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint, support_plane=view.support_plane)
+    recon = reconstruct(cloud, view.support_plane, view.viewpoint)
+    model = prepare_reference(*load_mesh(ref.mesh_path), up=ref.up)
+    result = transfer(model, ref.function("drink"), recon, cloud.points, view.support_plane,
+                      viewpoint=view.viewpoint)
+    request = prepare_request(recon, cloud.points, view.support_plane, viewpoint=view.viewpoint)
+    true_handle = request.frame.R @ view.T_world_object[:3, :3] @ np.asarray(test.record["frame"]["handle"])
+    ref_handle = model.frame_R @ np.asarray(ref.record["frame"]["handle"])
+    true_yaw = np.degrees(np.arctan2(true_handle[1], true_handle[0])
+                          - np.arctan2(ref_handle[1], ref_handle[0]))
+    error = (result.diagnostics["yaw_deg"] - true_yaw + 180.0) % 360.0 - 180.0
+    assert abs(error) < 20.0, (result.diagnostics["yaw_deg"], true_yaw % 360)
