@@ -118,7 +118,8 @@ def run(args: argparse.Namespace) -> int:
     import json
     import time
 
-    from pipeline.cloud import CloudError, read_cloud
+    from pipeline.cloud import CloudError
+    from pipeline.cloud_formats import read_cloud
     from pipeline.run import PlanError, PlanParams, plan_grasps
     from pipeline.shapes import MeshError
     from pipeline.taskfn import TaskError, task_function

@@ -23,7 +23,8 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     import trimesh
 
-    from pipeline.cloud import CloudError, clean_cloud, read_cloud
+    from pipeline.cloud import CloudError, clean_cloud
+    from pipeline.cloud_formats import read_cloud
     from pipeline.reconstruct import reconstruct
 
     if not args.cloud.is_file():

@@ -19,7 +19,8 @@ import scipy.sparse as sp
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from pipeline.cloud import Cloud, CloudError, read_cloud, validate_cloud
+from pipeline.cloud import Cloud, CloudError, validate_cloud
+from pipeline.cloud_formats import read_cloud
 from pipeline.errors import PipelineError
 from pipeline.meshmap import barycentric_map, mesh_area
 

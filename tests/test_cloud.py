@@ -1,4 +1,5 @@
-"""pipeline.cloud: every reader round-trips (from a path and from bytes); every bad input gets its code."""
+"""pipeline.cloud_formats and pipeline.cloud: every reader round-trips (from a path and from bytes); every bad
+input gets its code."""
 
 from __future__ import annotations
 
@@ -11,7 +12,8 @@ import open3d as o3d
 import pytest
 from scipy.spatial import cKDTree
 
-from pipeline.cloud import Cloud, CloudError, clean_cloud, estimate_normals, read_cloud, validate_cloud
+from pipeline.cloud import Cloud, CloudError, clean_cloud, estimate_normals, validate_cloud
+from pipeline.cloud_formats import read_cloud
 
 
 @pytest.fixture(scope="module")

@@ -129,7 +129,8 @@ def _decode_json(body: bytes) -> tuple[GraspRequestFields, Any]:
 
 
 def _decode_multipart(request_part: bytes, cloud_part: bytes) -> tuple[GraspRequestFields, Any]:
-    from pipeline.cloud import CloudError, read_cloud
+    from pipeline.cloud import CloudError
+    from pipeline.cloud_formats import read_cloud
 
     fields = _fields(_load_json(request_part, "the 'request' part"), "request")
     try:
