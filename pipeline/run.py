@@ -287,11 +287,11 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
              "graspable_fraction": area_fraction(recon.vertices, recon.faces, region),
              "observed_fraction": area_fraction(recon.vertices, recon.faces, seen),
              "n_region_vertices": int(region.sum()), "max_utility": float(u.max()) if len(u) else 0.0,
+             "region_observed_fraction": float(seen[region].mean()) if region.any() else 0.0,
              "n_grasps": len(grasps), "transfer_method": moved.method, "planner": grasps.diagnostics}
     if len(grasps) == 0:
         stats["reason_code"] = grasps.reason_code
-        stats["reason"] = (_empty_region_reason(params, g, u) if grasps.reason_code == "empty_region"
-                           else grasps.reason)
+        stats["reason"] = _no_grasp_reason(grasps, params, g, u, stats["region_observed_fraction"])
     return Result(task, frame_id, gripper, grasp_dicts(grasps, g, normalised_variance(recon.variance)), stats,
                   timings, cleaned.points, recon, g, u, region, params.to_dict())
 
@@ -324,8 +324,20 @@ def region_grasps(recon: Reconstruction, observed: np.ndarray, g: np.ndarray, u:
                 weight, observation_support(recon.vertices, observed), params.max_grasps, LocomoParams())
 
 
-def _empty_region_reason(params: PlanParams, g: np.ndarray, u: np.ndarray) -> str:
-    value, name = (float(u.max()), "u") if params.region == "uncertainty" else (float(g.max()), "g")
-    where = " on the observed points" if params.region == "observed" else ""
-    return (f"the graspable region is empty: the largest {name}{where} is {value:.2f}, not above "
-            f"epsilon = {params.epsilon}; lower epsilon (or k_u), or observe the task's part of the object")
+# below this share of observed region vertices, a failed plan says the part may be out of sight
+UNSEEN_REGION = 0.2
+
+
+def _no_grasp_reason(grasps: GraspSet, params: PlanParams, g: np.ndarray, u: np.ndarray,
+                     region_observed: float) -> str:
+    """The sentence for an empty GraspSet: the planner's reason, and what to try."""
+    if grasps.reason_code == "empty_region":
+        value, name = (float(u.max()), "u") if params.region == "uncertainty" else (float(g.max()), "g")
+        where = " on the observed points" if params.region == "observed" else ""
+        return (f"the graspable region is empty: the largest {name}{where} is {value:.2f}, not above "
+                f"epsilon = {params.epsilon}; lower epsilon (or k_u), or observe the task's part of the "
+                "object")
+    if region_observed < UNSEEN_REGION:  # the reconstruction there is a smooth guess, not the part
+        return (f"{grasps.reason}; only {100 * region_observed:.0f} % of the graspable region was observed, "
+                "so the task's part may be hidden from the camera: observe it from another side")
+    return grasps.reason

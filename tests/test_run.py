@@ -193,3 +193,18 @@ def test_observation_support_prefers_seen_surface():
     assert support[0] == pytest.approx(1.0)
     assert support[1] == pytest.approx(np.exp(-0.5))
     assert support[2] == pytest.approx(0.05)  # the floor: unseen surface stays usable
+
+
+def test_a_hidden_part_is_named_in_the_reason(dataset):
+    """The pitcher's handle in view 2 is behind its body: the mug's `drink` lands on reconstructed surface
+    that no point supports, and the answer says so."""
+    mug, pitcher = dataset["ycb_025_mug"], dataset["ycb_019_pitcher_base"]
+    reference = Reference(np.asarray(mug.mesh.vertices), np.asarray(mug.mesh.faces), tuple(mug.up))
+    drink = mug.record["tasks"]["drink"]
+    values = task_function(np.asarray(mug.mesh.vertices), drink["points"], drink["values"], drink["lengthscale"])
+    view = pitcher.views()[2]
+    params = PlanParams(support_plane=[0, 0, 1, 0], viewpoint=view.viewpoint.tolist())
+    result = plan_grasps(reference, values, Cloud(view.points), params)
+    assert result.grasps == []
+    assert result.stats["region_observed_fraction"] < 0.2
+    assert "hidden from the camera" in result.stats["reason"]
