@@ -201,7 +201,8 @@ def test_a_hidden_part_is_named_in_the_reason(dataset):
     mug, pitcher = dataset["ycb_025_mug"], dataset["ycb_019_pitcher_base"]
     reference = Reference(np.asarray(mug.mesh.vertices), np.asarray(mug.mesh.faces), tuple(mug.up))
     drink = mug.record["tasks"]["drink"]
-    values = task_function(np.asarray(mug.mesh.vertices), drink["points"], drink["values"], drink["lengthscale"])
+    values = task_function(np.asarray(mug.mesh.vertices), drink["points"], drink["values"],
+                           drink["lengthscale"])
     view = pitcher.views()[2]
     params = PlanParams(support_plane=[0, 0, 1, 0], viewpoint=view.viewpoint.tolist())
     result = plan_grasps(reference, values, Cloud(view.points), params)
