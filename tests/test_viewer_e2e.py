@@ -2,7 +2,8 @@
 
 An annotator logs in, clicks twice on the mug and saves: the API then holds a new task version with those
 two points on the mesh surface. A reviewer opens the finished job and approves grasp 0: the API then holds
-that review. A browser that has not logged in sees no object meanwhile. Screenshots of every step go to
+that review; another recolours the surface by variance (the pixels change), steps to grasp 1 and rejects it.
+A browser that has not logged in sees no object meanwhile. Screenshots of every step go to
 test-artifacts/viewer/.
 """
 
@@ -324,5 +325,33 @@ def test_reviewer_approves_grasp_zero(stack: dict, browser: tuple) -> None:
         re.compile(rf"^#{new.id} succeeded"), timeout=UI_TIMEOUT_MS
     )
     page.get_by_text(f"Grasp 1 of {len(stack['robot'].get_job(new.id).result.grasps)}").wait_for()
+    assert not errors, errors
+    page.close()
+
+
+def test_reviewer_recolours_steps_and_rejects(stack: dict, browser: tuple) -> None:
+    context, errors = browser
+    page = _open(context, stack["viewer"])
+    _log_in(page, stack["keys"]["reviewer"], "Review jobs")
+    page.get_by_text(re.compile(r"Grasp 1 of \d+")).first.wait_for()
+    job_id = int(re.match(r"#(\d+) ", page.get_by_role("combobox", name="Job").input_value()).group(1))
+    n_grasps = len(stack["robot"].get_job(job_id).result.grasps)
+    time.sleep(2.0)  # the reconstruction reaches the browser after the panel text
+    by_utility = _scene_pixels(_shot(page, "11_coloured_by_u")).astype(int)
+    _choose(page, "Colour surface by", "variance")
+    time.sleep(3.0)
+    by_variance = _scene_pixels(_shot(page, "12_coloured_by_variance")).astype(int)
+    changed = np.abs(by_variance - by_utility).max(axis=2) > 40
+    assert changed.mean() > 0.02, changed.mean()  # the surface took other colours
+    if n_grasps > 1:
+        page.get_by_role("button", name="Next").click()
+        page.get_by_text(f"Grasp 2 of {n_grasps}").wait_for()
+    rank = 1 if n_grasps > 1 else 0
+    _field(page, "Comment").fill("fingers too close to the cap")
+    page.get_by_role("button", name="Reject").click()
+    page.get_by_text("rejected by").first.wait_for()
+    _shot(page, "13_rejected")
+    verdicts = [(r.rank, r.verdict, r.comment) for r in stack["admin"].list_reviews(job_id)]
+    assert (rank, "rejected", "fingers too close to the cap") in verdicts
     assert not errors, errors
     page.close()
