@@ -1,5 +1,6 @@
 """The evaluation dataset (data/dataset, or ../shared/dataset): records, views, ground truth and the
-scoring rules of its README (Chamfer distance, function MAE, part success)."""
+scoring rules of its README (Chamfer distance, function MAE, part success), and whether a hand can grasp a
+task's part at all."""
 
 from __future__ import annotations
 
@@ -183,3 +184,20 @@ def part_success(contacts_object: np.ndarray, true_vertices: np.ndarray, region:
         return np.zeros(len(contacts_object), bool)
     d, _ = cKDTree(true_vertices[region]).query(contacts_object.reshape(-1, 3))
     return (d.reshape(-1, 2) <= tolerance).all(axis=1)
+
+
+def part_graspable(obj: DatasetObject, T_world_object: np.ndarray, task: str, gripper: str,
+                   support_plane: np.ndarray | None = (0.0, 0.0, 1.0, 0.0)) -> bool:
+    """Whether the gripper has a collision-free antipodal grasp with both contacts in the true part of the
+    task, on the true mesh placed by T_world_object (4, 4) above the support plane [nx, ny, nz, d]: the
+    planner run on the ground truth. A part wider than the stroke everywhere has none, whatever the method."""
+    from pipeline.grippers import GRIPPERS
+    from pipeline.locomo import plan
+    from pipeline.meshmap import vertex_normals
+
+    vertices = np.asarray(obj.mesh.vertices, float) @ T_world_object[:3, :3].T + T_world_object[:3, 3]
+    faces = np.asarray(obj.mesh.faces, np.int64)
+    plane = None if support_plane is None else np.asarray(support_plane, float)
+    grasps = plan(vertices, vertex_normals(vertices, faces), obj.region(task), GRIPPERS[gripper], vertices,
+                  plane, max_grasps=1)
+    return len(grasps) > 0

@@ -33,23 +33,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--limit", type=int, help="only the first N test views (a quick look)")
 
 
-def feasible(case, task: str, gripper: str) -> bool:
-    """Whether the gripper has a collision-free antipodal grasp with both contacts in the true part of the
-    task, on the true mesh in its pose of the view (table included)."""
-    import numpy as np
-
-    from pipeline.grippers import GRIPPERS
-    from pipeline.locomo import plan
-    from pipeline.meshmap import vertex_normals
-
-    T = case.view.T_world_object
-    vertices = np.asarray(case.obj.mesh.vertices, float) @ T[:3, :3].T + T[:3, 3]
-    faces = np.asarray(case.obj.mesh.faces, np.int64)
-    grasps = plan(vertices, vertex_normals(vertices, faces), case.obj.region(task), GRIPPERS[gripper],
-                  vertices, case.view.support_plane, max_grasps=1)
-    return len(grasps) > 0
-
-
 def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[float]) -> list[dict]:
     """One row per task and K_u for a test view: top-1 / top-5 part success and the number of grasps."""
     import dataclasses
@@ -57,7 +40,7 @@ def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[f
     import numpy as np
 
     from bench.cases import view_params
-    from bench.dataset import part_success
+    from bench.dataset import part_graspable, part_success
     from pipeline.cloud import Cloud
     from pipeline.run import observe, region_grasps, task_region
     from pipeline.transfer import transfer
@@ -73,7 +56,7 @@ def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[f
     for t, task in enumerate(case.tasks):
         g = g_all[:, t]
         truth = case.obj.region(task)
-        can = feasible(case, task, gripper)
+        can = part_graspable(case.obj, case.view.T_world_object, task, gripper, case.view.support_plane)
         for k_u in sweep:
             p = dataclasses.replace(params, k_u=k_u)
             u, _, region = task_region(recon, cleaned.points, g, p)

@@ -4,7 +4,8 @@ For each test object (class transfer from its record's reference) and trial: a r
 view, then for every task the planned grasps are tried best first and the first with a free approach is
 executed (lift, rotate, shake). Reported per class: right part %, held through lift + rotate + shake %, both
 (the paper's overall success: "the combined performance across all three tests, along with verification to
-ensure the grasp fell within the correct region", IV-A), no-grasp %, beside the paper's Table II figures.
+ensure the grasp fell within the correct region", IV-A), no-grasp %, beside the paper's Table II figures; and
+right part and both over the feasible requests, those where the hand can grasp the true part at all.
 Writes JSON (with one row per trial and task) and a Markdown table next to it.
 """
 
@@ -46,8 +47,11 @@ def summarise(rows: list[dict]) -> dict:
         return float(100 * values.mean()) if len(values) else None
 
     both = np.array([r["success"] and r["right_part"] for r in rows])
+    can = np.array([r["feasible"] for r in rows])
     return {"n": len(rows), "right_part": pct("right_part"), "held": pct("success"),
             "success": float(100 * both.mean()),
+            "n_feasible": int(can.sum()), "right_part_feasible": pct("right_part", can),
+            "success_feasible": float(100 * both[can].mean()) if can.any() else None,
             "no_grasp": float(100 * np.mean([r["n_grasps"] == 0 for r in rows])),
             "no_free_approach": float(100 * np.mean([r["reason_code"] == "no_free_approach" for r in rows])),
             "held_given_grasp": pct("success", executed),
@@ -137,16 +141,19 @@ def to_markdown(report: dict) -> str:
              f"seed {report['seed']})", "",
              "| class | requests | right part % | paper | held (lift+rotate+shake) % | "
              "held in right part % | paper | no grasp % | no free approach % | held given a grasp % | "
-             "top reachable used % | approach collisions |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "top reachable used % | approach collisions | feasible | right part % (feasible) | "
+             "held in right part % (feasible) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, s in [*report["per_class"].items(), ("overall", report["overall"])]:
         paper = s.get("paper") or {}
         lines.append(f"| {name} | {s['n']} | {_pct(s['right_part'])} | {_pct(paper.get('right_part'))} | "
                      f"{_pct(s['held'])} | {_pct(s['success'])} | {_pct(paper.get('success'))} | "
                      f"{_pct(s['no_grasp'])} | {_pct(s['no_free_approach'])} | "
                      f"{_pct(s['held_given_grasp'])} | "
-                     f"{_pct(s['top_reachable_used'])} | {s['approach_collisions']} |")
+                     f"{_pct(s['top_reachable_used'])} | {s['approach_collisions']} | {s['n_feasible']} | "
+                     f"{_pct(s['right_part_feasible'])} | {_pct(s['success_feasible'])} |")
     lines += ["", f"{report['seconds']:.0f} s. Right part: both planned contacts within 1 cm of the task's "
               "true part. Held in right part is the paper's overall success. A request with no executed "
-              "grasp fails every measure.", ""]
+              "grasp fails every measure. Feasible: the hand has a collision-free grasp on the true part of "
+              "the true mesh in that placement.", ""]
     return "\n".join(lines)

@@ -4,7 +4,8 @@ approach is free, then score it.
 
 Per task: right part (both planned contacts within 1 cm of the task's true part, dataset README), protocol
 success (sim.protocol), whether the top-ranked reachable grasp was the one used, how many grasps were skipped
-because the approach ran into the object or under the table.
+because the approach ran into the object or under the table, and whether the hand can grasp the true part at
+all in this placement (bench.dataset.part_graspable).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 import pybullet as pb
 
 from bench.cases import PreparedReference
-from bench.dataset import DatasetObject, part_success
+from bench.dataset import DatasetObject, part_graspable, part_success
 from pipeline.cloud import Cloud, CloudError
 from pipeline.grippers import GRIPPERS
 from pipeline.run import PlanParams, plan_grasps
@@ -53,7 +54,7 @@ def run_trial(obj: DatasetObject, reference: PreparedReference, tasks: list[str]
                 "n_points": int(len(points)), "mass": body.mass}
         params = PlanParams(support_plane=(0.0, 0.0, 1.0, 0.0), viewpoint=tuple(T_world_camera[:3, 3]),
                             gripper=gripper)
-        return [{**base, "task": task,
+        return [{**base, "task": task, "feasible": part_graspable(obj, T_world_object, task, gripper),
                  **_plan_and_execute(client, body, T_world_object, obj, reference, task, points, params)}
                 for task in tasks]
     finally:

@@ -1,12 +1,17 @@
-"""The grasp evaluation's feasibility check: can this hand grasp the true part at all, on the true mesh?"""
+"""The evaluations' feasibility check (bench.dataset.part_graspable): can this hand grasp the true part at
+all, on the true mesh?"""
 
 from __future__ import annotations
 
 import pytest
 
 from bench.cases import test_cases as dataset_cases
-from bench.dataset import load_dataset
-from bench.grasps import feasible, summarise
+from bench.dataset import load_dataset, part_graspable
+from bench.grasps import summarise
+
+
+def feasible(case, task: str, gripper: str) -> bool:
+    return part_graspable(case.obj, case.view.T_world_object, task, gripper, case.view.support_plane)
 
 
 @pytest.fixture(scope="module")

@@ -131,6 +131,7 @@ def test_trial_is_repeatable_for_a_seed(lemon_and_apple, tmp_path):
     first, again = (run_trial(lemon, apple, ["stack"], 0, 7, cache=tmp_path) for _ in range(2))
     assert len(first) == 1 and first[0]["task"] == "stack" and first[0]["n_points"] > 500
     assert first[0]["n_grasps"] > 0 and first[0]["executed_rank"] is not None
+    assert first[0]["feasible"] is True  # a lemon's equator fits the PG-70
     drop = {"plan_seconds"}
     assert {k: v for k, v in first[0].items() if k not in drop} == {k: v for k, v in again[0].items()
                                                                      if k not in drop}
