@@ -28,8 +28,10 @@ def main() -> None:
           f"{len(result.grasps)} grasps from reference object {result.reference_object_id}")
     for grasp in result.grasps[:5]:
         x, y, z = grasp.position
+        ax, ay, az = grasp.approach
         print(f"  #{grasp.rank}  score {grasp.score:.3f}  task value {grasp.task_value:.2f}  "
-              f"centre ({x:+.3f}, {y:+.3f}, {z:+.3f}) m  width {1000 * grasp.width:.0f} mm")
+              f"centre ({x:+.3f}, {y:+.3f}, {z:+.3f}) m  width {1000 * grasp.width:.0f} mm  "
+              f"approach ({ax:+.2f}, {ay:+.2f}, {az:+.2f})")
 
 
 if __name__ == "__main__":
