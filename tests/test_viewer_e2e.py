@@ -3,8 +3,8 @@
 An annotator logs in, clicks twice on the mug and saves: the API then holds a new task version with those
 two points on the mesh surface. A reviewer opens the finished job and approves grasp 0: the API then holds
 that review; another recolours the surface by variance (the pixels change), steps to grasp 1 and rejects it.
-A browser that has not logged in sees no object meanwhile. Screenshots of every step go to
-test-artifacts/viewer/.
+The annotator overlays the mug's two tasks. A browser that has not logged in sees no object meanwhile.
+Screenshots of every step go to test-artifacts/viewer/.
 """
 
 from __future__ import annotations
@@ -355,3 +355,18 @@ def test_reviewer_recolours_steps_and_rejects(stack: dict, browser: tuple) -> No
     assert (rank, "rejected", "fingers too close to the cap") in verdicts
     assert not errors, errors
     page.close()
+
+
+def test_annotator_overlays_the_tasks(browser: tuple, annotator: Page) -> None:
+    """After the save the mug has two tasks (handover and grasp): the overlay colours the mesh by both at once
+    and its legend names them."""
+    page, errors = annotator, browser[1]
+    _choose(page, "Colour by", "handover")
+    time.sleep(3.0)
+    one_task = _scene_pixels(_shot(page, "14_one_task")).astype(int)
+    _choose(page, "Colour by", "all tasks (overlay)")
+    page.get_by_text("Tasks overlaid (grey = 0, colour = 1)").wait_for()
+    time.sleep(3.0)
+    overlaid = _scene_pixels(_shot(page, "15_tasks_overlaid")).astype(int)
+    assert (np.abs(overlaid - one_task).max(axis=2) > 40).mean() > 0.02  # the mesh took other colours
+    assert not errors, errors

@@ -54,7 +54,7 @@ class BrowsePanel:
         self.quiet = Quiet()
         self.category.on_update(lambda _: self.quiet or self._fill_objects())
         self.object.on_update(lambda _: self.quiet or self.select(self.object.value))
-        self.color_by.on_update(lambda _: self.quiet or self.redraw())
+        self.color_by.on_update(lambda _: self.quiet or self.show_chosen())
         self.reload.on_click(lambda _: self.reload_all())
         self.load_objects()
 
@@ -128,6 +128,12 @@ class BrowsePanel:
             title = f"{choice} v{task.version}: task value g (1 = grasp here)"
             return viridis(self.values[choice]), colorbar_html(title, 0.0, 1.0), self.values[choice]
         return np.tile(np.array(PLAIN, dtype=np.uint8), (n, 1)), "", None
+
+    def show_chosen(self) -> None:
+        """The user picked what to colour by: show it, also over a draft being painted (its next edit shows
+        the draft again)."""
+        self.override = None
+        self.redraw()
 
     def redraw(self) -> None:
         """Send the mesh with its current colours to this client and re-attach the click handler."""
