@@ -13,11 +13,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from bench.arguments import dataset_folder, pick_objects
 from bench.report import write_report
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--dataset", type=Path, default=None, help="dataset folder (default: data/dataset)")
+    parser.add_argument("--dataset", type=dataset_folder, default=None,
+                        help="dataset folder (default: data/dataset)")
     parser.add_argument("--out", type=Path, required=True,
                         help="JSON file to write; a Markdown table goes next to it (same name, .md)")
     parser.add_argument("--objects", nargs="*", default=None, help="only these object names")
@@ -26,9 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from bench.dataset import DEFAULT_DATASET, load_dataset
 
-    objects = load_dataset(args.dataset or DEFAULT_DATASET)
-    if args.objects:
-        objects = [o for o in objects if o.name in set(args.objects)]
+    objects = pick_objects(load_dataset(args.dataset or DEFAULT_DATASET), args.objects)
     report = bench_reconstruct(objects, progress=lambda line: print(line, flush=True))
     markdown = write_report(args.out, report, to_markdown(report))
     s = report["summary"]

@@ -14,10 +14,10 @@ import argparse
 import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
 import numpy as np
 
+from bench.arguments import dataset_folder
 from bench.report import write_report
 
 DEFAULT_LEVELS = "1,4,16"
@@ -31,7 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--object", default="ycb_021_bleach_cleanser",
                         help="dataset object whose view 0 is sent")
     parser.add_argument("--task", default="pour")
-    parser.add_argument("--dataset", default=None, help="dataset folder (default data/dataset)")
+    parser.add_argument("--dataset", type=dataset_folder, default=None,
+                        help="dataset folder (default data/dataset)")
     parser.add_argument("--out", default=None, help="JSON report path (a Markdown table is printed)")
 
 
@@ -111,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
     from server.seed import load_demo
     from server.settings import Settings
 
-    root = Path(args.dataset) if args.dataset else DEFAULT_DATASET
+    root = args.dataset or DEFAULT_DATASET
     target = by_name(load_dataset(root))[args.object]
     view = target.views()[0]
     params = {"support_plane": view.support_plane.tolist(), "viewpoint": view.viewpoint.tolist()}

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from bench.arguments import dataset_folder, pick_objects
 from bench.report import write_report
 
 if TYPE_CHECKING:
@@ -27,7 +28,8 @@ TABLE_TASKS = ("open", "pour")  # the paper's Table I averages these two
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--dataset", type=Path, default=None, help="dataset folder (default: data/dataset)")
+    parser.add_argument("--dataset", type=dataset_folder, default=None,
+                        help="dataset folder (default: data/dataset)")
     parser.add_argument("--out", type=Path, required=True,
                         help="JSON file to write; the Markdown tables go next to it (same name, .md)")
     parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of " +
@@ -48,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from threadpoolctl import threadpool_limits
 
     objects = load_dataset(args.dataset or DEFAULT_DATASET)
+    pick_objects([o for o in objects if o.role == "test" and o.reference], args.objects, "test objects")
     with threadpool_limits(limits=1):  # as a worker does: BLAS threads oversubscribe busy cores badly
         report = evaluate(objects, methods, modes, args.objects,
                           progress=lambda line: print(line, flush=True))

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from bench.arguments import dataset_folder, gripper_names, pick_objects
 from bench.dataset import DEFAULT_DATASET
 from bench.report import write_report
 
@@ -24,11 +25,11 @@ CLASSES = ("bottle", "mug", "cup", "fruit", "pitcher")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--dataset", type=Path, default=DEFAULT_DATASET, help="dataset folder")
+    parser.add_argument("--dataset", type=dataset_folder, default=DEFAULT_DATASET, help="dataset folder")
     parser.add_argument("--out", required=True, type=Path, help="JSON to write (and a Markdown table beside)")
     parser.add_argument("--trials", type=int, default=3, help="random placements per test object")
     parser.add_argument("--objects", nargs="+", help="test objects (default: every test object)")
-    parser.add_argument("--gripper", default="pg70", help="pg70 (the paper's), franka or wsg50")
+    parser.add_argument("--gripper", default="pg70", choices=gripper_names(), help="pg70 is the paper's")
     parser.add_argument("--seed", type=int, default=0, help="placements and views depend only on this")
 
 
@@ -82,21 +83,13 @@ def run(args: argparse.Namespace) -> int:
 
     from bench.cases import prepare
     from bench.dataset import by_name, load_dataset
-    from pipeline.grippers import GRIPPERS
     from sim.trial import run_trial
 
     if args.trials < 1:
         raise SystemExit("--trials must be at least 1")
-    if args.gripper not in GRIPPERS:
-        raise SystemExit(f"--gripper must be one of {', '.join(GRIPPERS)}")
     objects = by_name(load_dataset(args.dataset))
-    tests = [o for o in objects.values() if o.role == "test" and o.reference in objects]
-    if args.objects:
-        unknown = sorted(set(args.objects) - {o.name for o in tests})
-        if unknown:
-            raise SystemExit(f"not test objects of {args.dataset}: {', '.join(unknown)}; "
-                             f"choose from {', '.join(o.name for o in tests)}")
-        tests = [o for o in tests if o.name in args.objects]
+    tests = pick_objects([o for o in objects.values() if o.role == "test" and o.reference in objects],
+                         args.objects, "test objects")
     start = time.perf_counter()
     references: dict = {}
     rows: list[dict] = []

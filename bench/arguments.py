@@ -1,0 +1,35 @@
+"""Command-line arguments shared by the benchmarks, validated where they are read: a wrong value stops the
+command with a message that says what to give instead, before any work is done."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def dataset_folder(value: str) -> Path:
+    """argparse type of --dataset: a folder holding the dataset's index.json."""
+    path = Path(value)
+    if not (path / "index.json").is_file():
+        raise argparse.ArgumentTypeError(f"{value} is not a dataset folder (it has no index.json)")
+    return path
+
+
+def gripper_names() -> list[str]:
+    """The choices of --gripper."""
+    from pipeline.grippers import GRIPPERS
+
+    return list(GRIPPERS)
+
+
+def pick_objects(objects: list, names: list[str] | None, what: str = "objects") -> list:
+    """The objects (DatasetObject-like, with .name) whose names are given, all of them when none is;
+    SystemExit naming the unknown names and the choices."""
+    if not names:
+        return objects
+    known = {o.name for o in objects}
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise SystemExit(f"not {what} of the dataset: {', '.join(unknown)}; choose from "
+                         f"{', '.join(sorted(known))}")
+    return [o for o in objects if o.name in set(names)]
