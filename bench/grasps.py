@@ -18,7 +18,7 @@ from pathlib import Path
 
 from bench.arguments import dataset_folder, gripper_names
 from bench.dataset import DEFAULT_DATASET
-from bench.report import write_report
+from bench.report import pct, write_report
 from bench.transfer import METHODS
 
 DEFAULT_SWEEP = "0,0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1"
@@ -131,10 +131,6 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _pct(value) -> str:
-    return "-" if value is None else f"{value:.1f}"
-
-
 def to_markdown(report: dict) -> str:
     lines = [f"# Grasp part success (class transfer, {report['gripper']}, transfer {report['transfer']}, "
              f"K_u = {report['k_u']}, epsilon = {report['epsilon']})", "",
@@ -142,13 +138,13 @@ def to_markdown(report: dict) -> str:
              "top-1 % (feasible) | no grasp % (feasible) | paper top-1 % |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for name, s in [*report["per_class"].items(), ("overall", report["overall"])]:
-        lines.append(f"| {name} | {s['n']} | {_pct(s['top1'])} | {_pct(s['top5'])} | {_pct(s['no_grasp'])} | "
-                     f"{_pct(s['top1_given_grasp'])} | {s['n_feasible']} | {_pct(s['top1_feasible'])} | "
-                     f"{_pct(s['no_grasp_feasible'])} | {_pct(s.get('paper_top1'))} |")
+        lines.append(f"| {name} | {s['n']} | {pct(s['top1'])} | {pct(s['top5'])} | {pct(s['no_grasp'])} | "
+                     f"{pct(s['top1_given_grasp'])} | {s['n_feasible']} | {pct(s['top1_feasible'])} | "
+                     f"{pct(s['no_grasp_feasible'])} | {pct(s.get('paper_top1'))} |")
     lines += ["", "Feasible: the gripper has a collision-free antipodal grasp on the true part of the true "
               "mesh as it rests on the table; the other requests have no grasp for this hand to find."]
     lines += ["", "## K_u sweep (paper Fig. 5)", "", "| K_u | top-1 % | no grasp % | mean grasps found |",
               "|---|---|---|---|"]
-    lines += [f"| {s['k_u']} | {_pct(s['top1'])} | {_pct(s['no_grasp'])} | {s['mean_grasps']:.1f} |"
+    lines += [f"| {s['k_u']} | {pct(s['top1'])} | {pct(s['no_grasp'])} | {s['mean_grasps']:.1f} |"
               for s in report["k_u_sweep"]]
     return "\n".join(lines) + "\n"

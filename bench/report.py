@@ -14,3 +14,8 @@ def write_report(out: str | Path, report: dict, markdown: str) -> Path:
     table = out.with_suffix(".md")
     table.write_text(markdown.rstrip("\n") + "\n")
     return table
+
+
+def pct(value: float | None) -> str:
+    """A percentage for a Markdown cell: one decimal, "-" when there is none."""
+    return "-" if value is None else f"{value:.1f}"

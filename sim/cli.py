@@ -16,7 +16,7 @@ from pathlib import Path
 
 from bench.arguments import dataset_folder, gripper_names, pick_objects
 from bench.dataset import DEFAULT_DATASET
-from bench.report import write_report
+from bench.report import pct, write_report
 
 # the paper's Table II (simulation, PG-70): right part and lift + rotate + shake success, per class
 PAPER = {"bottle": {"right_part": 96.1, "success": 88.8}, "mug": {"right_part": 92.8, "success": 85.9},
@@ -124,10 +124,6 @@ def _verdict(row: dict) -> str:
         (", right part" if row["right_part"] else ", wrong part")
 
 
-def _pct(value) -> str:
-    return "-" if value is None else f"{value:.1f}"
-
-
 def to_markdown(report: dict) -> str:
     """The per-class table, the paper's figures beside ours."""
     lines = [f"# Simulation (PyBullet, {report['gripper']}, {report['trials']} trial(s) per object, "
@@ -139,12 +135,12 @@ def to_markdown(report: dict) -> str:
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, s in [*report["per_class"].items(), ("overall", report["overall"])]:
         paper = s.get("paper") or {}
-        lines.append(f"| {name} | {s['n']} | {_pct(s['right_part'])} | {_pct(paper.get('right_part'))} | "
-                     f"{_pct(s['held'])} | {_pct(s['success'])} | {_pct(paper.get('success'))} | "
-                     f"{_pct(s['no_grasp'])} | {_pct(s['no_free_approach'])} | "
-                     f"{_pct(s['held_given_grasp'])} | "
-                     f"{_pct(s['top_reachable_used'])} | {s['approach_collisions']} | {s['n_feasible']} | "
-                     f"{_pct(s['right_part_feasible'])} | {_pct(s['success_feasible'])} |")
+        lines.append(f"| {name} | {s['n']} | {pct(s['right_part'])} | {pct(paper.get('right_part'))} | "
+                     f"{pct(s['held'])} | {pct(s['success'])} | {pct(paper.get('success'))} | "
+                     f"{pct(s['no_grasp'])} | {pct(s['no_free_approach'])} | "
+                     f"{pct(s['held_given_grasp'])} | "
+                     f"{pct(s['top_reachable_used'])} | {s['approach_collisions']} | {s['n_feasible']} | "
+                     f"{pct(s['right_part_feasible'])} | {pct(s['success_feasible'])} |")
     lines += ["", f"{report['seconds']:.0f} s. Right part: both planned contacts within 1 cm of the task's "
               "true part. Held in right part is the paper's overall success. A request with no executed "
               "grasp fails every measure. Feasible: the hand has a collision-free grasp on the true part of "

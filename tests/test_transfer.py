@@ -109,17 +109,26 @@ def test_corrupt_model_bytes_are_refused():
     assert err.value.code == "invalid_reference_model"
 
 
-@pytest.fixture(scope="module")
-def mug_view():
+def reconstructed_view(test_name: str, reference_name: str, index: int) -> tuple:
+    """(test object, reference object, its view ``index``, the cleaned cloud, its GPIS reconstruction), as a
+    robot's request would make them (table z = 0, camera known)."""
     from pipeline.reconstruct import reconstruct
 
     objects = by_name(load_dataset(DEFAULT_DATASET))
-    test, ref = objects["pybullet_mug"], objects["ycb_025_mug"]
-    view = test.views()[0]
+    test, ref = objects[test_name], objects[reference_name]
+    view = test.views()[index]
     cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint, support_plane=view.support_plane)
-    recon = reconstruct(cloud, view.support_plane, view.viewpoint)
-    models = {o.name: prepare_reference(*load_mesh(o.mesh_path), up=o.up) for o in (test, ref)}
-    return test, ref, view, cloud, recon, models
+    return test, ref, view, cloud, reconstruct(cloud, view.support_plane, view.viewpoint)
+
+
+def model_of(obj) -> ReferenceModel:
+    return prepare_reference(*load_mesh(obj.mesh_path), up=obj.up)
+
+
+@pytest.fixture(scope="module")
+def mug_view():
+    test, ref, view, cloud, recon = reconstructed_view("pybullet_mug", "ycb_025_mug", 0)
+    return test, ref, view, cloud, recon, {o.name: model_of(o) for o in (test, ref)}
 
 
 @pytest.mark.parametrize(("mode", "limit"), [("self", 0.03), ("class", 0.08)])
@@ -197,14 +206,8 @@ def test_icp_start_with_no_pair_in_reach_stays_put():
 
 @pytest.fixture(scope="module")
 def pitcher_view():
-    from pipeline.reconstruct import reconstruct
-
-    objects = by_name(load_dataset(DEFAULT_DATASET))
-    test, ref = objects["ycb_019_pitcher_base"], objects["ycb_025_mug"]
-    view = test.views()[0]
-    cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint, support_plane=view.support_plane)
-    recon = reconstruct(cloud, view.support_plane, view.viewpoint)
-    return test, ref, view, cloud, recon, prepare_reference(*load_mesh(ref.mesh_path), up=ref.up)
+    test, ref, view, cloud, recon = reconstructed_view("ycb_019_pitcher_base", "ycb_025_mug", 0)
+    return test, ref, view, cloud, recon, model_of(ref)
 
 
 def test_height_is_seen_only_when_the_camera_saw_above_the_top(pitcher_view):
@@ -235,15 +238,10 @@ def test_class_transfer_across_proportions_mug_to_pitcher(pitcher_view):
 def test_a_barely_seen_handle_decides_the_yaw():
     """pybullet_mug's view 2 sees its handle with 4 % of the points: the yaw must put the reference mug's
     handle there (within 20 degrees), not where the body alone fits a little better."""
-    from pipeline.reconstruct import reconstruct
     from pipeline.transfer import prepare_request
 
-    objects = by_name(load_dataset(DEFAULT_DATASET))
-    test, ref = objects["pybullet_mug"], objects["ycb_025_mug"]
-    view = test.views()[2]
-    cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint, support_plane=view.support_plane)
-    recon = reconstruct(cloud, view.support_plane, view.viewpoint)
-    model = prepare_reference(*load_mesh(ref.mesh_path), up=ref.up)
+    test, ref, view, cloud, recon = reconstructed_view("pybullet_mug", "ycb_025_mug", 2)
+    model = model_of(ref)
     result = transfer(model, ref.function("drink"), recon, cloud.points, view.support_plane,
                       viewpoint=view.viewpoint)
     request = prepare_request(recon, cloud.points, view.support_plane, viewpoint=view.viewpoint)
