@@ -15,6 +15,29 @@ def dataset_folder(value: str) -> Path:
     return path
 
 
+def output_file(value: str) -> Path:
+    """argparse type of --out: a file path whose folder exists or can be made, and can be written to, so that
+    minutes of measuring are not lost to a typo in the path at the end."""
+    path = Path(value)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{value} is a folder: give a file name such as "
+                                         f"{path / 'report.json'}")
+    folder = path.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(f"cannot make the folder of {value}: {exc.strerror}") from exc
+    existed = path.exists()
+    try:
+        with path.open("a"):
+            pass
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(f"cannot write {value}: {exc.strerror}") from exc
+    if not existed:
+        path.unlink()
+    return path
+
+
 def gripper_names() -> list[str]:
     """The choices of --gripper."""
     from pipeline.grippers import GRIPPERS

@@ -14,9 +14,8 @@ given over all requests and over the feasible ones, so that the method and the h
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from bench.arguments import dataset_folder, gripper_names
+from bench.arguments import dataset_folder, gripper_names, output_file
 from bench.dataset import DEFAULT_DATASET
 from bench.report import pct, write_report
 from bench.transfer import METHODS
@@ -26,7 +25,7 @@ DEFAULT_SWEEP = "0,0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", type=dataset_folder, default=DEFAULT_DATASET, help="dataset folder")
-    parser.add_argument("--out", required=True, type=Path, help="JSON to write (and a Markdown table)")
+    parser.add_argument("--out", required=True, type=output_file, help="JSON to write (and a Markdown table)")
     parser.add_argument("--gripper", default="pg70", choices=gripper_names(), help="pg70 is the paper's")
     parser.add_argument("--transfer", default="default", choices=METHODS, help="transfer method")
     parser.add_argument("--k-u", type=float, default=0.8, help="K_u of the headline figures")

@@ -7,16 +7,15 @@ the reference precomputed, as in the service; the cold cost of preparing each re
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from bench.arguments import dataset_folder, gripper_names
+from bench.arguments import dataset_folder, gripper_names, output_file
 from bench.dataset import DEFAULT_DATASET
 from bench.report import write_report
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", type=dataset_folder, default=DEFAULT_DATASET, help="dataset folder")
-    parser.add_argument("--out", required=True, type=Path, help="JSON to write (and a Markdown table)")
+    parser.add_argument("--out", required=True, type=output_file, help="JSON to write (and a Markdown table)")
     parser.add_argument("--gripper", default="pg70", choices=gripper_names())
     parser.add_argument("--all-tasks", action="store_true", help="one request per task, not per view")
     parser.add_argument("--limit", type=int, help="only the first N test views")

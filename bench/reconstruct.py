@@ -11,16 +11,15 @@ the wall time; the summary records the load average at the end.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from bench.arguments import dataset_folder, pick_objects
+from bench.arguments import dataset_folder, output_file, pick_objects
 from bench.report import write_report
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", type=dataset_folder, default=None,
                         help="dataset folder (default: data/dataset)")
-    parser.add_argument("--out", type=Path, required=True,
+    parser.add_argument("--out", type=output_file, required=True,
                         help="JSON file to write; a Markdown table goes next to it (same name, .md)")
     parser.add_argument("--objects", nargs="*", default=None, help="only these object names")
 

@@ -17,7 +17,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from bench.arguments import dataset_folder
+from bench.arguments import dataset_folder, output_file, pick_objects
 from bench.report import write_report
 
 DEFAULT_LEVELS = "1,4,16"
@@ -33,7 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", default="pour")
     parser.add_argument("--dataset", type=dataset_folder, default=None,
                         help="dataset folder (default data/dataset)")
-    parser.add_argument("--out", default=None, help="JSON report path (a Markdown table is printed)")
+    parser.add_argument("--out", type=output_file, default=None,
+                        help="JSON report path (a Markdown table is printed)")
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -105,7 +106,7 @@ def markdown(report: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bench.dataset import DEFAULT_DATASET, by_name, load_dataset
+    from bench.dataset import DEFAULT_DATASET, load_dataset
     from client import TigraspClient
     from db.session import Database
     from server.embedded import serve_in_thread
@@ -113,7 +114,13 @@ def run(args: argparse.Namespace) -> int:
     from server.settings import Settings
 
     root = args.dataset or DEFAULT_DATASET
-    target = by_name(load_dataset(root))[args.object]
+    objects = load_dataset(root)
+    target = pick_objects([o for o in objects if o.views()], [args.object], "objects with views")[0]
+    tasks = sorted({t for o in objects if o.role == "reference" and o.category == target.category
+                    for t in o.tasks})
+    if args.task not in tasks:
+        raise SystemExit(f"no {target.category} reference has the task {args.task!r}; choose from "
+                         f"{', '.join(tasks) or 'none (the class has no reference)'}")
     view = target.views()[0]
     params = {"support_plane": view.support_plane.tolist(), "viewpoint": view.viewpoint.tolist()}
     levels = [int(n) for n in args.clients.split(",")]

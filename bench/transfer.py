@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from bench.arguments import dataset_folder, pick_objects
+from bench.arguments import dataset_folder, output_file, pick_objects
 from bench.report import write_report
 
 if TYPE_CHECKING:
@@ -30,7 +30,7 @@ TABLE_TASKS = ("open", "pour")  # the paper's Table I averages these two
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", type=dataset_folder, default=None,
                         help="dataset folder (default: data/dataset)")
-    parser.add_argument("--out", type=Path, required=True,
+    parser.add_argument("--out", type=output_file, required=True,
                         help="JSON file to write; the Markdown tables go next to it (same name, .md)")
     parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of " +
                         ", ".join(METHODS))

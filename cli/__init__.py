@@ -48,11 +48,46 @@ def build_parser() -> argparse.ArgumentParser:
 def _attach(parser: argparse.ArgumentParser, module_name: str) -> None:
     module = importlib.import_module(module_name)
     module.add_arguments(parser)
-    parser.set_defaults(handler=module.run)
+    parser.set_defaults(handler=module.run, parser=parser)
+
+
+def _numbers(text: str, kind: type) -> list:
+    return [kind(v) for v in str(text).split(",") if v.strip()]
+
+
+def check_arguments(args: argparse.Namespace) -> str | None:
+    """What is wrong with the shared options of the commands (``--limit``, ``--k-u``, ``--epsilon``,
+    ``--k-u-sweep``, ``--clients``, ``--requests``, ``--workers``), or None: refused before any work."""
+    limit, k_u, epsilon = (getattr(args, name, None) for name in ("limit", "k_u", "epsilon"))
+    if limit is not None and limit < 1:
+        return f"--limit must be at least 1, got {limit}"
+    for name, value, closed in (("--k-u", k_u, True), ("--epsilon", epsilon, False)):
+        if value is not None and not (0.0 <= value <= 1.0 if closed else 0.0 <= value < 1.0):
+            return f"{name} must be in [0, 1{']' if closed else ')'}, got {value}"
+    checks = (("k_u_sweep", "--k-u-sweep", float, lambda v: 0.0 <= v <= 1.0, "numbers in [0, 1]"),
+              ("clients", "--clients", int, lambda v: v >= 1, "positive integers"))
+    for attr, flag, kind, ok, what in checks:
+        text = getattr(args, attr, None)
+        if text is None:
+            continue
+        try:
+            values = _numbers(text, kind)
+        except ValueError:
+            values = []
+        if not values or not all(ok(v) for v in values):
+            return f"{flag} must be comma-separated {what}, got {text!r}"
+    for attr, low in (("requests", 0), ("workers", 1)):
+        value = getattr(args, attr, None)
+        if isinstance(value, int) and value < low:
+            return f"--{attr} must be at least {low}, got {value}"
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    problem = check_arguments(args)
+    if problem:
+        args.parser.error(problem)
     return int(args.handler(args) or 0)
 
 

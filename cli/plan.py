@@ -21,6 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task-name", help="which of a dataset record's tasks to use (e.g. pour)")
     parser.add_argument("--cloud", required=True, type=Path,
                         help="partial cloud (.npy .npz .ply .pcd .xyz .json; format read from content)")
+    parser.add_argument("--units", choices=("m", "mm"), default="m",
+                        help="the reference file's length unit (the cloud is always metres)")
     parser.add_argument("--up", nargs=3, type=float, default=(0.0, 0.0, 1.0), metavar=("X", "Y", "Z"),
                         help="the reference's up axis in its own frame")
     parser.add_argument("--k-u", type=float, default=0.8, help="uncertainty gain K_u in [0, 1], eq. (8)")
@@ -58,8 +60,8 @@ def reference_key(mesh_bytes: bytes, up) -> str:
     return digest.hexdigest()
 
 
-def load_reference(path: Path, up, use_cache: bool = True):
-    """(Reference, whether it came from the cache)."""
+def load_reference(path: Path, up, use_cache: bool = True, units: str = "m"):
+    """(Reference, whether it came from the cache); ``units``: the mesh file's, "m" or "mm"."""
     import numpy as np
 
     from pipeline.run import Reference
@@ -67,9 +69,10 @@ def load_reference(path: Path, up, use_cache: bool = True):
     from pipeline.transfer import ReferenceModel
 
     data = path.read_bytes()
-    vertices, faces, _ = load_object(data, filename=path.name)
+    vertices, faces, _ = load_object(data, filename=path.name, units=units)
     reference = Reference(vertices, faces, tuple(up), name=path.stem)
-    file = cache_dir() / f"reference-{reference_key(data, up)}.bin"
+    key = reference_key(data if units == "m" else data + b"\0units=mm", up)
+    file = cache_dir() / f"reference-{key}.bin"
     if use_cache and file.exists():
         try:
             model = ReferenceModel.from_bytes(file.read_bytes())
@@ -92,6 +95,9 @@ def read_task(path: Path, name: str | None) -> tuple[str, dict]:
     import json
 
     record = json.loads(path.read_text())
+    if not isinstance(record, dict):
+        raise ValueError(f'{path} must hold a JSON object {{"points", "values", "lengthscale"}} or a dataset '
+                         "record")
     if "tasks" in record:
         tasks = record["tasks"]
         if name not in tasks:
@@ -103,22 +109,34 @@ def read_task(path: Path, name: str | None) -> tuple[str, dict]:
 
 
 def _camera_of(path: Path):
+    """The camera position of an .npz cloud's ``T_world_camera`` (4 x 4), or None (not an .npz, none given,
+    or an unreadable archive, which reading the cloud reports)."""
     import io
+    import zipfile
 
     import numpy as np
 
     data = path.read_bytes()
     if data[:4] != b"PK\x03\x04":
         return None
-    with np.load(io.BytesIO(data), allow_pickle=False) as z:
-        return z["T_world_camera"][:3, 3].astype(float).tolist() if "T_world_camera" in z.files else None
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            if "T_world_camera" not in z.files:
+                return None
+            pose = np.asarray(z["T_world_camera"], float)
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError):
+        return None
+    if pose.shape != (4, 4) or not np.isfinite(pose).all():
+        raise ValueError(f"{path}: T_world_camera must be a finite 4 x 4 pose, got shape {pose.shape}; "
+                         "or give --viewpoint X Y Z")
+    return pose[:3, 3].tolist()
 
 
 def run(args: argparse.Namespace) -> int:
     import json
     import time
 
-    from pipeline.cloud import CloudError
+    from pipeline.cloud import CloudError, check_view, validate_cloud
     from pipeline.cloud_formats import read_cloud
     from pipeline.run import PlanError, PlanParams, plan_grasps
     from pipeline.shapes import MeshError
@@ -131,11 +149,12 @@ def run(args: argparse.Namespace) -> int:
                             support_plane=args.support_plane, transfer=args.transfer,
                             viewpoint=args.viewpoint or _camera_of(args.cloud))
         task_name, task = read_task(args.task, args.task_name)
+        cloud = validate_cloud(read_cloud(args.cloud))  # a bad cloud fails before the reference's preparation
+        check_view(cloud.points, params.plane, params.camera)
         t0 = time.perf_counter()
-        reference, cached = load_reference(args.reference, args.up, not args.no_cache)
+        reference, cached = load_reference(args.reference, args.up, not args.no_cache, args.units)
         t_reference = time.perf_counter() - t0
         values = task_function(reference.vertices, task["points"], task["values"], task.get("lengthscale"))
-        cloud = read_cloud(args.cloud)
         result = plan_grasps(reference, values, cloud, params, task=task_name, frame_id=args.frame_id,
                              progress=lambda stage, fraction: print(f"  {fraction:4.0%} {stage}", flush=True))
     except (PlanError, CloudError, MeshError, TaskError, TransferError) as exc:
@@ -146,12 +165,16 @@ def run(args: argparse.Namespace) -> int:
         return 2
     out = {**result.to_dict(), "timings": {"reference": t_reference, **result.timings},
            "reference": {"name": reference.name, "cached": cached}, "params": result.params}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=1))
-    if args.artifacts:
-        args.artifacts.mkdir(parents=True, exist_ok=True)
-        for name, data in result.artifacts().items():
-            (args.artifacts / name).write_bytes(data)
+    try:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(out, indent=1))
+        if args.artifacts:
+            args.artifacts.mkdir(parents=True, exist_ok=True)
+            for name, data in result.artifacts().items():
+                (args.artifacts / name).write_bytes(data)
+    except OSError as exc:
+        print(f"error: could not write the result: {exc}")
+        return 2
     print_summary(out)
     print(f"result: {args.out.resolve()}")
     if args.artifacts:

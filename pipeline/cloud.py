@@ -14,6 +14,7 @@ from pipeline.errors import PipelineError
 
 MIN_POINTS = 50
 MAX_POINTS = 200_000
+MAX_CLOUD_SIZE = 10.0  # metres across: a depth camera's range; a cloud in millimetres is far larger
 
 
 class CloudError(PipelineError):
@@ -66,6 +67,57 @@ def validate_cloud(cloud: Cloud) -> Cloud:
         raise CloudError("all points lie on a line (or one spot): the cloud does not show a surface",
                          "degenerate_cloud")
     return cloud
+
+
+def check_view(points: np.ndarray, support_plane: np.ndarray | None = None,
+               viewpoint: np.ndarray | None = None) -> None:
+    """Check a request's geometry before any work: points (N, 3) finite metres (``validate_cloud``),
+    support_plane (4,) [nx, ny, nz, d] with n up, viewpoint (3,) the camera position, both in the cloud's
+    frame.
+
+    The cloud must span less than 10 m (else ``implausible_size``: millimetres sent as metres). Enough
+    points must lie above the plane (else ``too_few_points``: a flipped normal, a wrong offset, or a
+    cloud of the table alone), and the camera must be above the plane and outside the cloud, at least 1 cm
+    from every point (else ``invalid_viewpoint``). Raises CloudError saying which value to fix.
+    """
+    size = float(np.linalg.norm(np.ptp(points, axis=0)))
+    if size > MAX_CLOUD_SIZE:
+        raise CloudError(f"the cloud spans {size:.4g} m (bounding-box diagonal), more than "
+                         f"{MAX_CLOUD_SIZE:g} m: send metres (a cloud in millimetres? divide it by 1000)",
+                         "implausible_size",
+                         {"size_m": size, "max_m": MAX_CLOUD_SIZE})
+    plane = None if support_plane is None else np.asarray(support_plane, float)
+    if plane is not None:
+        plane = plane / np.linalg.norm(plane[:3])
+        height = points @ plane[:3] + plane[3]
+        above = int((height > 3e-3).sum())
+        if above < MIN_POINTS:
+            raise CloudError(
+                f"only {above} of {len(points)} points lie more than 3 mm above the support plane "
+                f"{np.round(plane, 4).tolist()}: its normal must point up (towards the object and the "
+                "camera) with n.x + d = 0 on the table; check its sign and offset, or whether the cloud "
+                "shows only the table", "too_few_points",
+                {"n_points": int(len(points)), "n_above": above, "min": MIN_POINTS})
+    if viewpoint is None:
+        return
+    camera = np.asarray(viewpoint, float)
+    if plane is not None and camera @ plane[:3] + plane[3] < 0:
+        raise CloudError(f"the viewpoint {camera.tolist()} is below the support plane: give the camera's "
+                         "position in the cloud's frame (it sees the object from above the table)",
+                         "invalid_viewpoint", {"viewpoint": camera.tolist()})
+    rays = points - camera
+    distance = np.linalg.norm(rays, axis=1)
+    if distance.min() < 0.01:
+        raise CloudError(f"the viewpoint {camera.tolist()} is {1000 * distance.min():.1f} mm from a point of "
+                         "the cloud: give the camera's position in the cloud's frame (metres), which sees "
+                         "the surface from a distance", "invalid_viewpoint", {"viewpoint": camera.tolist()})
+    rays /= distance[:, None]
+    axis = rays.mean(axis=0)
+    behind = float((rays @ axis <= 0).mean()) if np.linalg.norm(axis) > 1e-9 else 1.0
+    if behind > 0.05:  # a camera sees everything within less than a half-space in front of it
+        raise CloudError(f"the viewpoint {camera.tolist()} is surrounded by the cloud ({100 * behind:.0f} % "
+                         "of the points lie behind it): give the camera's position in the cloud's frame",
+                         "invalid_viewpoint", {"viewpoint": camera.tolist()})
 
 
 def remove_outliers(points: np.ndarray, k: int = 16, std_ratio: float = 2.5) -> np.ndarray:

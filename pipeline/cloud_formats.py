@@ -28,6 +28,20 @@ def read_cloud(source: str | Path | bytes) -> Cloud:
     data = Path(source).read_bytes() if isinstance(source, str | Path) else bytes(source)
     if not data:
         raise CloudError("the cloud is empty (0 bytes)", "empty_cloud")
+    try:
+        return _sniffed(data)
+    except CloudError:
+        raise
+    except (ValueError, KeyError, IndexError, TypeError, OverflowError, RecursionError, EOFError) as exc:
+        # a header that contradicts itself (a count that is not a number, an unknown type, a missing
+        # field, ...): the reader's own checks missed it; still the sender's data, never a server error
+        raise CloudError(f"could not read the cloud: {type(exc).__name__}: {exc}"[:500],
+                         "unreadable_cloud") from exc
+
+
+def _sniffed(data: bytes) -> Cloud:
+    if data[:3] == b"\xef\xbb\xbf":  # a UTF-8 byte order mark before text (.xyz, JSON, ascii PLY/PCD)
+        data = data[3:]
     if data[:6] == b"\x93NUMPY":
         return _from_array(_load_npy(data))
     if data[:4] == b"PK\x03\x04":
@@ -58,8 +72,10 @@ def _from_array(array: np.ndarray, normals: np.ndarray | None = None) -> Cloud:
         if {"normal_x", "normal_y", "normal_z"} <= set(names):
             normals = np.stack([array[f"normal_{c}"] for c in "xyz"], axis=-1)
         array = xyz
-    if not np.issubdtype(array.dtype, np.number):
-        raise CloudError(f"the cloud must hold numbers, got dtype {array.dtype}", "invalid_cloud_dtype")
+    if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
+        raise CloudError(f"the cloud must hold real numbers, got dtype {array.dtype}", "invalid_cloud_dtype")
+    if array.ndim == 3 and array.shape[2] in (3, 6):  # an organised (H x W x 3) cloud, as depth cameras give
+        array = array.reshape(-1, array.shape[2])
     if array.ndim != 2 or array.shape[1] not in (3, 6):
         raise CloudError(
             f"the cloud must be an N x 3 (xyz) or N x 6 (xyz + normals) array, got shape {array.shape}",
@@ -115,19 +131,34 @@ def _read_xyz(data: bytes) -> Cloud:
             "unrecognised cloud format: expected .npy, .npz, .ply, .pcd, .xyz text or JSON",
             "unsupported_format",
         ) from exc
-    rows = [line.replace(",", " ").split() for line in text.splitlines()]
-    rows = [r for r in rows if r and not r[0].startswith("#")]
+    rows = [line.replace(",", " ").replace(";", " ").split() for line in text.splitlines()]
+    rows = [r for r in rows if r and not r[0].startswith(("#", "//"))]
+    if len(rows) > 1 and not _numeric(rows[0]) and _numeric(rows[1]):  # a CSV header such as "x,y,z"
+        rows = rows[1:]
     try:
-        array = np.array([[float(v) for v in r] for r in rows], dtype=np.float64)
+        values = [[float(v) for v in r] for r in rows]
     except ValueError as exc:
         raise CloudError(
             "unrecognised cloud format: expected .npy, .npz, .ply, .pcd, .xyz text or JSON",
             "unsupported_format",
         ) from exc
+    if len({len(r) for r in values}) > 1:
+        line = next(i for i, r in enumerate(values) if len(r) != len(values[0]))
+        raise CloudError(f"an .xyz cloud needs the same count of numbers on each line (data row {line} has "
+                         f"{len(values[line])}, the first {len(values[0])})", "invalid_cloud_shape")
+    array = np.array(values, dtype=np.float64)
     if array.ndim != 2 or array.shape[1] < 3:
         raise CloudError("an .xyz cloud needs at least 3 numbers per line, the same count on each line",
                          "invalid_cloud_shape")
     return _from_array(array[:, :6] if array.shape[1] >= 6 else array[:, :3])
+
+
+def _numeric(row: list[str]) -> bool:
+    try:
+        [float(v) for v in row]
+    except ValueError:
+        return False
+    return True
 
 
 _PLY_TYPES = {
@@ -138,28 +169,39 @@ _PLY_TYPES = {
 
 
 def _read_ply(data: bytes) -> Cloud:
-    """Vertices (and normals if present) of a PLY file; faces, if any, are ignored here."""
+    """Vertices (and normals if present) of a PLY file; faces and other elements are skipped."""
     end = data.find(b"end_header")
     if end < 0:
         raise CloudError("PLY without 'end_header'", "unreadable_cloud")
-    body_start = data.index(b"\n", end) + 1
+    newline = data.find(b"\n", end)
+    body_start = len(data) if newline < 0 else newline + 1
     header = data[:end].decode("ascii", errors="replace").splitlines()
-    fmt = next((h.split()[1] for h in header if h.startswith("format")), None)
+    fmt = next((h.split()[1] for h in header if h.startswith("format") and len(h.split()) > 1), None)
     elements: list[tuple[str, int, list[tuple[str, str, str | None]]]] = []
     for line in header:
         parts = line.split()
         if not parts:
             continue
         if parts[0] == "element":
+            if len(parts) < 3 or not parts[2].isdigit():
+                raise CloudError(f"PLY header line {line.strip()!r} needs 'element NAME COUNT'",
+                                 "unreadable_cloud")
             elements.append((parts[1], int(parts[2]), []))
         elif parts[0] == "property" and elements:
+            if len(parts) < (5 if parts[1:2] == ["list"] else 3):
+                raise CloudError(f"PLY header line {line.strip()!r} is incomplete", "unreadable_cloud")
             if parts[1] == "list":
                 elements[-1][2].append((parts[4], parts[3], parts[2]))
             else:
                 elements[-1][2].append((parts[2], parts[1], None))
-    if not elements or elements[0][0] != "vertex":
-        raise CloudError("PLY must start with a 'vertex' element", "unreadable_cloud")
-    _, count, props = elements[0]
+    index = next((i for i, e in enumerate(elements) if e[0] == "vertex"), None)
+    if index is None:
+        raise CloudError("PLY without a 'vertex' element", "unreadable_cloud")
+    before = elements[:index]  # e.g. a 'camera' element some scanners write first
+    if any(p[2] is not None for e in before for p in e[2]):
+        raise CloudError("PLY elements with list properties before 'vertex' are not supported",
+                         "unsupported_format")
+    _, count, props = elements[index]
     names = [p[0] for p in props]
     if not {"x", "y", "z"} <= set(names):
         raise CloudError(f"PLY vertices need x, y, z properties (has {names})", "invalid_cloud_shape")
@@ -167,17 +209,22 @@ def _read_ply(data: bytes) -> Cloud:
         raise CloudError("PLY vertex element with list properties is not supported", "unsupported_format")
     try:
         if fmt == "ascii":
-            lines = data[body_start:].decode("ascii").split("\n")[:count]
-            table = np.array([[float(v) for v in ln.split()[: len(props)]] for ln in lines], dtype=np.float64)
+            skip = sum(e[1] for e in before)
+            lines = [ln for ln in data[body_start:].decode("ascii").splitlines() if ln.strip()]
+            lines = lines[skip: skip + count]
+            table = np.array([[float(v) for v in ln.split()[: len(props)]] for ln in lines],
+                             dtype=np.float64).reshape(-1, len(props))
             column = {n: table[:, i] for i, n in enumerate(names)}
         elif fmt in ("binary_little_endian", "binary_big_endian"):
             order = "<" if fmt == "binary_little_endian" else ">"
+            skip = sum(e[1] * np.dtype([(n, order + _PLY_TYPES[t]) for n, t, _ in e[2]]).itemsize
+                       for e in before)
             dtype = np.dtype([(n, order + _PLY_TYPES[t]) for n, t, _ in props])
-            table = np.frombuffer(data, dtype=dtype, count=count, offset=body_start)
+            table = np.frombuffer(data, dtype=dtype, count=count, offset=body_start + skip)
             column = {n: table[n].astype(np.float64) for n in names}
         else:
             raise CloudError(f"unknown PLY format {fmt!r}", "unreadable_cloud")
-    except (ValueError, KeyError, IndexError) as exc:
+    except (ValueError, KeyError, IndexError, TypeError) as exc:
         raise CloudError(f"PLY body does not match its header: {exc}", "unreadable_cloud") from exc
     if len(column["x"]) != count:
         raise CloudError("PLY body is shorter than its header says", "unreadable_cloud")
@@ -214,7 +261,21 @@ def _read_pcd(data: bytes) -> Cloud:
         raise CloudError(f"incomplete PCD header: {exc}", "unreadable_cloud") from exc
     if not {"x", "y", "z"} <= set(fields):
         raise CloudError(f"PCD needs x, y, z fields (has {fields})", "invalid_cloud_shape")
+    if not len(fields) == len(sizes) == len(types) == len(counts):
+        raise CloudError(f"PCD header: FIELDS, SIZE, TYPE and COUNT must have one entry per field "
+                         f"({len(fields)}, {len(sizes)}, {len(types)}, {len(counts)})", "unreadable_cloud")
     kinds = {"F": "f", "I": "i", "U": "u"}
+    bad = [f"{t}{s}" for t, s in zip(types, sizes, strict=True)
+           if t.upper() not in kinds or s not in ((2, 4, 8) if t.upper() == "F" else (1, 2, 4, 8))]
+    if bad or any(c < 1 for c in counts):
+        raise CloudError(f"PCD header: unsupported TYPE/SIZE {', '.join(bad) or 'COUNT < 1'} (F 4/8, I or U "
+                         "1/2/4/8)", "unreadable_cloud")
+    types = [t.upper() for t in types]
+    seen: dict[str, int] = {}
+    for i, f in enumerate(fields):  # PCL repeats '_' for padding; a structured dtype needs unique names
+        seen[f] = seen.get(f, 0) + 1
+        if seen[f] > 1:
+            fields[i] = f"{f}#{seen[f]}"
     dtype = np.dtype([(f, f"<{kinds[t]}{s}", (c,)) if c > 1 else (f, f"<{kinds[t]}{s}")
                       for f, s, t, c in zip(fields, sizes, types, counts, strict=True)])
     try:

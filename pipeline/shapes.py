@@ -129,13 +129,21 @@ def mesh_from_cloud(points: np.ndarray, normals: np.ndarray | None = None,
     return clean_mesh(vertices, faces)
 
 
+# The size of an object a robot hand can grasp (bounding-box diagonal, metres): outside it the file's unit is
+# almost surely wrong (millimetres read as metres, or the reverse), and the working mesh would be absurd.
+MIN_OBJECT_SIZE, MAX_OBJECT_SIZE = 0.01, 3.0
+
+
 def load_object(source: str | Path | bytes, filename: str | None = None,
                 units: str = "m") -> tuple[np.ndarray, np.ndarray, str]:
-    """A reference object from a mesh file or a full point cloud file: (vertices, faces, "mesh" | "cloud")."""
+    """A reference object from a mesh file or a full point cloud file: (vertices, faces, "mesh" | "cloud").
+
+    Raises MeshError ``implausible_size`` when the object is not 1 cm to 3 m across (a unit mix-up).
+    """
     data = _read(source)
     try:
         vertices, faces = load_mesh(data, filename, units)
-        return (*clean_mesh(vertices, faces), "mesh")
+        return (*_plausible(*clean_mesh(vertices, faces), units), "mesh")
     except MeshError as exc:
         if exc.code not in ("no_faces", "unsupported_mesh_format"):
             raise
@@ -145,7 +153,23 @@ def load_object(source: str | Path | bytes, filename: str | None = None,
         raise MeshError(f"neither a mesh nor a point cloud: {exc}", "unsupported_mesh_format") from exc
     scale = _scale(units)
     cloud = Cloud(cloud.points * scale, cloud.normals)
+    _plausible(cloud.points, np.zeros((0, 3), np.int64), units)
     return (*mesh_from_cloud(cloud.points, cloud.normals), "cloud")
+
+
+def _plausible(vertices: np.ndarray, faces: np.ndarray, units: str) -> tuple[np.ndarray, np.ndarray]:
+    size = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    if not MIN_OBJECT_SIZE <= size <= MAX_OBJECT_SIZE:
+        too_big = size > MAX_OBJECT_SIZE
+        hint = "check the file's unit"
+        if too_big and units == "m":
+            hint = "if the file is in millimetres, give units 'mm' (form field units, or --units mm)"
+        elif not too_big and units == "mm":
+            hint = "if the file is in metres, give units 'm'"
+        raise MeshError(f"the object is {size:.4g} m across (bounding-box diagonal); a reference must be "
+                        f"{MIN_OBJECT_SIZE * 1000:g} mm to {MAX_OBJECT_SIZE:g} m: {hint}", "implausible_size",
+                        {"size_m": size, "units": units})
+    return vertices, faces
 
 
 # ----------------------------------------------------------------------------------------------------------

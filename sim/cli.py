@@ -12,9 +12,8 @@ Writes JSON (with one row per trial and task) and a Markdown table next to it.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from bench.arguments import dataset_folder, gripper_names, pick_objects
+from bench.arguments import dataset_folder, gripper_names, output_file, pick_objects
 from bench.dataset import DEFAULT_DATASET
 from bench.report import pct, write_report
 
@@ -26,7 +25,8 @@ CLASSES = ("bottle", "mug", "cup", "fruit", "pitcher")
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", type=dataset_folder, default=DEFAULT_DATASET, help="dataset folder")
-    parser.add_argument("--out", required=True, type=Path, help="JSON to write (and a Markdown table beside)")
+    parser.add_argument("--out", required=True, type=output_file,
+                        help="JSON to write (and a Markdown table beside)")
     parser.add_argument("--trials", type=int, default=3, help="random placements per test object")
     parser.add_argument("--objects", nargs="+", help="test objects (default: every test object)")
     parser.add_argument("--gripper", default="pg70", choices=gripper_names(), help="pg70 is the paper's")

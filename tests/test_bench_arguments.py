@@ -27,3 +27,36 @@ def test_unknown_objects_are_named_with_the_choices(argv, tmp_path):
         main([*argv, "--objects", "ycb_999_nothing", "--out", str(tmp_path / "out.json")])
     assert "ycb_999_nothing" in str(stop.value.code) and "ycb_021_bleach_cleanser" in str(stop.value.code)
     assert not (tmp_path / "out.json").exists()
+
+
+@pytest.mark.parametrize("argv", [["eval", "grasps"], ["bench", "pipeline"], ["sim"], ["bench", "service"]])
+def test_an_output_that_cannot_be_written_is_refused_before_any_work(argv, tmp_path, capsys):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    for out, says in ((blocker / "report.json", "cannot make the folder"), (tmp_path, "is a folder")):
+        with pytest.raises(SystemExit) as stop:
+            main([*argv, "--out", str(out)])
+        assert stop.value.code == 2
+        assert says in capsys.readouterr().err
+    assert blocker.read_text() == "not a folder"
+
+
+def test_a_writable_output_is_left_as_it_was(tmp_path):
+    from bench.arguments import output_file
+
+    fresh = tmp_path / "new" / "report.json"
+    assert output_file(str(fresh)) == fresh and not fresh.exists() and fresh.parent.is_dir()
+    kept = tmp_path / "old.json"
+    kept.write_text("{}")
+    assert output_file(str(kept)) == kept and kept.read_text() == "{}"
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--object", "ycb_999_nothing"], "ycb_021_bleach_cleanser"),
+    (["--task", "juggle"], "choose from handover, open, pour"),
+    (["--object", "ycb_026_sponge"], "the class has no reference"),
+])
+def test_the_service_benchmark_names_a_wrong_object_or_task(argv, says):
+    with pytest.raises(SystemExit) as stop:
+        main(["bench", "service", *argv])
+    assert says in str(stop.value.code)

@@ -82,13 +82,15 @@ def _json_cloud(cloud: Any) -> Any:
     try:
         points = np.asarray(cloud["points"], dtype=np.float64)
         normals = None if cloud.get("normals") is None else np.asarray(cloud["normals"], dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ApiError(422, "invalid_cloud_shape", "cloud points must be a list of [x, y, z] numbers") \
             from exc
-    bad_normals = normals is not None and normals.shape != points.shape
-    if points.ndim != 2 or points.shape[1:] != (3,) or bad_normals:
-        raise ApiError(422, "invalid_cloud_shape", f"cloud points must be N x 3 (normals likewise), got "
-                       f"{points.shape}", {"shape": list(points.shape)})
+    if points.ndim != 2 or points.shape[1:] != (3,):
+        raise ApiError(422, "invalid_cloud_shape", f"cloud points must be N x 3, got {points.shape}",
+                       {"shape": list(points.shape)})
+    if normals is not None and normals.shape != points.shape:
+        raise ApiError(422, "invalid_cloud_shape", f"cloud normals must be N x 3 like the points "
+                       f"{points.shape}, got {normals.shape}", {"shape": list(normals.shape)})
     return Cloud(points, normals)
 
 
@@ -115,7 +117,7 @@ async def parse(request: Request) -> tuple[GraspRequestFields, Any]:
 def _load_json(data: bytes, what: str) -> Any:
     try:
         return json.loads(data)
-    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError, UnicodeDecodeError, a 5,000-digit integer
         raise ApiError(400, "invalid_json", f"{what} is not valid JSON: {exc}") from exc
 
 
@@ -159,6 +161,17 @@ def _plan_params(fields: GraspRequestFields) -> dict[str, Any]:
         raise from_pipeline(exc) if hasattr(exc, "code") else ApiError(
             422, "invalid_params", f"params: {exc}") from exc
     return params
+
+
+def _check_view(cloud: Any, params: dict[str, Any]) -> None:
+    """The cloud against its support plane and viewpoint (a flipped plane, a camera inside the cloud, a cloud
+    in millimetres): 422 now rather than a failed job later."""
+    from pipeline.cloud import CloudError, check_view
+
+    try:
+        check_view(cloud.points, params.get("support_plane"), params.get("viewpoint"))
+    except CloudError as exc:
+        raise from_pipeline(exc) from exc
 
 
 def _enqueue(db: Database, settings: Settings, caller: Caller, fields: GraspRequestFields, params: dict,
@@ -227,6 +240,7 @@ async def create_grasp_request(
 ) -> JSONResponse:
     fields, cloud = await parse(request)
     params = await run_in_threadpool(_plan_params, fields)
+    await run_in_threadpool(_check_view, cloud, params)
     array = cloud.points if cloud.normals is None else np.hstack([cloud.points, cloud.normals])
     blob = to_npy(np.asarray(array, np.float64))
     digest = _request_hash(fields, blob)
