@@ -94,6 +94,12 @@ class AlignParams:
     # metres: the score's cap per observed point, wider than trim so that a distinctive part the pose leaves
     # unexplained (a handle 3 cm away) costs more than one it nearly explains
     score_trim: float = 0.03
+    # with a camera, the worst-explained observed points (this fraction) also pay, with this weight: a small
+    # distinctive part the pose leaves out (a bottle's neck above a too-short reference, a handle) is not
+    # outvoted by the body's fit. Without one the cloud may be anything (a cut, merged views) and its worst
+    # points are as often where the data ends; measured, the term then only moves the pose by chance
+    tail_fraction: float = 0.03
+    tail_weight: float = 0.15
     reconstruction_weight: float = 0.1  # the reconstruction's unseen part is a guess: it pulls less
     log_scale_sigma: float = 0.7  # prior on log s around its start
     anisotropy_sigma: float = 0.5  # prior on log s_z - log s_xy
@@ -183,7 +189,8 @@ def score_pose(pose: Pose, observed: np.ndarray, ref_points: np.ndarray, rec_tre
                free_clearance, params: AlignParams) -> tuple[float, dict]:
     """How well the posed reference explains the request (metres; lower is better).
 
-    observed: mean distance of the observed points to the reference, capped at score_trim; reconstruction:
+    observed: mean distance of the observed points to the reference, capped at score_trim (with a camera,
+    plus tail_weight times the mean of its worst tail_fraction); reconstruction:
     mean distance of the reference to the reconstruction, capped at trim (its unseen part is a guess, so it
     weighs less);
     free: the fraction of the reference that lies in space the camera saw empty (a handle turned to the
@@ -195,11 +202,16 @@ def score_pose(pose: Pose, observed: np.ndarray, ref_points: np.ndarray, rec_tre
 def score_points(posed: np.ndarray, observed: np.ndarray, rec_tree: cKDTree | None, free_clearance,
                  params: AlignParams) -> tuple[float, dict]:
     """score_pose for reference samples already placed in the request's canonical frame (posed (P, 3))."""
-    d_obs = np.minimum(cKDTree(posed).query(observed)[0], params.score_trim).mean()
+    distance = np.minimum(cKDTree(posed).query(observed)[0], params.score_trim)
+    d_obs = distance.mean()
+    worst = max(1, int(params.tail_fraction * len(distance)))
+    d_tail = np.partition(distance, len(distance) - worst)[-worst:].mean()
     d_rec = 0.0 if rec_tree is None else np.minimum(rec_tree.query(posed)[0], params.trim).mean()
     free = 0.0 if free_clearance is None else float((free_clearance(posed) > params.free_margin).mean())
-    score = d_obs + params.reconstruction_weight * d_rec + params.free_weight * free
-    return float(score), {"observed": float(d_obs), "reconstruction": float(d_rec), "free": free}
+    tail_weight = 0.0 if free_clearance is None else params.tail_weight
+    score = d_obs + tail_weight * d_tail + params.reconstruction_weight * d_rec + params.free_weight * free
+    return float(score), {"observed": float(d_obs), "tail": float(d_tail), "reconstruction": float(d_rec),
+                          "free": free}
 
 
 def initial_log_scales(ref_points: np.ndarray, observed: np.ndarray,

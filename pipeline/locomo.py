@@ -297,6 +297,17 @@ def free_grasps(pairs: Pairs, above: np.ndarray, gripper: Gripper, obstacles: np
     return kept_pair, kept_rot
 
 
+def _stroke_note(widths: np.ndarray, gripper: Gripper) -> str:
+    """What to add to 'every pose collides' when most contact pairs (widths (P,) metres) leave the open
+    fingers less than the gripper's clearance on each side: the part is about as wide as the stroke."""
+    tight = gripper.opening(widths) < widths + 2.0 * gripper.clearance - 1e-9
+    if len(widths) == 0 or tight.mean() < 0.5:
+        return ""
+    return (f"; the part is about as wide as the {gripper.name}'s {1000 * gripper.max_width:.0f} mm stroke "
+            f"(contacts {1000 * widths.min():.0f}-{1000 * widths.max():.0f} mm apart), so the open fingers "
+            "cannot pass around it: a gripper with a wider stroke may reach it")
+
+
 def plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper: Gripper, observed: np.ndarray,
          support_plane: np.ndarray | None = None, utility: np.ndarray | None = None,
          support: np.ndarray | None = None, max_grasps: int = 20,
@@ -349,8 +360,9 @@ def plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper: 
     kept, rotations = free_grasps(pairs, above, gripper, obstacles, inward, max_grasps, p, diag)
     diag["seconds"] = time.perf_counter() - t0
     if not kept:
-        return GraspSet.empty(f"every one of the {diag['n_checked']} checked grasp poses collides with the "
-                              "observed cloud, the object or the support plane", "all_colliding", diag)
+        reason = (f"every one of the {diag['n_checked']} checked grasp poses collides with the observed "
+                  "cloud, the object or the support plane")
+        return GraspSet.empty(reason + _stroke_note(pairs.width, gripper), "all_colliding", diag)
     best = pairs.take(np.asarray(kept))
     return GraspSet(rotations=rotations, positions=best.centres, widths=best.width,
                     openings=gripper.opening(best.width), contacts=np.stack([best.a, best.b], axis=1),

@@ -208,3 +208,13 @@ def test_gripper_models_are_data_with_published_strokes():
         assert left[1, 0] == pytest.approx(gripper.tip) == pytest.approx(right[1, 0])
         assert palm[1, 0] == pytest.approx(gripper.tip - gripper.finger_length)
         assert gripper.to_dict()["convention"].startswith("origin = grasp centre")
+
+
+def test_a_part_as_wide_as_the_stroke_says_so():
+    cylinder = trimesh.creation.cylinder(radius=0.0335, height=0.12, sections=64)  # 67 mm, PG-70 opens 70
+    cylinder.apply_translation((0.0, 0.0, 0.06))
+    points, normals = surface_of(cylinder)
+    grasps = plan(points, normals, np.ones(len(points), bool), GRIPPERS["pg70"], points, TABLE)
+    assert len(grasps) == 0 and grasps.reason_code == "all_colliding"
+    assert "as wide as the pg70's 70 mm stroke" in grasps.reason
+    assert len(plan(points, normals, np.ones(len(points), bool), GRIPPERS["wsg50"], points, TABLE)) > 0

@@ -11,6 +11,7 @@ from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
 from bench.dataset import DEFAULT_DATASET, by_name, function_mae, load_dataset
+from pipeline import baselines as bl
 from pipeline import fmap
 from pipeline.cloud import Cloud, clean_cloud
 from pipeline.region import RegionError, graspable_region, utility
@@ -251,3 +252,25 @@ def test_a_barely_seen_handle_decides_the_yaw():
                           - np.arctan2(ref_handle[1], ref_handle[0]))
     error = (result.diagnostics["yaw_deg"] - true_yaw + 180.0) % 360.0 - 180.0
     assert abs(error) < 20.0, (result.diagnostics["yaw_deg"], true_yaw % 360)
+
+
+def test_the_score_pays_for_a_small_part_left_unexplained():
+    """A bottle's neck is a few percent of the observed points: seen by a camera, a pose that fits the body
+    exactly and leaves the neck 2 cm away must not beat one that explains every point within 1.5 mm."""
+    grid = np.stack(np.meshgrid(np.linspace(0, 0.1, 31), np.linspace(0, 0.1, 31)), -1).reshape(-1, 2)
+    body = np.column_stack([grid, np.zeros(len(grid))])
+    neck = np.column_stack([np.full((30, 2), 0.05), np.linspace(0.02, 0.03, 30)])
+    observed = np.vstack([body, neck])
+    params = bl.AlignParams()
+
+    def nothing_seen_free(X: np.ndarray) -> np.ndarray:
+        return np.full(len(X), -1.0)
+
+    body_only, _ = bl.score_points(body, observed, None, nothing_seen_free, params)
+    shifted = observed + [0.0, 0.0, 0.0015]
+    everything, terms = bl.score_points(shifted, observed, None, nothing_seen_free, params)
+    assert everything < body_only
+    assert terms["tail"] == pytest.approx(0.0015, abs=1e-4)
+    # without a camera only the mean counts
+    assert bl.score_points(body, observed, None, None, params)[0] < bl.score_points(shifted, observed, None,
+                                                                                    None, params)[0]
