@@ -25,6 +25,8 @@ GROUPS: dict[str, list[tuple[str, str, str]]] = {
     ],
     "eval": [
         ("grasps", "bench.grasps", "part success of top-1 / top-5 grasps, no-grasp rate, K_u sweep"),
+        ("novel", "bench.novel",
+         "part success on procedural bottles, mugs, cups and fruit not in the dataset (generalisation)"),
         ("transfer", "bench.transfer",
          "task-function transfer MAE of default / fm / icp / cpd, self and class; Table I"),
     ],

@@ -1,0 +1,256 @@
+"""``tigrasp eval novel``: are the grasps in the right part on objects the method has never seen?
+
+Procedural bottles, mugs (handle joined, or a separate shell), tapered cups and round fruit (bench.procedural)
+are put on the table at a random yaw, rendered from random viewpoints by the simulated depth camera (as the
+dataset's views were made), and planned like a robot's requests: the table [0, 0, 1, 0] and the camera
+position given, class transfer from the dataset's reference of the class. One reconstruction and one transfer
+serve all the tasks of a view (as in ``eval grasps``); the region and grasps are per task.
+
+Scored as ``eval grasps`` scores: top-1 (the best grasp has both contacts within 1 cm of the true part), top-5
+(the share of the five best that do), no grasp (with the planner's reason code), and feasibility (the planner
+run on the true mesh at its placement, with the true part as the region: a part no grasp of this hand can
+reach counts as infeasible), over all requests and over the feasible ones.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import Counter
+from pathlib import Path
+
+from bench.arguments import dataset_folder, gripper_names, output_file
+from bench.dataset import DEFAULT_DATASET
+from bench.grasps import summarise
+from bench.procedural import CLASSES
+from bench.report import pct, write_report
+
+# the dataset's reference of each class (round fruit: the apple, not the banana)
+REFERENCES = {"bottle": "ycb_006_mustard_bottle", "mug": "ycb_025_mug", "cup": "ycb_065-e_cups",
+              "fruit": "ycb_013_apple"}
+DEFAULT_COUNTS = "12,10,7,7"
+
+
+def class_counts(value: str) -> dict[str, int]:
+    """argparse type of --objects-per-class: four non-negative integers (bottle, mug, cup, fruit), not all
+    0; returns class -> count."""
+    try:
+        counts = [int(v) for v in value.split(",")]
+    except ValueError:
+        counts = []
+    if len(counts) != len(CLASSES) or min(counts) < 0 or sum(counts) == 0:
+        raise argparse.ArgumentTypeError(f"give {len(CLASSES)} comma-separated counts "
+                                         f"({', '.join(CLASSES)}), non-negative and not all 0, such as "
+                                         f"{DEFAULT_COUNTS}; got {value!r}")
+    return dict(zip(CLASSES, counts, strict=True))
+
+
+def view_count(value: str) -> int:
+    """argparse type of --views: an integer in [1, 20]."""
+    try:
+        n = int(value)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= 20:
+        raise argparse.ArgumentTypeError(f"--views must be an integer in [1, 20], got {value!r}")
+    return n
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--dataset", type=dataset_folder, default=DEFAULT_DATASET,
+                        help="dataset folder (its class references are used)")
+    parser.add_argument("--out", required=True, type=output_file, help="JSON to write (and a Markdown table)")
+    parser.add_argument("--gripper", default="pg70", choices=gripper_names(), help="pg70 is the paper's")
+    parser.add_argument("--objects-per-class", type=class_counts, default=class_counts(DEFAULT_COUNTS),
+                        help=f"instances of {', '.join(CLASSES)} (default {DEFAULT_COUNTS})")
+    parser.add_argument("--views", type=view_count, default=3, help="rendered views per object")
+    parser.add_argument("--seed", type=int, default=7, help="the objects, their yaw and the views")
+
+
+def place_and_render(instance, rng, n_views: int, folder: Path):
+    """Put the instance on the table at a random yaw (and within 5 cm of the origin) and render n_views
+    noisy partial clouds. Returns (T_world_object (4, 4), [(T_world_camera (4, 4), points (N, 3) world)])."""
+    import numpy as np
+    import pybullet as pb
+    from scipy.spatial.transform import Rotation
+
+    from sim.camera import capture, sample_viewpoint
+    from sim.scene import pose, to_pybullet
+
+    path = folder / f"{instance.name}.obj"
+    instance.mesh.export(path)
+    yaw = rng.uniform(0.0, 2.0 * np.pi)
+    r, phi = 0.05 * np.sqrt(rng.uniform()), rng.uniform(0.0, 2.0 * np.pi)
+    T_world_object = pose(Rotation.from_euler("z", yaw).as_matrix(), np.array([r * np.cos(phi),
+                                                                               r * np.sin(phi), 0.0]))
+    client = pb.connect(pb.DIRECT)
+    try:
+        # only the object is drawn: the camera keeps its pixels (segmentation), the table needs no shape
+        visual = pb.createVisualShape(pb.GEOM_MESH, fileName=str(path), physicsClientId=client)
+        position, quaternion = to_pybullet(T_world_object)
+        body = pb.createMultiBody(0.0, -1, visual, position, quaternion, physicsClientId=client)
+        V = np.asarray(instance.mesh.vertices) @ T_world_object[:3, :3].T + T_world_object[:3, 3]
+        centre = 0.5 * (V.min(0) + V.max(0))
+        views = []
+        for _ in range(n_views):
+            T_world_camera = sample_viewpoint(rng, centre)
+            views.append((T_world_camera, capture(client, body, T_world_camera, rng)))
+    finally:
+        pb.disconnect(physicsClientId=client)
+    return T_world_object, views
+
+
+def evaluate_view(instance, reference, T_world_object, T_world_camera, points, feasible: dict[str, bool],
+                  gripper: str) -> list[dict]:
+    """One row per task of one rendered view: top-1 / top-5 part success, grasps found, the no-grasp reason.
+
+    reference: a bench.cases.PreparedReference of the class; points: (N, 3) world frame; feasible: task ->
+    whether the hand can grasp the true part at all."""
+    import numpy as np
+
+    from bench.cases import view_params
+    from bench.dataset import View, part_success
+    from pipeline.cloud import Cloud
+    from pipeline.errors import PipelineError
+    from pipeline.run import observe, region_grasps, task_region
+    from pipeline.transfer import transfer
+
+    view = View(instance.name, "view", 0, points, T_world_object, T_world_camera)
+    params = view_params(view, gripper=gripper)
+    tasks = [t for t in instance.regions if t in reference.task_values]
+    base = {"object": instance.name, "class": instance.category, "n_points": int(len(points))}
+    if instance.category == "mug":
+        base["handle"] = "separate" if instance.params["separate_handle"] else "joined"
+    try:
+        cleaned, recon = observe(Cloud(points), params)
+        values = np.stack([reference.task_values[t] for t in tasks], axis=1)
+        moved = transfer(reference.reference.prepared(), values, recon, cleaned.points, params.plane,
+                         params.transfer, viewpoint=params.camera)
+    except PipelineError as exc:  # an unusable view is a request answered with an error: no grasp
+        return [{**base, "task": t, "n_grasps": 0, "feasible": feasible[t], "top1": False, "top5": 0.0,
+                 "reason_code": exc.code} for t in tasks]
+    g_all = moved.values.reshape(len(recon.vertices), -1)
+    true_vertices = np.asarray(instance.mesh.vertices)
+    rows = []
+    for t, task in enumerate(tasks):
+        g = g_all[:, t]
+        u, _, region = task_region(recon, cleaned.points, g, params)
+        grasps = region_grasps(recon, cleaned.points, g, u, region, params)
+        contacts = view.to_object(grasps.contacts.reshape(-1, 3)).reshape(-1, 2, 3)
+        ok = part_success(contacts, true_vertices, instance.region(task))
+        rows.append({**base, "task": task, "n_grasps": len(grasps), "feasible": feasible[task],
+                     "top1": bool(ok[0]) if len(ok) else False,
+                     "top5": float(ok[:5].mean()) if len(ok) else 0.0,
+                     "reason_code": grasps.reason_code if len(grasps) == 0 else None})
+    return rows
+
+
+def summary(rows: list[dict]) -> dict:
+    """bench.grasps.summarise's figures, and the count of each no-grasp reason code."""
+    reasons = Counter(r["reason_code"] for r in rows if r["n_grasps"] == 0)
+    return {**summarise(rows), "no_grasp_reasons": dict(sorted(reasons.items()))}
+
+
+def evaluate(references: dict, counts: dict[str, int], n_views: int, seed: int, gripper: str,
+             progress=None) -> tuple[list[dict], list[dict]]:
+    """Build, place, render and plan every instance. references: class -> PreparedReference. Returns
+    (rows, objects): a row per view and task, and each object's drawn parameters and placement."""
+    import math
+    import tempfile
+
+    import numpy as np
+
+    from bench.dataset import part_graspable
+    from bench.procedural import build
+
+    rows, objects = [], []
+    instances = build(counts, seed)
+    with tempfile.TemporaryDirectory() as folder:
+        for n, instance in enumerate(instances, 1):
+            # placement and views from their own stream: instance i is seen the same whatever the counts
+            index = int(instance.name[len(instance.category):])
+            rng = np.random.default_rng([seed, 99, CLASSES.index(instance.category), index])
+            T_world_object, views = place_and_render(instance, rng, n_views, Path(folder))
+            feasible = {t: part_graspable(instance, T_world_object, t, gripper) for t in instance.regions}
+            objects.append({"object": instance.name, "class": instance.category, "params": instance.params,
+                            "yaw_deg": math.degrees(math.atan2(T_world_object[1, 0], T_world_object[0, 0])),
+                            "n_vertices": len(instance.mesh.vertices), "feasible": feasible})
+            for v, (T_world_camera, points) in enumerate(views):
+                view_rows = evaluate_view(instance, references[instance.category], T_world_object,
+                                          T_world_camera, points, feasible, gripper)
+                rows += [{**r, "view": v} for r in view_rows]
+                if progress:
+                    progress(f"[{n}/{len(instances)}] {instance.name} view{v}: "
+                             + ", ".join(f"{r['task']} {_outcome(r)}" for r in view_rows))
+    return rows, objects
+
+
+def _outcome(row: dict) -> str:
+    return "ok" if row["top1"] else ("miss" if row["n_grasps"] else f"none ({row['reason_code']})")
+
+
+def load_references(dataset: Path, counts: dict[str, int]) -> dict:
+    """class -> PreparedReference for the classes asked for; SystemExit naming a missing reference."""
+    from bench.cases import prepare
+    from bench.dataset import by_name, load_dataset
+
+    named = by_name(load_dataset(dataset))
+    missing = [REFERENCES[c] for c in CLASSES if counts[c] and REFERENCES[c] not in named]
+    if missing:
+        raise SystemExit(f"the dataset {dataset} lacks the class reference(s) {', '.join(missing)}")
+    return {c: prepare(named[REFERENCES[c]]) for c in CLASSES if counts[c]}
+
+
+def report(rows: list[dict], objects: list[dict], settings: dict) -> dict:
+    """The JSON report: {"summary", "per_class", "per_class_task", "rows"}."""
+    classes = [c for c in CLASSES if any(r["class"] == c for r in rows)]
+    pairs = [(c, t) for c in classes for t in dict.fromkeys(r["task"] for r in rows if r["class"] == c)]
+    return {"summary": {**settings, **summary(rows), "objects": objects},
+            "per_class": {c: summary([r for r in rows if r["class"] == c]) for c in classes},
+            "per_class_task": {f"{c}/{t}": summary([r for r in rows if (r["class"], r["task"]) == (c, t)])
+                               for c, t in pairs},
+            "rows": rows}
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+
+    from threadpoolctl import threadpool_limits
+
+    start = time.perf_counter()
+    with threadpool_limits(limits=1):  # as a worker does: BLAS threads oversubscribe busy cores badly
+        references = load_references(args.dataset, args.objects_per_class)
+        rows, objects = evaluate(references, args.objects_per_class, args.views, args.seed, args.gripper,
+                                 progress=lambda line: print(line, flush=True))
+    settings = {"dataset": str(args.dataset), "gripper": args.gripper, "seed": args.seed, "views": args.views,
+                "objects_per_class": args.objects_per_class,
+                "references": {c: REFERENCES[c] for c in references}, "seconds": time.perf_counter() - start}
+    result = report(rows, objects, settings)
+    markdown = to_markdown(result)
+    table = write_report(args.out, result, markdown)
+    print(markdown)
+    print(f"wrote {args.out} and {table}")
+    return 0
+
+
+def _line(name: str, s: dict) -> str:
+    reasons = ", ".join(f"{k} {v}" for k, v in s["no_grasp_reasons"].items()) or "-"
+    return (f"| {name} | {s['n']} | {pct(s['top1'])} | {pct(s['top5'])} | {pct(s['no_grasp'])} | "
+            f"{pct(s['top1_given_grasp'])} | {s['n_feasible']} | {pct(s['top1_feasible'])} | "
+            f"{pct(s['no_grasp_feasible'])} | {reasons} |")
+
+
+def to_markdown(result: dict) -> str:
+    s = result["summary"]
+    head = ("| requests | top-1 % | top-5 % | no grasp % | top-1 given a grasp % | feasible | "
+            "top-1 % (feasible) | no grasp % (feasible) | no-grasp reasons |")
+    rule = "|---" * 10 + "|"
+    counts = ", ".join(f"{n} {c}" for c, n in s["objects_per_class"].items())
+    lines = [f"# Grasp part success on procedural objects ({s['gripper']}, seed {s['seed']}: {counts}; "
+             f"{s['views']} views each; {s['seconds']:.0f} s)", "",
+             "| class " + head, rule]
+    lines += [_line(c, v) for c, v in result["per_class"].items()] + [_line("overall", s), ""]
+    lines += ["## Per class and task", "", "| class/task " + head, rule]
+    lines += [_line(k, v) for k, v in result["per_class_task"].items()]
+    lines += ["", "Feasible: the gripper has a collision-free antipodal grasp on the true part of the true "
+              "mesh as it rests on the table; the other requests have no grasp for this hand to find."]
+    return "\n".join(lines) + "\n"
