@@ -29,6 +29,7 @@ eval: setup
 	@mkdir -p $(OUT)
 	$(VENV)/bin/tigrasp eval transfer --dataset $(DATASET) --out $(OUT)/eval_transfer.json
 	$(VENV)/bin/tigrasp eval grasps --dataset $(DATASET) --out $(OUT)/eval_grasps.json
+	$(VENV)/bin/tigrasp eval novel --dataset $(DATASET) --out $(OUT)/eval_novel.json
 
 sim: setup
 	@mkdir -p $(OUT)
