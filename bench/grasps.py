@@ -34,6 +34,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--limit", type=int, help="only the first N test views (a quick look)")
 
 
+def transferred(view, reference, tasks: list[str], params) -> tuple:
+    """The task-independent stages of a request for a View and a bench.cases.PreparedReference: (cleaned
+    cloud, reconstruction, g (M, T) the tasks' functions transferred in one alignment)."""
+    import numpy as np
+
+    from pipeline.cloud import Cloud
+    from pipeline.run import observe
+    from pipeline.transfer import transfer
+
+    cleaned, recon = observe(Cloud(view.points), params)
+    values = np.stack([reference.task_values[t] for t in tasks], axis=1)
+    moved = transfer(reference.reference.prepared(), values, recon, cleaned.points, params.plane,
+                     params.transfer, viewpoint=params.camera)
+    return cleaned, recon, moved.values.reshape(len(recon.vertices), -1)
+
+
+def grasp_outcome(view, cleaned, recon, g, params, true_vertices, truth) -> dict:
+    """Region, grasps and part success for one task: g (M,) on the reconstruction; true_vertices (V, 3) and
+    truth (V,) bool, the true part, in the object frame. Returns the row fields n_grasps, top1, top5,
+    reason_code (None when a grasp is found) and planner_seconds."""
+    from bench.dataset import part_success
+    from pipeline.run import region_grasps, task_region
+
+    u, _, region = task_region(recon, cleaned.points, g, params)
+    grasps = region_grasps(recon, cleaned.points, g, u, region, params)
+    contacts = view.to_object(grasps.contacts.reshape(-1, 3)).reshape(-1, 2, 3)
+    ok = part_success(contacts, true_vertices, truth)
+    return {"n_grasps": len(grasps), "top1": bool(ok[0]) if len(ok) else False,
+            "top5": float(ok[:5].mean()) if len(ok) else 0.0, "reason_code": grasps.reason_code,
+            "planner_seconds": grasps.diagnostics.get("seconds")}
+
+
 def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[float]) -> list[dict]:
     """One row per task and K_u for a test view: top-1 / top-5 part success and the number of grasps."""
     import dataclasses
@@ -41,35 +73,20 @@ def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[f
     import numpy as np
 
     from bench.cases import view_params
-    from bench.dataset import part_graspable, part_success
-    from pipeline.cloud import Cloud
-    from pipeline.run import observe, region_grasps, task_region
-    from pipeline.transfer import transfer
+    from bench.dataset import part_graspable
 
     params = view_params(case.view, gripper=gripper, transfer=method, epsilon=epsilon)
-    cleaned, recon = observe(Cloud(case.view.points), params)
-    values = np.stack([case.reference.task_values[t] for t in case.tasks], axis=1)
-    moved = transfer(case.reference.reference.prepared(), values, recon, cleaned.points, params.plane, method,
-                     viewpoint=params.camera)
-    g_all = moved.values.reshape(len(recon.vertices), -1)
+    cleaned, recon, g_all = transferred(case.view, case.reference, case.tasks, params)
     true_vertices = np.asarray(case.obj.mesh.vertices)
     rows = []
     for t, task in enumerate(case.tasks):
-        g = g_all[:, t]
         truth = case.obj.region(task)
         can = part_graspable(case.obj, case.view.T_world_object, task, gripper, case.view.support_plane)
         for k_u in sweep:
             p = dataclasses.replace(params, k_u=k_u)
-            u, _, region = task_region(recon, cleaned.points, g, p)
-            grasps = region_grasps(recon, cleaned.points, g, u, region, p)
-            contacts = case.view.to_object(grasps.contacts.reshape(-1, 3)).reshape(-1, 2, 3)
-            ok = part_success(contacts, true_vertices, truth)
             rows.append({"object": case.obj.name, "class": case.obj.category, "view": case.view.name,
-                         "task": task, "k_u": k_u, "n_grasps": len(grasps), "feasible": can,
-                         "top1": bool(ok[0]) if len(ok) else False,
-                         "top5": float(ok[:5].mean()) if len(ok) else 0.0,
-                         "reason_code": grasps.reason_code,
-                         "planner_seconds": grasps.diagnostics.get("seconds")})
+                         "task": task, "k_u": k_u, "feasible": can,
+                         **grasp_outcome(case.view, cleaned, recon, g_all[:, t], p, true_vertices, truth)})
     return rows
 
 

@@ -108,11 +108,9 @@ def evaluate_view(instance, reference, T_world_object, T_world_camera, points, f
     import numpy as np
 
     from bench.cases import view_params
-    from bench.dataset import View, part_success
-    from pipeline.cloud import Cloud
+    from bench.dataset import View
+    from bench.grasps import grasp_outcome, transferred
     from pipeline.errors import PipelineError
-    from pipeline.run import observe, region_grasps, task_region
-    from pipeline.transfer import transfer
 
     view = View(instance.name, "view", 0, points, T_world_object, T_world_camera)
     params = view_params(view, gripper=gripper)
@@ -121,27 +119,14 @@ def evaluate_view(instance, reference, T_world_object, T_world_camera, points, f
     if instance.category == "mug":
         base["handle"] = "separate" if instance.params["separate_handle"] else "joined"
     try:
-        cleaned, recon = observe(Cloud(points), params)
-        values = np.stack([reference.task_values[t] for t in tasks], axis=1)
-        moved = transfer(reference.reference.prepared(), values, recon, cleaned.points, params.plane,
-                         params.transfer, viewpoint=params.camera)
+        cleaned, recon, g_all = transferred(view, reference, tasks, params)
     except PipelineError as exc:  # an unusable view is a request answered with an error: no grasp
         return [{**base, "task": t, "n_grasps": 0, "feasible": feasible[t], "top1": False, "top5": 0.0,
                  "reason_code": exc.code} for t in tasks]
-    g_all = moved.values.reshape(len(recon.vertices), -1)
     true_vertices = np.asarray(instance.mesh.vertices)
-    rows = []
-    for t, task in enumerate(tasks):
-        g = g_all[:, t]
-        u, _, region = task_region(recon, cleaned.points, g, params)
-        grasps = region_grasps(recon, cleaned.points, g, u, region, params)
-        contacts = view.to_object(grasps.contacts.reshape(-1, 3)).reshape(-1, 2, 3)
-        ok = part_success(contacts, true_vertices, instance.region(task))
-        rows.append({**base, "task": task, "n_grasps": len(grasps), "feasible": feasible[task],
-                     "top1": bool(ok[0]) if len(ok) else False,
-                     "top5": float(ok[:5].mean()) if len(ok) else 0.0,
-                     "reason_code": grasps.reason_code if len(grasps) == 0 else None})
-    return rows
+    return [{**base, "task": task, "feasible": feasible[task],
+             **grasp_outcome(view, cleaned, recon, g_all[:, t], params, true_vertices, instance.region(task))}
+            for t, task in enumerate(tasks)]
 
 
 def summary(rows: list[dict]) -> dict:

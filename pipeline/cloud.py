@@ -89,15 +89,7 @@ def check_view(points: np.ndarray, support_plane: np.ndarray | None = None,
     plane = None if support_plane is None else np.asarray(support_plane, float)
     if plane is not None:
         plane = plane / np.linalg.norm(plane[:3])
-        height = points @ plane[:3] + plane[3]
-        above = int((height > 3e-3).sum())
-        if above < MIN_POINTS:
-            raise CloudError(
-                f"only {above} of {len(points)} points lie more than 3 mm above the support plane "
-                f"{np.round(plane, 4).tolist()}: its normal must point up (towards the object and the "
-                "camera) with n.x + d = 0 on the table; check its sign and offset, or whether the cloud "
-                "shows only the table", "too_few_points",
-                {"n_points": int(len(points)), "n_above": above, "min": MIN_POINTS})
+        above_support(points, plane)
     if viewpoint is None:
         return
     camera = np.asarray(viewpoint, float)
@@ -118,6 +110,21 @@ def check_view(points: np.ndarray, support_plane: np.ndarray | None = None,
         raise CloudError(f"the viewpoint {camera.tolist()} is surrounded by the cloud ({100 * behind:.0f} % "
                          "of the points lie behind it): give the camera's position in the cloud's frame",
                          "invalid_viewpoint", {"viewpoint": camera.tolist()})
+
+
+def above_support(points: np.ndarray, plane: np.ndarray) -> np.ndarray:
+    """(N,) bool: the points (N, 3) more than 3 mm above the unit support plane [nx, ny, nz, d] (the rest
+    belong to the table). Raises CloudError ``too_few_points`` when fewer than MIN_POINTS are."""
+    above = points @ plane[:3] + plane[3] > 3e-3
+    n_above = int(above.sum())
+    if n_above < MIN_POINTS:
+        raise CloudError(
+            f"only {n_above} of {len(points)} points lie more than 3 mm above the support plane "
+            f"{np.round(plane, 4).tolist()}: its normal must point up (towards the object and the "
+            "camera) with n.x + d = 0 on the table; check its sign and offset, or whether the cloud "
+            "shows only the table", "too_few_points",
+            {"n_points": int(len(points)), "n_above": n_above, "min": MIN_POINTS})
+    return above
 
 
 def remove_outliers(points: np.ndarray, k: int = 16, std_ratio: float = 2.5) -> np.ndarray:
@@ -215,15 +222,9 @@ def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | 
     if support_plane is not None:
         plane = np.asarray(support_plane, float)
         plane = plane / np.linalg.norm(plane[:3])
-        above = points @ plane[:3] + plane[3] > 3e-3
+        above = above_support(points, plane)
         points = points[above]
         normals = None if normals is None else normals[above]
-        if len(points) < MIN_POINTS:
-            raise CloudError(
-                f"only {len(points)} points lie above the support plane; "
-                "check support_plane's sign and offset",
-                "too_few_points", {"n_points": int(len(points))},
-            )
     # Outliers are judged on a cloud thinned to a few times the working size: the same statistic, far less
     # neighbour search on dense sensor clouds.
     if len(points) > 4 * target_points:

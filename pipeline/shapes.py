@@ -143,7 +143,9 @@ def load_object(source: str | Path | bytes, filename: str | None = None,
     data = _read(source)
     try:
         vertices, faces = load_mesh(data, filename, units)
-        return (*_plausible(*clean_mesh(vertices, faces), units), "mesh")
+        vertices, faces = clean_mesh(vertices, faces)
+        _check_size(vertices, units)
+        return vertices, faces, "mesh"
     except MeshError as exc:
         if exc.code not in ("no_faces", "unsupported_mesh_format"):
             raise
@@ -153,11 +155,11 @@ def load_object(source: str | Path | bytes, filename: str | None = None,
         raise MeshError(f"neither a mesh nor a point cloud: {exc}", "unsupported_mesh_format") from exc
     scale = _scale(units)
     cloud = Cloud(cloud.points * scale, cloud.normals)
-    _plausible(cloud.points, np.zeros((0, 3), np.int64), units)
+    _check_size(cloud.points, units)
     return (*mesh_from_cloud(cloud.points, cloud.normals), "cloud")
 
 
-def _plausible(vertices: np.ndarray, faces: np.ndarray, units: str) -> tuple[np.ndarray, np.ndarray]:
+def _check_size(vertices: np.ndarray, units: str) -> None:
     size = float(np.linalg.norm(np.ptp(vertices, axis=0)))
     if not MIN_OBJECT_SIZE <= size <= MAX_OBJECT_SIZE:
         too_big = size > MAX_OBJECT_SIZE
@@ -169,7 +171,6 @@ def _plausible(vertices: np.ndarray, faces: np.ndarray, units: str) -> tuple[np.
         raise MeshError(f"the object is {size:.4g} m across (bounding-box diagonal); a reference must be "
                         f"{MIN_OBJECT_SIZE * 1000:g} mm to {MAX_OBJECT_SIZE:g} m: {hint}", "implausible_size",
                         {"size_m": size, "units": units})
-    return vertices, faces
 
 
 # ----------------------------------------------------------------------------------------------------------

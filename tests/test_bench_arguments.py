@@ -1,4 +1,5 @@
-"""The benchmarks' command lines refuse a wrong dataset folder, gripper, method or object name up front."""
+"""The benchmarks' command lines refuse a wrong dataset folder, gripper, method, object name, option value
+or output path up front."""
 
 from __future__ import annotations
 
@@ -12,6 +13,19 @@ from cli import main
     (["eval", "grasps", "--transfer", "magic"], "invalid choice: 'magic'"),
     (["bench", "pipeline", "--dataset", "/nonexistent"], "not a dataset folder"),
     (["sim", "--gripper", "robotiq"], "invalid choice: 'robotiq'"),
+    (["eval", "grasps", "--k-u", "2"], "--k-u must be in [0, 1]"),
+    (["eval", "grasps", "--epsilon", "1"], "--epsilon must be in [0, 1)"),
+    (["eval", "grasps", "--k-u-sweep", "a,b"], "--k-u-sweep must be comma-separated numbers"),
+    (["eval", "grasps", "--limit", "0"], "--limit must be at least 1"),
+    (["bench", "service", "--clients", "0"], "--clients must be comma-separated positive integers"),
+    (["bench", "service", "--requests", "-5"], "--requests must be at least 0"),
+    (["eval", "novel", "--objects-per-class", "1,2"], "4 comma-separated counts"),
+    (["eval", "novel", "--objects-per-class", "1,-1,0,0"], "non-negative"),
+    (["eval", "novel", "--objects-per-class", "0,0,0,0"], "not all 0"),
+    (["eval", "novel", "--objects-per-class", "a,b,c,d"], "such as 12,10,7,7"),
+    (["eval", "novel", "--views", "0"], "--views must be an integer in [1, 20]"),
+    (["eval", "novel", "--gripper", "robotiq"], "invalid choice: 'robotiq'"),
+    (["eval", "novel", "--dataset", "/nonexistent"], "not a dataset folder"),
 ])
 def test_bad_arguments_are_refused_with_the_choices(argv, says, tmp_path, capsys):
     with pytest.raises(SystemExit) as stop:

@@ -1,5 +1,5 @@
 """``tigrasp eval novel``: the procedural objects are closed, plausibly sized and carry the right parts; a
-tiny run writes a consistent report; bad options are refused before any work."""
+tiny run writes a consistent report (its bad options: tests/test_bench_arguments.py)."""
 
 from __future__ import annotations
 
@@ -79,20 +79,3 @@ def test_a_tiny_run_writes_a_consistent_report(tmp_path):
     assert all(r["reason_code"] for r in no_grasp)
     assert any(r["top1"] for r in rows)
     assert "| overall |" in out.with_suffix(".md").read_text()
-
-
-@pytest.mark.parametrize("argv, says", [
-    (["--objects-per-class", "1,2"], "4 comma-separated counts"),
-    (["--objects-per-class", "1,-1,0,0"], "non-negative"),
-    (["--objects-per-class", "0,0,0,0"], "not all 0"),
-    (["--objects-per-class", "a,b,c,d"], "such as 12,10,7,7"),
-    (["--views", "0"], "--views must be an integer in [1, 20]"),
-    (["--gripper", "robotiq"], "invalid choice: 'robotiq'"),
-    (["--dataset", "/nonexistent"], "not a dataset folder"),
-])
-def test_bad_options_are_refused(argv, says, tmp_path, capsys):
-    with pytest.raises(SystemExit) as stop:
-        main(["eval", "novel", *argv, "--out", str(tmp_path / "out.json")])
-    assert stop.value.code == 2
-    assert says in capsys.readouterr().err
-    assert not (tmp_path / "out.json").exists()

@@ -1,6 +1,6 @@
 """Inputs the project had not seen: malformed headers are CloudErrors (never another exception), common
-variants of the formats are read, unit mix-ups and impossible geometry are refused with the fix, and the
-command lines refuse bad shared options before any work."""
+variants of the formats are read, unit mix-ups and impossible geometry are refused with the fix, and
+``tigrasp plan`` reports bad files without a traceback."""
 
 from __future__ import annotations
 
@@ -104,22 +104,6 @@ def test_check_view_refuses_impossible_geometry():
     with pytest.raises(CloudError, match="millimetres") as info:
         check_view(side * 1000)
     assert info.value.code == "implausible_size"
-
-
-@pytest.mark.parametrize("argv, says", [
-    (["eval", "grasps", "--k-u", "2"], "--k-u must be in [0, 1]"),
-    (["eval", "grasps", "--epsilon", "1"], "--epsilon must be in [0, 1)"),
-    (["eval", "grasps", "--k-u-sweep", "a,b"], "--k-u-sweep must be comma-separated numbers"),
-    (["eval", "grasps", "--limit", "0"], "--limit must be at least 1"),
-    (["bench", "service", "--clients", "0"], "--clients must be comma-separated positive integers"),
-    (["bench", "service", "--requests", "-5"], "--requests must be at least 0"),
-])
-def test_bad_shared_options_are_refused_up_front(argv, says, tmp_path, capsys):
-    with pytest.raises(SystemExit) as stop:
-        main([*argv, "--out", str(tmp_path / "out.json")])
-    assert stop.value.code == 2
-    assert says in capsys.readouterr().err
-    assert not (tmp_path / "out.json").exists()
 
 
 def test_plan_reports_bad_files_without_a_traceback(tmp_path, capsys):
