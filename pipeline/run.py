@@ -291,7 +291,7 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
              "n_grasps": len(grasps), "transfer_method": moved.method, "planner": grasps.diagnostics}
     if len(grasps) == 0:
         stats["reason_code"] = grasps.reason_code
-        stats["reason"] = _no_grasp_reason(grasps, params, g, u, stats["region_observed_fraction"])
+        stats["reason"] = _no_grasp_reason(grasps, params, g, u, seen, region)
     return Result(task, frame_id, gripper, grasp_dicts(grasps, g, normalised_variance(recon.variance)), stats,
                   timings, cleaned.points, recon, g, u, region, params.to_dict())
 
@@ -324,20 +324,28 @@ def region_grasps(recon: Reconstruction, observed: np.ndarray, g: np.ndarray, u:
                 weight, observation_support(recon.vertices, observed), params.max_grasps, LocomoParams())
 
 
-# below this share of observed region vertices, a failed plan says the part may be out of sight
+# below this share of observed region vertices (or of the vertices where the task's value is highest, when the
+# region is empty), a failed plan says the part may be out of sight
 UNSEEN_REGION = 0.2
+HIDDEN_HINT = "so the task's part may be hidden from the camera: observe it from another side"
 
 
-def _no_grasp_reason(grasps: GraspSet, params: PlanParams, g: np.ndarray, u: np.ndarray,
-                     region_observed: float) -> str:
-    """The sentence for an empty GraspSet: the planner's reason, and what to try."""
+def _no_grasp_reason(grasps: GraspSet, params: PlanParams, g: np.ndarray, u: np.ndarray, seen: np.ndarray,
+                     region: np.ndarray) -> str:
+    """The sentence for an empty GraspSet: the planner's reason, and what to try. seen, region: (M,) bool."""
     if grasps.reason_code == "empty_region":
-        value, name = (float(u.max()), "u") if params.region == "uncertainty" else (float(g.max()), "g")
+        weight, name = (u, "u") if params.region == "uncertainty" else (g, "g")
+        if params.region == "observed":
+            weight = np.where(seen, g, 0.0)
         where = " on the observed points" if params.region == "observed" else ""
-        return (f"the graspable region is empty: the largest {name}{where} is {value:.2f}, not above "
-                f"epsilon = {params.epsilon}; lower epsilon (or k_u), or observe the task's part of the "
-                "object")
+        text = (f"the graspable region is empty: the largest {name}{where} is {float(weight.max()):.2f}, not "
+                f"above epsilon = {params.epsilon}")
+        best = weight >= 0.8 * weight.max()
+        if params.region != "observed" and weight.max() > 0 and seen[best].mean() < UNSEEN_REGION:
+            return f"{text}; the highest values lie on surface the camera did not see, {HIDDEN_HINT}"
+        return f"{text}; lower epsilon (or k_u), or observe the task's part of the object"
+    region_observed = float(seen[region].mean()) if region.any() else 0.0
     if region_observed < UNSEEN_REGION:  # the reconstruction there is a smooth guess, not the part
         return (f"{grasps.reason}; only {100 * region_observed:.0f} % of the graspable region was observed, "
-                "so the task's part may be hidden from the camera: observe it from another side")
+                f"{HIDDEN_HINT}")
     return grasps.reason

@@ -36,6 +36,10 @@ WARP_MARGIN = 0.97
 # competes, and is kept only when it explains the request much better.
 LOOSE_ANISOTROPY_SIGMA = 2.0
 LOOSE_MARGIN = 0.75
+# metres: a reconstruction vertex further than SEEN_DISTANCE from every observed point is the reconstruction's
+# guess; its task value fades out between these distances from the posed reference (see unmatched_weight)
+SEEN_DISTANCE = 0.01
+UNMATCHED_DISTANCE = (0.008, 0.016)
 
 
 class TransferError(PipelineError):
@@ -353,7 +357,7 @@ def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Req
     """Upright multi-start ICP; between two objects (scale) both the one-scale and the per-axis alignment are
     made and the more consistent one (score_pose) is kept (and, when the height was seen, the per-axis one
     with loose proportions), then the cylinder warp along gravity, kept when it explains the request better
-    still."""
+    still. Unseen surface that the posed reference does not explain gets no value (unmatched_weight)."""
     from pipeline.warp import fit_warp
 
     candidates = [_align(reference, request, scale, cache, anisotropic=a) for a in ((False, True) if scale
@@ -381,5 +385,19 @@ def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Req
         if score < WARP_MARGIN * alignment.score:
             stored = warp.apply(stored)
             diagnostics["warped"] = True
-    face, bary, _ = closest_points(stored, reference.faces, request.vertices)
-    return np.einsum("qk,qk...->q...", bary, values[reference.faces[face]]), diagnostics
+    face, bary, distance = closest_points(stored, reference.faces, request.vertices)
+    g = np.einsum("qk,qk...->q...", bary, values[reference.faces[face]])
+    support = unmatched_weight(distance, request)
+    diagnostics["unmatched_fraction"] = float((support < 0.5).mean())
+    return g * (support if g.ndim == 1 else support[:, None]), diagnostics
+
+
+def unmatched_weight(distance: np.ndarray, request: Request) -> np.ndarray:
+    """Weights (M,) in [0, 1] for the target's vertices: 0 where the reconstruction has surface that the posed
+    reference has no counterpart for (``distance`` (M,) metres from it, beyond UNMATCHED_DISTANCE) and that no
+    observed point backs (further than SEEN_DISTANCE): the reconstruction's guess about the unseen side (a
+    handle's mirrored twin, a closed-over opening) carries no task value. Seen surface keeps its value
+    however far it is from the reference: it is real, and the class may differ there."""
+    unseen = cKDTree(request.observed).query(request.vertices)[0] > SEEN_DISTANCE
+    lo, hi = UNMATCHED_DISTANCE
+    return np.where(unseen, np.clip((hi - distance) / (hi - lo), 0.0, 1.0), 1.0)

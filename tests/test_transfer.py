@@ -274,3 +274,30 @@ def test_the_score_pays_for_a_small_part_left_unexplained():
     # without a camera only the mean counts
     assert bl.score_points(body, observed, None, None, params)[0] < bl.score_points(shifted, observed, None,
                                                                                     None, params)[0]
+
+
+def test_unseen_surface_the_reference_does_not_explain_gets_no_value(shape, copy):
+    """A blob 3 cm off the back (a handle's mirrored twin in a reconstruction) has no counterpart on the
+    reference: unseen, it gets no task value; the same blob where the camera saw it keeps its value."""
+    vertices, _, model = shape
+    target, observed, _, plane = copy
+    ones = np.ones(len(vertices))
+    body = np.asarray(target.vertices)
+    centre = 0.5 * (body.min(0) + body.max(0))
+    values = {}
+    for side in ("seen", "unseen"):
+        toward = observed.mean(0) - centre
+        toward[2] = 0.0
+        toward /= np.linalg.norm(toward) * (1 if side == "seen" else -1)
+        rim = body[np.argmax(body @ toward)]
+        blob = trimesh.creation.icosphere(subdivisions=2, radius=0.008)
+        blob.apply_translation(rim + 0.03 * toward)
+        both = trimesh.util.concatenate([target, blob])
+        seen_points = np.vstack([observed, blob.vertices[blob.vertex_normals @ -toward < 0.9]]) \
+            if side == "seen" else observed
+        g = transfer(model, ones, both, seen_points, plane, "default").values
+        values[side] = (g[: len(body)], g[len(body):])
+    body_g, blob_g = values["unseen"]
+    assert blob_g.max() == 0.0
+    assert np.median(body_g) > 0.99
+    assert values["seen"][1].min() > 0.99
