@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bench.dataset import DatasetObject, View, by_name
+from bench.dataset import DatasetError, DatasetObject, View, by_name, check_objects
 from pipeline.run import PlanParams, Reference
 from pipeline.taskfn import task_function
 
@@ -48,15 +48,19 @@ def prepare(obj: DatasetObject) -> PreparedReference:
     return PreparedReference(obj, reference, values, seconds)
 
 
-def test_cases(objects: list[DatasetObject], limit: int | None = None) -> list[Case]:
+def test_cases(objects: list[DatasetObject], limit: int | None = None,
+               groundtruth: bool = True) -> list[Case]:
     """Every view of every test object (class transfer from its record's reference), up to ``limit`` views;
-    references are prepared once each."""
+    references are prepared once each. The test objects and their references are checked first
+    (bench.dataset.check_objects; the test objects' ground truth too with ``groundtruth``); DatasetError
+    when the dataset has no test view to run."""
     names = by_name(objects)
+    tests = [o for o in objects if o.role == "test" and o.reference]
+    check_objects(tests, groundtruth)
+    check_objects([names[n] for n in dict.fromkeys(o.reference for o in tests)], groundtruth=False)
     prepared: dict[str, PreparedReference] = {}
     cases = []
-    for obj in objects:
-        if obj.role != "test" or not obj.reference or obj.reference not in names:
-            continue
+    for obj in tests:
         for view in obj.views():
             if limit is not None and len(cases) >= limit:
                 return cases
@@ -66,6 +70,9 @@ def test_cases(objects: list[DatasetObject], limit: int | None = None) -> list[C
             tasks = [t for t in obj.tasks if t in ref.task_values]
             if tasks:
                 cases.append(Case(obj, view, ref, tasks))
+    if not cases:
+        raise DatasetError("the dataset has no test view to run: it needs an object with role \"test\", "
+                           "views, and a reference whose record defines one of its tasks")
     return cases
 
 

@@ -16,6 +16,12 @@ from scipy.spatial import cKDTree
 from pipeline.meshmap import sample_surface
 
 DEFAULT_DATASET = Path(__file__).resolve().parent.parent / "data" / "dataset"
+RECORD_KEYS = ("class", "role", "mesh")  # besides "object", what every record must name
+
+
+class DatasetError(ValueError):
+    """A dataset folder that does not follow its README's format; the message names the file and what to
+    fix. The command lines answer it with exit code 2."""
 
 
 @dataclass(frozen=True)
@@ -81,7 +87,7 @@ class DatasetObject:
 
     @property
     def up(self) -> np.ndarray:
-        return np.asarray(self.record.get("frame", {}).get("up", [0, 0, 1]), float)
+        return np.asarray((self.record.get("frame") or {}).get("up", [0, 0, 1]), float)
 
     @property
     def mesh_path(self) -> Path:
@@ -94,7 +100,7 @@ class DatasetObject:
     @property
     def tasks(self) -> dict[str, TaskDefinition]:
         out = {}
-        for name, t in self.record.get("tasks", {}).items():
+        for name, t in (self.record.get("tasks") or {}).items():
             out[name] = TaskDefinition(np.asarray(t["points"], float), np.asarray(t["values"], float),
                                        float(t["lengthscale"]))
         return out
@@ -116,12 +122,12 @@ class DatasetObject:
         return self.groundtruth[f"region_{task}"].astype(bool)
 
     def views(self) -> list[View]:
-        return [self._load(v["file"], f"view{i}", i) for i, v in enumerate(self.record.get("views", []))]
+        return [self._load(v["file"], f"view{i}", i) for i, v in enumerate(self.record.get("views") or [])]
 
     def cuts(self) -> list[View]:
         out = []
-        for c in self.record.get("cuts", []):
-            name = Path(c["file"]).stem.split("__")[-1]
+        for c in self.record.get("cuts") or []:
+            name = cut_name(c["file"])
             out.append(self._load(c["file"], name, name))
         return out
 
@@ -132,13 +138,140 @@ class DatasetObject:
                         None if T_cam is None else T_cam.astype(float))
 
 
+def cut_name(file: str) -> str:
+    """A cut's name from its file: ``clouds/NAME__cutx1.npz`` -> ``cutx1`` (the whole stem without ``__``)."""
+    return Path(file).stem.split("__")[-1]
+
+
 def load_dataset(root: str | Path = DEFAULT_DATASET) -> list[DatasetObject]:
-    """Every object record of the dataset, sorted by name."""
+    """Every object record of the dataset, sorted by name. DatasetError for a record that cannot be read,
+    lacks class, role or mesh, names a file that is not there or a reference that has no record."""
     root = Path(root)
     if not (root / "index.json").exists():
         raise FileNotFoundError(f"{root} is not a dataset folder (no index.json)")
-    records = [json.loads(p.read_text()) for p in sorted(root.glob("*.json")) if p.name != "index.json"]
-    return [DatasetObject(root, r) for r in records if "object" in r]
+    objects = []
+    for path in sorted(root.glob("*.json")):
+        record = None if path.name == "index.json" else _read_record(path)
+        if record is not None:
+            objects.append(DatasetObject(root, record))
+    names = {o.name for o in objects}
+    for obj in objects:
+        if obj.reference is not None and obj.reference not in names:
+            raise DatasetError(f"{obj.name}.json names the reference {obj.reference!r}, which has no record "
+                               f"in {root}: add {obj.reference}.json or correct the name")
+    return objects
+
+
+def _read_record(path: Path) -> dict | None:
+    """The object record in a NAME.json, None for JSON that is not one (no "object" key); DatasetError for a
+    record that is unreadable, incomplete or names a missing file."""
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DatasetError(f"{path} is not readable JSON ({exc}): correct it or move it out of the folder") \
+            from exc
+    if not isinstance(record, dict) or "object" not in record:
+        return None
+    missing = [key for key in RECORD_KEYS if key not in record]
+    if missing:
+        raise DatasetError(f"{path} lacks {', '.join(missing)}: every object record needs object, "
+                           f"{', '.join(RECORD_KEYS)}")
+    files = [record["mesh"]]
+    for kind in ("views", "cuts"):
+        for i, entry in enumerate(record.get(kind) or []):
+            if not isinstance(entry, dict) or "file" not in entry:
+                raise DatasetError(f"{path}: {kind}[{i}] must be an object with a \"file\" (relative to the "
+                                   "dataset folder)")
+            files.append(entry["file"])
+    absent = [f for f in files if not (path.parent / f).is_file()]
+    if absent:
+        raise DatasetError(f"{path} names {', '.join(absent)}, not in {path.parent}: add the file(s) or "
+                           "correct the record")
+    return record
+
+
+def check_objects(objects: list[DatasetObject], groundtruth: bool = True) -> None:
+    """DatasetError naming the first thing of these objects that a benchmark cannot use: a mesh that cannot
+    be read or has no faces; a view or cut file without points (N, 3) and T_world_object (4, 4), or a view
+    without T_world_camera (4, 4); a task definition without points, values and lengthscale, or one that
+    pipeline.taskfn refuses (a point off the surface: another frame or unit); and, with ``groundtruth``, a
+    task without region_TASK and function_TASK of one entry per mesh vertex."""
+    for obj in objects:
+        n_vertices = _check_mesh(obj)
+        for entry in obj.record.get("views") or []:
+            _check_cloud(obj.root / entry["file"], camera=True)
+        for entry in obj.record.get("cuts") or []:
+            _check_cloud(obj.root / entry["file"], camera=False)
+        _check_tasks(obj)
+        if groundtruth:
+            _check_groundtruth(obj, n_vertices)
+
+
+def _check_tasks(obj: DatasetObject) -> None:
+    """DatasetError unless every task definition of the record has points (P, 3) on the mesh, values (P,) in
+    [0, 1] and a positive lengthscale (metres)."""
+    from pipeline.taskfn import validate_task
+
+    for task, definition in (obj.record.get("tasks") or {}).items():
+        if not isinstance(definition, dict) or not {"points", "values", "lengthscale"} <= set(definition):
+            raise DatasetError(f"{obj.name}.json: task {task!r} needs points, values and lengthscale")
+        try:
+            validate_task(obj.mesh.vertices, definition["points"], definition["values"],
+                          definition["lengthscale"])
+        except (TypeError, ValueError) as exc:  # a TaskError is a ValueError
+            raise DatasetError(f"{obj.name}.json: task {task!r}: {exc}") from exc
+
+
+def _check_mesh(obj: DatasetObject) -> int:
+    """The number of vertices of the object's mesh; DatasetError when it cannot be read or has no faces."""
+    try:
+        mesh = obj.mesh
+        n_faces = len(mesh.faces)
+    except Exception as exc:  # trimesh raises many types for broken files
+        raise DatasetError(f"{obj.mesh_path} cannot be read as a mesh ({exc}): give .obj, .ply, .stl, .off "
+                           "or .glb") from exc
+    if n_faces == 0:
+        raise DatasetError(f"{obj.mesh_path} has no faces: the object's mesh must be a triangle mesh")
+    return len(mesh.vertices)
+
+
+def _check_cloud(path: Path, camera: bool) -> None:
+    """DatasetError unless the .npz at path holds points (N, 3) and T_world_object (4, 4), and with camera
+    T_world_camera (4, 4)."""
+    wanted = {"points": (None, 3), "T_world_object": (4, 4), **({"T_world_camera": (4, 4)} if camera else {})}
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            found = {key: z[key].shape for key in wanted if key in z.files}
+    except (OSError, ValueError, EOFError) as exc:
+        raise DatasetError(f"{path} is not a readable .npz ({exc})") from exc
+    for key, shape in wanted.items():
+        got = found.get(key)
+        if got is None or len(got) != 2 or any(w not in (None, g) for w, g in zip(shape, got, strict=True)):
+            raise DatasetError(f"{path} needs {key} of shape {' x '.join(str(w or 'N') for w in shape)}, got "
+                               f"{'nothing' if got is None else ' x '.join(map(str, got))}")
+
+
+def _check_groundtruth(obj: DatasetObject, n_vertices: int) -> None:
+    """DatasetError unless groundtruth/NAME.npz holds region_TASK and function_TASK, (V,) each, for every task
+    of the record."""
+    path = obj.root / "groundtruth" / f"{obj.name}.npz"
+    tasks = list(obj.record.get("tasks") or {})
+    if tasks and not path.is_file():
+        raise DatasetError(f"{obj.name}.json defines tasks ({', '.join(tasks)}) but there is no {path}")
+    try:
+        arrays = obj.groundtruth
+    except (OSError, ValueError, EOFError) as exc:
+        raise DatasetError(f"{path} is not a readable .npz ({exc})") from exc
+    for task in tasks:
+        for key in (f"region_{task}", f"function_{task}"):
+            if key not in arrays:
+                raise DatasetError(f"{path} lacks {key}: give region_TASK (bool) and function_TASK (float) "
+                                   f"per vertex of {obj.mesh_path.name} for every task of {obj.name}.json")
+            if arrays[key].shape != (n_vertices,):
+                raise DatasetError(f"{path}: {key} has shape {arrays[key].shape}, but "
+                                   f"{obj.mesh_path.name} has {n_vertices} vertices: one entry per vertex (a "
+                                   "mesh with texture coordinates may load with more vertices than its file "
+                                   "lists: save it without them)")
 
 
 def by_name(objects: list[DatasetObject]) -> dict[str, DatasetObject]:

@@ -67,26 +67,34 @@ def grasp_outcome(view, cleaned, recon, g, params, true_vertices, truth) -> dict
 
 
 def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[float]) -> list[dict]:
-    """One row per task and K_u for a test view: top-1 / top-5 part success and the number of grasps."""
+    """One row per task and K_u for a test view: top-1 / top-5 part success and the number of grasps. A view
+    the pipeline refuses (too few points, say) is a request answered with an error: no grasp, its code as
+    the reason."""
     import dataclasses
 
     import numpy as np
 
     from bench.cases import view_params
     from bench.dataset import part_graspable
+    from pipeline.errors import PipelineError
 
     params = view_params(case.view, gripper=gripper, transfer=method, epsilon=epsilon)
-    cleaned, recon, g_all = transferred(case.view, case.reference, case.tasks, params)
-    true_vertices = np.asarray(case.obj.mesh.vertices)
+    try:
+        cleaned, recon, g_all = transferred(case.view, case.reference, case.tasks, params)
+        refusal = None
+    except PipelineError as exc:
+        refusal = {"n_grasps": 0, "top1": False, "top5": 0.0, "reason_code": exc.code,
+                   "planner_seconds": None}
+    vertices = np.asarray(case.obj.mesh.vertices)
     rows = []
     for t, task in enumerate(case.tasks):
         truth = case.obj.region(task)
         can = part_graspable(case.obj, case.view.T_world_object, task, gripper, case.view.support_plane)
         for k_u in sweep:
             p = dataclasses.replace(params, k_u=k_u)
+            outcome = refusal or grasp_outcome(case.view, cleaned, recon, g_all[:, t], p, vertices, truth)
             rows.append({"object": case.obj.name, "class": case.obj.category, "view": case.view.name,
-                         "task": task, "k_u": k_u, "feasible": can,
-                         **grasp_outcome(case.view, cleaned, recon, g_all[:, t], p, true_vertices, truth)})
+                         "task": task, "k_u": k_u, "feasible": can, **outcome})
     return rows
 
 

@@ -2,6 +2,7 @@
 
 Each test view is one request (class transfer, the first task the test object shares with its reference) with
 the reference precomputed, as in the service; the cold cost of preparing each reference is reported apart.
+A request the pipeline refuses (a view with too few points, say) is listed under ``failed`` with its code.
 """
 
 from __future__ import annotations
@@ -30,16 +31,23 @@ def run(args: argparse.Namespace) -> int:
     from bench.cases import percentiles, test_cases, view_params
     from bench.dataset import load_dataset
     from pipeline.cloud import Cloud
+    from pipeline.errors import PipelineError
     from pipeline.run import plan_grasps
 
     start = time.perf_counter()
-    cases = test_cases(load_dataset(args.dataset), args.limit)
-    requests = []
+    cases = test_cases(load_dataset(args.dataset), args.limit, groundtruth=False)
+    requests, failed = [], []
     for case in cases:
         params = view_params(case.view, gripper=args.gripper)
         for task in case.tasks if args.all_tasks else case.tasks[:1]:
-            result = plan_grasps(case.reference.reference, case.reference.task_values[task],
-                                 Cloud(case.view.points), params, task=task)
+            try:
+                result = plan_grasps(case.reference.reference, case.reference.task_values[task],
+                                     Cloud(case.view.points), params, task=task)
+            except PipelineError as exc:
+                failed.append({"object": case.obj.name, "view": case.view.name, "task": task,
+                               "n_points": len(case.view.points), "error": exc.code, "message": str(exc)})
+                print(f"{case.obj.name} {case.view.name} {task}: refused ({exc.code}: {exc})", flush=True)
+                continue
             requests.append({"object": case.obj.name, "view": case.view.name, "task": task,
                              "reference": case.reference.obj.name, "n_points": len(case.view.points),
                              "n_grasps": len(result.grasps), "timings": result.timings,
@@ -58,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
                                        **percentiles(list(references.values()))},
         "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "target_median_s": 1.5, "paper_seconds": 25.0, "seconds": time.perf_counter() - start,
-        "requests": requests,
+        "requests": requests, "failed": failed,
     }
     markdown = to_markdown(report)
     write_report(args.out, report, markdown)
@@ -76,4 +84,6 @@ def to_markdown(report: dict) -> str:
     lines += ["", f"Reference preparation (cold, once per reference): median {cold['median']:.2f} s over "
               f"{cold['n']}; peak memory {report['peak_memory_mb']:.0f} MB; target median end to end "
               f"<= {report['target_median_s']} s (paper: about {report['paper_seconds']:.0f} s, 4 cores)."]
+    lines += [f"\nRefused: {f['object']} {f['view']} {f['task']} ({f['n_points']} points): {f['error']}"
+              for f in report["failed"]]
     return "\n".join(lines) + "\n"

@@ -5,7 +5,8 @@ plane and the camera position from ``T_world_camera``. The true mesh is brought 
 ``T_world_object`` and compared by the dataset README's symmetric mean Chamfer distance. ``seconds`` is the
 wall time of clean_cloud + reconstruct (what a request pays); ``reconstruct_seconds`` the GPIS part alone;
 ``cpu_seconds`` the CPU time of both (all threads), which a machine shared with other work inflates less than
-the wall time; the summary records the load average at the end.
+the wall time; the summary records the load average at the end. A view the pipeline refuses (too few
+points, say) is listed under ``failed`` with its error code.
 """
 
 from __future__ import annotations
@@ -25,9 +26,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bench.dataset import DEFAULT_DATASET, load_dataset
+    from bench.dataset import DEFAULT_DATASET, check_objects, load_dataset
 
     objects = pick_objects(load_dataset(args.dataset or DEFAULT_DATASET), args.objects)
+    check_objects(objects, groundtruth=False)
     report = bench_reconstruct(objects, progress=lambda line: print(line, flush=True))
     markdown = write_report(args.out, report, to_markdown(report))
     s = report["summary"]
@@ -39,25 +41,34 @@ def run(args: argparse.Namespace) -> int:
 
 
 def bench_reconstruct(objects: list, progress=None) -> dict:
-    """Reconstruct every view of ``objects`` (DatasetObject list); return {"summary", "classes", "cases"}."""
+    """Reconstruct every view of ``objects`` (DatasetObject list); return {"summary", "classes", "cases",
+    "failed"}. DatasetError when no view could be reconstructed (none, or the pipeline refused them all)."""
     import os
     import resource
     import time
 
     import numpy as np
 
-    from bench.dataset import chamfer_mm
+    from bench.dataset import DatasetError, chamfer_mm
     from pipeline.cloud import Cloud, clean_cloud
+    from pipeline.errors import PipelineError
     from pipeline.reconstruct import reconstruct
 
-    cases = []
+    cases, failed = [], []
     for obj in objects:
         for view in obj.views():
             start, cpu_start = time.perf_counter(), time.process_time()
-            cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint,
-                                support_plane=view.support_plane)
-            t_rec = time.perf_counter()
-            result = reconstruct(cloud, support_plane=view.support_plane, viewpoint=view.viewpoint)
+            try:
+                cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint,
+                                    support_plane=view.support_plane)
+                t_rec = time.perf_counter()
+                result = reconstruct(cloud, support_plane=view.support_plane, viewpoint=view.viewpoint)
+            except PipelineError as exc:
+                failed.append({"object": obj.name, "class": obj.category, "view": view.name,
+                               "n_points": len(view.points), "error": exc.code, "message": str(exc)})
+                if progress:
+                    progress(f"{obj.name} {view.name}: refused ({exc.code}: {exc})")
+                continue
             end, cpu_end = time.perf_counter(), time.process_time()
             T = view.T_world_object
             true_vertices = obj.mesh.vertices @ T[:3, :3].T + T[:3, 3]
@@ -73,6 +84,11 @@ def bench_reconstruct(objects: list, progress=None) -> dict:
             if progress:
                 progress(f"{obj.name} {view.name}: {chamfer:.2f} mm, {end - start:.3f} s, "
                          f"{len(result.vertices)} vertices")
+    if not cases:
+        first = failed[0] if failed else None
+        raise DatasetError("no view to reconstruct" if first is None else
+                           f"the pipeline refused every view; the first: {first['object']} {first['view']}: "
+                           f"{first['message']}")
     chamfers = np.array([c["chamfer_mm"] for c in cases])
     seconds = np.array([c["seconds"] for c in cases])
     summary = {
@@ -91,7 +107,7 @@ def bench_reconstruct(objects: list, progress=None) -> dict:
         classes[name] = {"n_cases": len(sel),
                          "median_chamfer_mm": float(np.median([c["chamfer_mm"] for c in sel])),
                          "median_seconds": float(np.median([c["seconds"] for c in sel]))}
-    return {"summary": summary, "classes": classes, "cases": cases}
+    return {"summary": summary, "classes": classes, "cases": cases, "failed": failed}
 
 
 def to_markdown(report: dict) -> str:
@@ -113,4 +129,6 @@ def to_markdown(report: dict) -> str:
     lines += [f"| {c['object']} | {c['view']} | {c['n_points']} | {c['n_vertices']} | "
               f"{c['chamfer_mm']:.2f} | {c['seconds']:.3f} | {'yes' if c['symmetric_completion'] else 'no'} |"
               for c in report["cases"]]
+    lines += [f"\nRefused: {f['object']} {f['view']} ({f['n_points']} points): {f['error']}"
+              for f in report["failed"]]
     return "\n".join(lines) + "\n"

@@ -1,30 +1,31 @@
 """``tigrasp eval transfer``: task-function transfer accuracy (function MAE) of every method, and the paper's
 Table I partiality study.
 
-For every test object's views (and the bleach cleanser's cuts) the cloud is cleaned and reconstructed once, as
-a robot's request would be (views: table z = 0 and the camera; cuts: object frame, up = object z, no camera);
-then each class task is transferred with every method from the class reference (``class``) and from the object
-itself (``self``), and scored by the dataset README: MAE on the observed points and over all true vertices.
+For every test object's views (and its cuts, as the bleach cleanser's) the cloud is cleaned and reconstructed
+once, as a robot's request would be (views: table z = 0 and the camera; cuts: object frame, up = object z, no
+camera); then each class task is transferred with every method from the class reference (``class``) and from
+the object itself (``self``), and scored by the dataset README: MAE on the observed points and over all true
+vertices.
 One alignment is shared by the methods of one view and mode (``transfer(cache=...)``); ``seconds`` of a case
 is what its method added, so ``default`` (run first) carries the alignment's cost, as a request would.
+A view the pipeline refuses (too few points, say) is listed under ``failed`` with its error code, not scored.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 from bench.arguments import dataset_folder, output_file, pick_objects
-from bench.report import write_report
+from bench.report import pct, write_report
 
 if TYPE_CHECKING:
     import numpy as np
 
 METHODS = ("default", "fm", "icp", "cpd")
 MODES = ("self", "class")
-TABLE_TASKS = ("open", "pour")  # the paper's Table I averages these two
+TABLE_TASKS = ("open", "pour")  # the paper's Table I averages these two (other objects: all their tasks)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,7 +51,8 @@ def run(args: argparse.Namespace) -> int:
     from threadpoolctl import threadpool_limits
 
     objects = load_dataset(args.dataset or DEFAULT_DATASET)
-    pick_objects([o for o in objects if o.role == "test" and o.reference], args.objects, "test objects")
+    pick_objects(tested(objects), args.objects, "test objects")
+    check_scored(objects, args.objects)
     with threadpool_limits(limits=1):  # as a worker does: BLAS threads oversubscribe busy cores badly
         report = evaluate(objects, methods, modes, args.objects,
                           progress=lambda line: print(line, flush=True))
@@ -60,16 +62,30 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def tested(objects: list, only: list[str] | None = None) -> list:
+    """The test objects (with a reference) of a DatasetObject list; only those named, when ``only`` is."""
+    return [o for o in objects if o.role == "test" and o.reference and (not only or o.name in only)]
+
+
+def check_scored(objects: list, only: list[str] | None = None) -> None:
+    """DatasetError when there is no test object to score, or when one or its reference lacks what scoring
+    reads (bench.dataset.check_objects, ground truth included)."""
+    from bench.dataset import DatasetError, by_name, check_objects
+
+    tests = tested(objects, only)
+    if not tests:
+        raise DatasetError("the dataset has no object with role \"test\" and a reference to transfer from")
+    named = by_name(objects)
+    check_objects(tests + [named[n] for n in dict.fromkeys(o.reference for o in tests)])
+
+
 def evaluate(objects: list, methods: list[str], modes: list[str], only: list[str] | None = None,
              progress=None) -> dict:
-    """Run the study on DatasetObjects; returns {"summary", "table1", "cases", "views"}."""
-    import numpy as np
-
-    from bench.dataset import by_name, chamfer_mm, function_mae
-    from pipeline.cloud import Cloud, clean_cloud
-    from pipeline.reconstruct import reconstruct
+    """Run the study on DatasetObjects; returns {"summary", "table1", "cases", "views", "failed"}."""
+    from bench.dataset import by_name
+    from pipeline.errors import PipelineError
     from pipeline.shapes import load_mesh
-    from pipeline.transfer import prepare_reference, transfer
+    from pipeline.transfer import prepare_reference
 
     named = by_name(objects)
     models: dict = {}
@@ -80,46 +96,72 @@ def evaluate(objects: list, methods: list[str], modes: list[str], only: list[str
             models[name] = prepare_reference(*load_mesh(obj.mesh_path), up=rest_up(obj))
         return models[name]
 
-    tests = [o for o in objects if o.role == "test" and o.reference and (not only or o.name in only)]
-    cases, views = [], []
-    for obj in tests:
-        true_vertices = np.asarray(obj.mesh.vertices)
+    cases, views, failed = [], [], []
+    for obj in tested(objects, only):
         for view in obj.views() + obj.cuts():
-            is_cut = view.T_world_camera is None
-            start = time.perf_counter()
-            cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint,
-                                support_plane=view.support_plane)
-            recon = reconstruct(cloud, view.support_plane, view.viewpoint)
-            seconds_recon = time.perf_counter() - start
-            observed_object = view.to_object(view.points)
-            recon_object = view.to_object(recon.vertices)
-            up = None if view.support_plane is not None else rest_up(obj)  # cuts: object frame
-            views.append({"object": obj.name, "view": view.index, "n_points": len(view.points),
-                          "chamfer_mm": chamfer_mm(recon_object, recon.faces, true_vertices, obj.mesh.faces),
-                          "reconstruct_seconds": seconds_recon})
-            cache: dict = {}  # shared by every method and mode of this view
-            for mode in modes:
-                ref = obj if mode == "self" else named[obj.reference]
-                tasks = [t for t in obj.tasks if t in ref.tasks]
-                values = np.stack([ref.function(t) for t in tasks], axis=1)
-                for method in methods:
-                    result = transfer(model(ref.name), values, recon, cloud.points, view.support_plane,
-                                      method, viewpoint=view.viewpoint, up=up, scale=mode == "class",
-                                      cache=cache)
-                    for i, task in enumerate(tasks):
-                        mae, mae_full = function_mae(observed_object, recon_object, result.values[:, i],
-                                                     true_vertices, obj.function(task))
-                        cases.append({"object": obj.name, "view": view.index, "task": task, "method": method,
-                                      "mode": mode, "mae": mae, "mae_full": mae_full,
-                                      "seconds": result.diagnostics["seconds"],
-                                      "cpu_seconds": result.diagnostics["cpu_seconds"], "cut": is_cut})
-                    if progress:
-                        done = cases[-len(tasks):]
-                        progress(f"{obj.name} {view.name} {mode} {method}: MAE "
-                                 + " ".join(f"{c['task']}={c['mae']:.3f}" for c in done)
-                                 + f" ({result.diagnostics['seconds']:.2f} s)")
+            try:
+                entry, view_cases = evaluate_view(obj, view, named[obj.reference], model, methods, modes,
+                                                  progress)
+            except PipelineError as exc:  # an unusable cloud: a request answered with an error
+                failed.append({"object": obj.name, "view": view.index, "n_points": len(view.points),
+                               "error": exc.code, "message": str(exc)})
+                if progress:
+                    progress(f"{obj.name} {view.name}: not scored ({exc.code}: {exc})")
+                continue
+            views.append(entry)
+            cases += view_cases
     return {"summary": summarise(cases, views), "table1": table1(cases, views, named), "cases": cases,
-            "views": views}
+            "views": views, "failed": failed}
+
+
+def evaluate_view(obj, view, reference, model, methods: list[str], modes: list[str],
+                  progress=None) -> tuple[dict, list[dict]]:
+    """One view or cut of a test object: clean and reconstruct once, then transfer the tasks it shares with
+    itself (self) or its reference (class) by every method. model(name) gives a prepared ReferenceModel.
+    Returns (the view's entry: Chamfer mm and seconds, the cases: one per mode, method and task)."""
+    import numpy as np
+
+    from bench.dataset import chamfer_mm, function_mae
+    from pipeline.cloud import Cloud, clean_cloud
+    from pipeline.reconstruct import reconstruct
+    from pipeline.transfer import transfer
+
+    true_vertices = np.asarray(obj.mesh.vertices)
+    is_cut = view.T_world_camera is None
+    start = time.perf_counter()
+    cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint, support_plane=view.support_plane)
+    recon = reconstruct(cloud, view.support_plane, view.viewpoint)
+    seconds_recon = time.perf_counter() - start
+    observed_object = view.to_object(view.points)
+    recon_object = view.to_object(recon.vertices)
+    up = None if view.support_plane is not None else rest_up(obj)  # cuts: object frame
+    entry = {"object": obj.name, "view": view.index, "n_points": len(view.points),
+             "chamfer_mm": chamfer_mm(recon_object, recon.faces, true_vertices, obj.mesh.faces),
+             "reconstruct_seconds": seconds_recon}
+    cache: dict = {}  # shared by every method and mode of this view
+    cases = []
+    for mode in modes:
+        ref = obj if mode == "self" else reference
+        tasks = [t for t in obj.tasks if t in ref.tasks]
+        if not tasks:
+            continue
+        values = np.stack([ref.function(t) for t in tasks], axis=1)
+        for method in methods:
+            result = transfer(model(ref.name), values, recon, cloud.points, view.support_plane, method,
+                              viewpoint=view.viewpoint, up=up, scale=mode == "class", cache=cache)
+            for i, task in enumerate(tasks):
+                mae, mae_full = function_mae(observed_object, recon_object, result.values[:, i],
+                                             true_vertices, obj.function(task))
+                cases.append({"object": obj.name, "view": view.index, "task": task, "method": method,
+                              "mode": mode, "mae": mae, "mae_full": mae_full,
+                              "seconds": result.diagnostics["seconds"],
+                              "cpu_seconds": result.diagnostics["cpu_seconds"], "cut": is_cut})
+            if progress:
+                done = cases[-len(tasks):]
+                progress(f"{obj.name} {view.name} {mode} {method}: MAE "
+                         + " ".join(f"{c['task']}={c['mae']:.3f}" for c in done)
+                         + f" ({result.diagnostics['seconds']:.2f} s)")
+    return entry, cases
 
 
 def rest_up(obj) -> np.ndarray:
@@ -128,7 +170,7 @@ def rest_up(obj) -> np.ndarray:
     which can lean: the bleach cleanser's is 4 degrees off the way it stands, the banana's lies flat."""
     import numpy as np
 
-    views = obj.record.get("views", [])
+    views = obj.record.get("views") or []
     if not views:
         return obj.up
     with np.load(obj.root / views[0]["file"], allow_pickle=False) as z:
@@ -163,20 +205,32 @@ def summarise(cases: list[dict], views: list[dict]) -> dict:
     return out
 
 
+def table_tasks(scored: set[str]) -> list[str]:
+    """The tasks a Table I row averages: the paper's open and pour when the object has both, else every task
+    it was scored on."""
+    return list(TABLE_TASKS) if set(TABLE_TASKS) <= scored else sorted(scored)
+
+
 def table1(cases: list[dict], views: list[dict], named: dict) -> list[dict]:
-    """The paper's Table I rows: per cut, % of points, Chamfer (mm), class-transfer MAE of open and pour
-    (mean) for every method."""
+    """The paper's Table I rows: per cut of every test object with cuts (in its record's order), % of points
+    (None when the record does not give it), Chamfer (mm), and the class-transfer MAE of the row's ``tasks``
+    (mean; bench.transfer.table_tasks) for every method. A cut that was not scored has no row."""
+    from bench.dataset import cut_name
+
     rows = []
     for obj_name in sorted({c["object"] for c in cases if c["cut"]}):
-        record = named[obj_name].record
-        fractions = {Path(c["file"]).stem.split("__")[-1]: c["fraction_of_points"] for c in record["cuts"]}
-        for cut in sorted(fractions, key=lambda n: (n[3], n[4])):
-            chamfer = next(v["chamfer_mm"] for v in views if v["object"] == obj_name and v["view"] == cut)
-            row = {"object": obj_name, "cut": cut, "fraction_of_points": fractions[cut],
-                   "chamfer_mm": chamfer}
+        scored = [c for c in cases if c["object"] == obj_name and c["cut"] and c["mode"] == "class"]
+        tasks = table_tasks({c["task"] for c in scored})
+        for entry in named[obj_name].record["cuts"]:
+            cut = cut_name(entry["file"])
+            chamfer = [v["chamfer_mm"] for v in views if v["object"] == obj_name and v["view"] == cut]
+            if not chamfer:
+                continue
+            row = {"object": obj_name, "cut": cut, "fraction_of_points": entry.get("fraction_of_points"),
+                   "chamfer_mm": chamfer[0], "tasks": tasks}
             for method in METHODS:
-                sel = [c["mae"] for c in cases if c["object"] == obj_name and c["view"] == cut
-                       and c["mode"] == "class" and c["method"] == method and c["task"] in TABLE_TASKS]
+                sel = [c["mae"] for c in scored
+                       if c["view"] == cut and c["method"] == method and c["task"] in tasks]
                 if sel:
                     row[method] = sum(sel) / len(sel)
             rows.append(row)
@@ -196,11 +250,18 @@ def to_markdown(report: dict) -> str:
             cells = [s["median_mae_views"], s["median_mae_full_views"], s["median_mae_cuts"],
                      s["median_seconds"], s["median_cpu_seconds"]]
             lines.append(f"| {mode} | {method} | " + " | ".join(fmt(x) for x in cells) + " |")
-    present = [m for m in METHODS if any(m in r for r in report["table1"])]
-    if report["table1"]:
-        lines += ["", "## Table I: partiality (class transfer, mean MAE of open and pour)", "",
+    rows = report["table1"]
+    present = [m for m in METHODS if any(m in r for r in rows)]
+    if rows:
+        tasks = list(dict.fromkeys(t for r in rows for t in r["tasks"]))
+        several = len({r["object"] for r in rows}) > 1
+        lines += ["", f"## Table I: partiality (class transfer, mean MAE of {' and '.join(tasks)})", "",
                   "| cut | % pts | CD (mm) | MAE [" + ", ".join(present) + "] |", "|---|---|---|---|"]
-        for r in report["table1"]:
-            lines.append(f"| {r['cut']} | {100 * r['fraction_of_points']:.1f} | {r['chamfer_mm']:.2f} | ["
+        for r in rows:
+            cut = f"{r['object']} {r['cut']}" if several else r["cut"]
+            fraction = None if r["fraction_of_points"] is None else 100 * r["fraction_of_points"]
+            lines.append(f"| {cut} | {pct(fraction)} | {r['chamfer_mm']:.2f} | ["
                          + ", ".join(fmt(r.get(m)) for m in present) + "] |")
+    for f in report["failed"]:
+        lines.append(f"\nNot scored: {f['object']} {f['view']} ({f['n_points']} points): {f['error']}")
     return "\n".join(lines) + "\n"

@@ -6,6 +6,8 @@ import argparse
 import importlib
 import sys
 
+from bench.dataset import DatasetError
+
 # (command, module, help). A module defines add_arguments(parser) and run(args) -> int.
 COMMANDS: list[tuple[str, str, str]] = [
     ("reconstruct", "cli.reconstruct", "closed mesh (GPIS) from one partial point cloud"),
@@ -86,11 +88,16 @@ def check_arguments(args: argparse.Namespace) -> str | None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; its exit code (2: bad options, or a dataset folder not in the documented format)."""
     args = build_parser().parse_args(argv)
     problem = check_arguments(args)
     if problem:
         args.parser.error(problem)
-    return int(args.handler(args) or 0)
+    try:
+        return int(args.handler(args) or 0)
+    except DatasetError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

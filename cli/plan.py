@@ -91,21 +91,29 @@ def load_reference(path: Path, up, use_cache: bool = True, units: str = "m"):
 
 
 def read_task(path: Path, name: str | None) -> tuple[str, dict]:
-    """(task name, {"points", "values", "lengthscale"}) from a task JSON or a dataset record."""
+    """(task name, {"points", "values", "lengthscale"}) from a task JSON or a dataset record (its only task
+    when it has one and no name is given)."""
     import json
 
     record = json.loads(path.read_text())
     if not isinstance(record, dict):
         raise ValueError(f'{path} must hold a JSON object {{"points", "values", "lengthscale"}} or a dataset '
                          "record")
-    if "tasks" in record:
-        tasks = record["tasks"]
+    if "tasks" in record or "object" in record:
+        tasks = record.get("tasks") or {}
+        if not isinstance(tasks, dict) or not tasks:
+            raise ValueError(f"{path} is a dataset record without task definitions: give another record or a "
+                             'task JSON {"points", "values", "lengthscale"}')
+        if name is None and len(tasks) == 1:
+            name = next(iter(tasks))
         if name not in tasks:
             raise ValueError(f"{path} holds tasks {', '.join(tasks)}: choose one with --task-name")
-        return name, tasks[name]
-    if "points" not in record or "values" not in record:
-        raise ValueError(f'{path} needs "points" and "values" (and optionally "lengthscale")')
-    return name or record.get("task") or path.stem, record
+        where, task = f"{path}: task {name!r}", tasks[name]
+    else:
+        where, task, name = str(path), record, name or record.get("task") or path.stem
+    if not isinstance(task, dict) or "points" not in task or "values" not in task:
+        raise ValueError(f'{where} needs "points" and "values" (and optionally "lengthscale")')
+    return name, task
 
 
 def _camera_of(path: Path):
