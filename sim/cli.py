@@ -103,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
             rows += trial_rows
             print(f"{obj.name} trial {trial}: " + ", ".join(
                 f"{r['task']} {_verdict(r)}" for r in trial_rows), flush=True)
-    classes = [c for c in CLASSES if any(r["class"] == c for r in rows)]
+    classes = report_classes(rows)
     report = {"dataset": str(args.dataset), "gripper": args.gripper, "trials": args.trials, "seed": args.seed,
               "objects": [o.name for o in tests], "seconds": time.perf_counter() - start,
               "protocol": protocol_settings(),
@@ -122,6 +122,12 @@ def _verdict(row: dict) -> str:
         return row["reason_code"] or "no grasp"
     return ("held" if row["success"] else f"dropped ({row['stage']})") + \
         (", right part" if row["right_part"] else ", wrong part")
+
+
+def report_classes(rows: list[dict]) -> list[str]:
+    """The classes of the rows in table order: the dataset README's first, then any other, by name."""
+    seen = {r["class"] for r in rows}
+    return [c for c in CLASSES if c in seen] + sorted(seen - set(CLASSES))
 
 
 def to_markdown(report: dict) -> str:

@@ -135,3 +135,11 @@ def test_trial_is_repeatable_for_a_seed(lemon_and_apple, tmp_path):
     drop = {"plan_seconds"}
     assert {k: v for k, v in first[0].items() if k not in drop} == {k: v for k, v in again[0].items()
                                                                      if k not in drop}
+
+
+def test_the_report_keeps_classes_the_paper_does_not_name():
+    """A dataset's own class (not one of the README's) gets its row, after the README's classes."""
+    from sim.cli import report_classes
+
+    rows = [{"class": c} for c in ("beaker", "mug", "cup", "beaker", "apron")]
+    assert report_classes(rows) == ["mug", "cup", "apron", "beaker"]
