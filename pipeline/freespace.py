@@ -101,14 +101,24 @@ def table_axes(up: np.ndarray) -> np.ndarray:
     return np.stack([h1, np.cross(up, h1), up])
 
 
+# When the centres consistent with free space spread over more than this fraction of the cloud's extent, the
+# view does not fix the axis (a camera near the table's height sees no top to bound the depth): the normals
+# decide among them.
+UNDETERMINED_SPREAD = 0.15
+NORMAL_TOLERANCE = 0.0005  # metres: centres this close to the best normal-line distance tie
+
+
 def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace, margin: float,
-                  steps: int = 25, n_search: int = 250) -> Symmetry:
+                  normals: np.ndarray | None = None, steps: int = 25, n_search: int = 250) -> Symmetry:
     """The vertical axis whose 180-degree turn of the observed points (N, 3) puts the fewest of them in
     seen-free space (more than ``margin`` metres in front of the surface, or off the silhouette).
 
     A coarse grid over the horizontal plane, then a finer one around the best cell; among the candidates
     within a small tolerance of the fewest violations the centre of mass is taken, so a flat optimum gives
     its middle. Handles and other appendages simply count as violations and do not pull the axis.
+    Where that optimum is wide (UNDETERMINED_SPREAD) and the outward normals (N, 3) are given, the candidates
+    are first narrowed to those nearest the lines the horizontal normals draw (normal_line_distance): on a
+    body of revolution every one passes through the axis.
     The search scores an evenly strided subset of ``n_search`` points; the reported fraction uses all.
     """
     up = up / np.linalg.norm(up)
@@ -120,17 +130,47 @@ def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace, margin: f
     half = 0.75 * span
     best = centre_2d
     subset = slice(None, None, max(1, len(points) // n_search))
-    for _ in range(2):  # coarse, then fine
+    lines = None if normals is None else _normal_lines(coords[subset], normals[subset] @ plane.T)
+    use_normals = False
+    for coarse in (True, False):
         offsets = np.linspace(-half, half, steps)
         grid = best + np.stack(np.meshgrid(offsets, offsets, indexing="ij"), axis=-1).reshape(-1, 2)
         counts = _violations(points[subset], coords[subset], grid, plane, free, margin)
         tolerance = counts.min() + max(1, 0.01 * len(coords[subset]))
-        chosen = counts <= tolerance
-        best = grid[chosen].mean(axis=0)
+        chosen = grid[counts <= tolerance]
+        if coarse:
+            spread = float(np.ptp(chosen, axis=0).max()) if len(chosen) > 1 else 0.0
+            use_normals = lines is not None and spread > UNDETERMINED_SPREAD * span
+        if use_normals:
+            distance = normal_line_distance(chosen, *lines)
+            chosen = chosen[distance <= distance.min() + NORMAL_TOLERANCE]
+        best = chosen.mean(axis=0)
         half = 2.0 * (offsets[1] - offsets[0])
     centre = best @ plane + (points.mean(axis=0) @ up) * up
     count = _violations(points, coords, best[None], plane, free, margin)[0]
     return Symmetry(centre, up, float(count) / len(points))
+
+
+def _normal_lines(coords: np.ndarray, horizontal_normals: np.ndarray,
+                  min_lines: int = 10) -> tuple[np.ndarray, np.ndarray] | None:
+    """The lines (through coords (k, 2), along unit directions (k, 2)) of the normals that are mostly
+    horizontal (the horizontal part at least half their length); None when fewer than ``min_lines``."""
+    length = np.linalg.norm(horizontal_normals, axis=1)
+    keep = length > 0.5
+    if keep.sum() < min_lines:
+        return None
+    return coords[keep], horizontal_normals[keep] / length[keep, None]
+
+
+def normal_line_distance(centres: np.ndarray, through: np.ndarray, directions: np.ndarray,
+                         keep: float = 0.5) -> np.ndarray:
+    """For each candidate centre (g, 2), the mean distance (metres) to the nearest ``keep`` fraction of the
+    normal lines (through (k, 2), unit directions (k, 2)): trimmed, so that a handle's or a flat side's
+    normals, which miss the axis, do not pull it."""
+    rel = centres[:, None, :] - through[None, :, :]
+    distance = np.abs(rel[..., 0] * directions[None, :, 1] - rel[..., 1] * directions[None, :, 0])
+    k = max(1, int(keep * distance.shape[1]))
+    return np.partition(distance, k - 1, axis=1)[:, :k].mean(axis=1)
 
 
 def _violations(points: np.ndarray, coords: np.ndarray, grid: np.ndarray, plane: np.ndarray, free: FreeSpace,

@@ -209,7 +209,7 @@ def build_training_set(points: np.ndarray, normals: np.ndarray, plane: np.ndarra
     symmetry = None
     if params.symmetry and free is not None and plane is not None:
         symmetry_margin = max(params.symmetry_margin * spacing, 0.002)
-        symmetry = find_symmetry(points, plane[:3], free, symmetry_margin)
+        symmetry = find_symmetry(points, plane[:3], free, symmetry_margin, normals)
         if symmetry.violations <= params.max_symmetry_violations:
             mirrored, mirrored_normals = _mirror(points, normals, symmetry, free, symmetry_margin, spacing,
                                                  params)

@@ -137,6 +137,26 @@ def test_symmetry_axis_of_a_seen_ball(seen_half):
     assert symmetry.violations < 0.1  # only grazing points at the silhouette
 
 
+def test_symmetry_axis_of_a_can_seen_from_the_table_height():
+    """A camera below the top of a can sees its side only: free space then allows a wide range of axis
+    depths, and the side's normals, which all point at the axis, pick it."""
+    rng = np.random.default_rng(4)
+    angle, z = rng.uniform(0, 2 * np.pi, 4000), rng.uniform(0.0, 0.12, 4000)
+    axis = np.array([0.02, -0.01])
+    normals = np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], axis=1)
+    side = np.column_stack([axis + 0.035 * normals[:, :2], z])
+    camera = np.array([0.5, 0.15, 0.1])
+    seen = np.einsum("ij,ij->i", normals, camera - side) > 0
+    free = FreeSpace.from_view(side[seen], camera)
+    up = np.array([0.0, 0.0, 1.0])
+    error = {}
+    for name, given in (("normals", normals[seen]), ("free space only", None)):
+        symmetry = find_symmetry(side[seen], up, free, margin=0.002, normals=given)
+        error[name] = np.linalg.norm(symmetry.centre[:2] - axis)
+    assert error["normals"] < 0.003
+    assert error["free space only"] > 0.006  # what the view alone leaves open
+
+
 def test_sparse_marching_cubes_equals_the_dense_grid():
     """Refining only near the crossing gives the mesh a dense evaluation gives, with far fewer evaluations."""
     def field(q):  # a torus, signed distance
