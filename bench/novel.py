@@ -55,6 +55,18 @@ def view_count(value: str) -> int:
     return n
 
 
+def elevation_range(value: str) -> tuple[float, float]:
+    """argparse type of --elevation: "LO,HI" degrees above the table, 0 <= LO <= HI <= 89."""
+    try:
+        lo, hi = (float(v) for v in value.split(","))
+    except ValueError:
+        lo, hi = 1.0, 0.0
+    if not 0.0 <= lo <= hi <= 89.0:
+        raise argparse.ArgumentTypeError(f"--elevation must be LO,HI in degrees above the table with "
+                                         f"0 <= LO <= HI <= 89, such as 20,60; got {value!r}")
+    return lo, hi
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", type=dataset_folder, default=DEFAULT_DATASET,
                         help="dataset folder (its class references are used)")
@@ -64,11 +76,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"instances of {', '.join(CLASSES)} (default {DEFAULT_COUNTS})")
     parser.add_argument("--views", type=view_count, default=3, help="rendered views per object")
     parser.add_argument("--seed", type=int, default=7, help="the objects, their yaw and the views")
+    parser.add_argument("--elevation", type=elevation_range, default=(20.0, 60.0),
+                        help="camera elevation range, degrees above the table (default 20,60: the dataset's)")
 
 
-def place_and_render(instance, rng, n_views: int, folder: Path):
+def place_and_render(instance, rng, n_views: int, folder: Path,
+                     elevation: tuple[float, float] = (20.0, 60.0)):
     """Put the instance on the table at a random yaw (and within 5 cm of the origin) and render n_views
-    noisy partial clouds. Returns (T_world_object (4, 4), [(T_world_camera (4, 4), points (N, 3) world)])."""
+    noisy partial clouds from cameras ``elevation`` degrees above the table. Returns (T_world_object (4, 4),
+    [(T_world_camera (4, 4), points (N, 3) world)])."""
     import numpy as np
     import pybullet as pb
     from scipy.spatial.transform import Rotation
@@ -92,7 +108,7 @@ def place_and_render(instance, rng, n_views: int, folder: Path):
         centre = 0.5 * (V.min(0) + V.max(0))
         views = []
         for _ in range(n_views):
-            T_world_camera = sample_viewpoint(rng, centre)
+            T_world_camera = sample_viewpoint(rng, centre, elevation_deg=elevation)
             views.append((T_world_camera, capture(client, body, T_world_camera, rng)))
     finally:
         pb.disconnect(physicsClientId=client)
@@ -136,9 +152,10 @@ def summary(rows: list[dict]) -> dict:
 
 
 def evaluate(references: dict, counts: dict[str, int], n_views: int, seed: int, gripper: str,
-             progress=None) -> tuple[list[dict], list[dict]]:
-    """Build, place, render and plan every instance. references: class -> PreparedReference. Returns
-    (rows, objects): a row per view and task, and each object's drawn parameters and placement."""
+             progress=None, elevation: tuple[float, float] = (20.0, 60.0)) -> tuple[list[dict], list[dict]]:
+    """Build, place, render (cameras ``elevation`` degrees above the table) and plan every instance.
+    references: class -> PreparedReference. Returns (rows, objects): a row per view and task, and each
+    object's drawn parameters and placement."""
     import math
     import tempfile
 
@@ -154,7 +171,7 @@ def evaluate(references: dict, counts: dict[str, int], n_views: int, seed: int, 
             # placement and views from their own stream: instance i is seen the same whatever the counts
             index = int(instance.name[len(instance.category):])
             rng = np.random.default_rng([seed, 99, CLASSES.index(instance.category), index])
-            T_world_object, views = place_and_render(instance, rng, n_views, Path(folder))
+            T_world_object, views = place_and_render(instance, rng, n_views, Path(folder), elevation)
             feasible = {t: part_graspable(instance, T_world_object, t, gripper) for t in instance.regions}
             objects.append({"object": instance.name, "class": instance.category, "params": instance.params,
                             "yaw_deg": math.degrees(math.atan2(T_world_object[1, 0], T_world_object[0, 0])),
@@ -205,8 +222,9 @@ def run(args: argparse.Namespace) -> int:
     with threadpool_limits(limits=1):  # as a worker does: BLAS threads oversubscribe busy cores badly
         references = load_references(args.dataset, args.objects_per_class)
         rows, objects = evaluate(references, args.objects_per_class, args.views, args.seed, args.gripper,
-                                 progress=lambda line: print(line, flush=True))
+                                 progress=lambda line: print(line, flush=True), elevation=args.elevation)
     settings = {"dataset": str(args.dataset), "gripper": args.gripper, "seed": args.seed, "views": args.views,
+                "elevation_deg": list(args.elevation),
                 "objects_per_class": args.objects_per_class,
                 "references": {c: REFERENCES[c] for c in references}, "seconds": time.perf_counter() - start}
     result = report(rows, objects, settings)
@@ -230,8 +248,10 @@ def to_markdown(result: dict) -> str:
             "top-1 % (feasible) | no grasp % (feasible) | no-grasp reasons |")
     rule = "|---" * 10 + "|"
     counts = ", ".join(f"{n} {c}" for c, n in s["objects_per_class"].items())
+    low, high = s["elevation_deg"]
     lines = [f"# Grasp part success on procedural objects ({s['gripper']}, seed {s['seed']}: {counts}; "
-             f"{s['views']} views each; {s['seconds']:.0f} s)", "",
+             f"{s['views']} views each from {low:g}-{high:g} degrees above the table; {s['seconds']:.0f} s)",
+             "",
              "| class " + head, rule]
     lines += [_line(c, v) for c, v in result["per_class"].items()] + [_line("overall", s), ""]
     lines += ["## Per class and task", "", "| class/task " + head, rule]

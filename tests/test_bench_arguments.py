@@ -24,6 +24,8 @@ from cli import main
     (["eval", "novel", "--objects-per-class", "0,0,0,0"], "not all 0"),
     (["eval", "novel", "--objects-per-class", "a,b,c,d"], "such as 12,10,7,7"),
     (["eval", "novel", "--views", "0"], "--views must be an integer in [1, 20]"),
+    (["eval", "novel", "--elevation", "60,20"], "0 <= LO <= HI <= 89"),
+    (["eval", "novel", "--elevation", "90"], "such as 20,60"),
     (["eval", "novel", "--gripper", "robotiq"], "invalid choice: 'robotiq'"),
     (["eval", "novel", "--dataset", "/nonexistent"], "not a dataset folder"),
 ])

@@ -79,3 +79,16 @@ def test_a_tiny_run_writes_a_consistent_report(tmp_path):
     assert all(r["reason_code"] for r in no_grasp)
     assert any(r["top1"] for r in rows)
     assert "| overall |" in out.with_suffix(".md").read_text()
+
+
+def test_views_come_from_the_elevation_asked_for(tmp_path):
+    from bench.novel import place_and_render
+
+    instance = procedural.build({"cup": 1}, seed=2)[0]
+    T_world_object, views = place_and_render(instance, np.random.default_rng(0), 2, tmp_path, (8.0, 12.0))
+    V = np.asarray(instance.mesh.vertices) @ T_world_object[:3, :3].T + T_world_object[:3, 3]
+    centre = 0.5 * (V.min(0) + V.max(0))
+    for T_world_camera, points in views:
+        offset = T_world_camera[:3, 3] - centre
+        assert 8.0 - 1e-6 <= np.degrees(np.arcsin(offset[2] / np.linalg.norm(offset))) <= 12.0 + 1e-6
+        assert len(points) > 100
