@@ -105,6 +105,11 @@ def table_axes(up: np.ndarray) -> np.ndarray:
 # view does not fix the axis (a camera near the table's height sees no top to bound the depth): the normals
 # decide among them.
 UNDETERMINED_SPREAD = 0.15
+# A body of revolution (cup, mug, round fruit, can) shows itself by normals that meet on one vertical line, to
+# within this fraction of the cloud's extent (trimmed mean; measured on the dataset's views: at most 0.0095 on
+# such objects, from 0.013 up on a lemon on its side, oblong bottles and boxes). Its axis is then that line,
+# whatever free space allows: a handle's turned twin in seen-free space would otherwise push the axis off.
+REVOLUTION_FIT = 0.011
 NORMAL_TOLERANCE = 0.0005  # metres: centres this close to the best normal-line distance tie
 
 
@@ -116,9 +121,10 @@ def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace, margin: f
     A coarse grid over the horizontal plane, then a finer one around the best cell; among the candidates
     within a small tolerance of the fewest violations the centre of mass is taken, so a flat optimum gives
     its middle. Handles and other appendages simply count as violations and do not pull the axis.
-    Where that optimum is wide (UNDETERMINED_SPREAD) and the outward normals (N, 3) are given, the candidates
-    are first narrowed to those nearest the lines the horizontal normals draw (normal_line_distance): on a
-    body of revolution every one passes through the axis.
+    With the outward normals (N, 3): the lines the horizontal normals draw all pass through the axis of a
+    body of revolution, so where they meet on one (REVOLUTION_FIT) that is the axis; otherwise, where the
+    free-space optimum is wide (UNDETERMINED_SPREAD), the candidates are first narrowed to those nearest the
+    lines (normal_line_distance).
     The search scores an evenly strided subset of ``n_search`` points; the reported fraction uses all.
     """
     up = up / np.linalg.norm(up)
@@ -131,6 +137,10 @@ def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace, margin: f
     best = centre_2d
     subset = slice(None, None, max(1, len(points) // n_search))
     lines = None if normals is None else _normal_lines(coords[subset], normals[subset] @ plane.T)
+    if lines is not None:
+        meeting, distance = normal_lines_meeting(*lines)
+        if distance < REVOLUTION_FIT * span:
+            return _symmetry_at(meeting, points, coords, plane, up, free, margin)
     use_normals = False
     for coarse in (True, False):
         offsets = np.linspace(-half, half, steps)
@@ -146,8 +156,15 @@ def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace, margin: f
             chosen = chosen[distance <= distance.min() + NORMAL_TOLERANCE]
         best = chosen.mean(axis=0)
         half = 2.0 * (offsets[1] - offsets[0])
-    centre = best @ plane + (points.mean(axis=0) @ up) * up
-    count = _violations(points, coords, best[None], plane, free, margin)[0]
+    return _symmetry_at(best, points, coords, plane, up, free, margin)
+
+
+def _symmetry_at(centre_2d: np.ndarray, points: np.ndarray, coords: np.ndarray, plane: np.ndarray,
+                 up: np.ndarray, free: FreeSpace, margin: float) -> Symmetry:
+    """The Symmetry about the vertical axis through plane coordinates centre_2d (2,), with the fraction of
+    all the points (N, 3; coords (N, 2) in the plane) that its turn puts in seen-free space."""
+    centre = centre_2d @ plane + (points.mean(axis=0) @ up) * up
+    count = _violations(points, coords, centre_2d[None], plane, free, margin)[0]
     return Symmetry(centre, up, float(count) / len(points))
 
 
@@ -160,6 +177,20 @@ def _normal_lines(coords: np.ndarray, horizontal_normals: np.ndarray,
     if keep.sum() < min_lines:
         return None
     return coords[keep], horizontal_normals[keep] / length[keep, None]
+
+
+def normal_lines_meeting(through: np.ndarray, directions: np.ndarray, keep: float = 0.5,
+                         rounds: int = 4) -> tuple[np.ndarray, float]:
+    """The point (2,) nearest the normal lines (through (k, 2), unit directions (k, 2)) in least squares,
+    refitted to the nearest ``keep`` fraction of them; and its trimmed mean distance to them (metres)."""
+    use = np.ones(len(through), bool)
+    for _ in range(rounds):
+        projector = np.eye(2)[None] - directions[use, :, None] * directions[use, None, :]  # (k, 2, 2)
+        point = np.linalg.solve(projector.sum(0), np.einsum("kij,kj->i", projector, through[use]))
+        rel = point - through
+        distance = np.abs(rel[:, 0] * directions[:, 1] - rel[:, 1] * directions[:, 0])
+        use = distance <= np.quantile(distance, keep)
+    return point, float(distance[use].mean())
 
 
 def normal_line_distance(centres: np.ndarray, through: np.ndarray, directions: np.ndarray,

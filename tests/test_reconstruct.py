@@ -11,7 +11,7 @@ from skimage.measure import marching_cubes
 
 from bench.dataset import DEFAULT_DATASET, by_name, chamfer_mm, load_dataset
 from pipeline.cloud import Cloud, CloudError, clean_cloud
-from pipeline.freespace import FreeSpace, find_symmetry
+from pipeline.freespace import FreeSpace, find_symmetry, normal_lines_meeting
 from pipeline.gpis import GPIS, pairwise_distances, thin_plate_kernel
 from pipeline.isosurface import signed_volume, sparse_marching_cubes
 from pipeline.reconstruct import GPISParams, reconstruct
@@ -155,6 +155,22 @@ def test_symmetry_axis_of_a_can_seen_from_the_table_height():
         error[name] = np.linalg.norm(symmetry.centre[:2] - axis)
     assert error["normals"] < 0.003
     assert error["free space only"] > 0.006  # what the view alone leaves open
+
+
+def test_normal_lines_meet_on_the_axis_despite_a_handle():
+    """Normals of a body of revolution all point at its axis; a third of the lines (a handle's) miss it and
+    are trimmed away."""
+    rng = np.random.default_rng(7)
+    axis = np.array([0.1, -0.2])
+    angle = rng.uniform(-1.2, 1.2, 300)
+    directions = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    through = axis + 0.04 * directions
+    handle = rng.uniform(-1.2, 1.2, 100)
+    directions = np.vstack([directions, np.stack([np.cos(handle), np.sin(handle)], axis=1)])
+    through = np.vstack([through, axis + [0.06, 0.0] + rng.normal(0, 0.01, (100, 2))])
+    meeting, distance = normal_lines_meeting(through, directions)
+    assert np.linalg.norm(meeting - axis) < 0.001
+    assert distance < 0.001
 
 
 def test_sparse_marching_cubes_equals_the_dense_grid():
