@@ -107,8 +107,8 @@ def table_axes(up: np.ndarray) -> np.ndarray:
 UNDETERMINED_SPREAD = 0.15
 # A body of revolution (cup, mug, round fruit, can) shows itself by normals that meet on one vertical line, to
 # within this fraction of the cloud's extent (trimmed mean; measured on the dataset's views: at most 0.0095 on
-# such objects, from 0.013 up on a lemon on its side, oblong bottles and boxes). Its axis is then that line,
-# whatever free space allows: a handle's turned twin in seen-free space would otherwise push the axis off.
+# such objects, from 0.013 up on a lemon on its side, oblong bottles and boxes). In a view that leaves the
+# axis open, that line is the axis, whatever a handle's turned twin does in seen-free space.
 REVOLUTION_FIT = 0.011
 NORMAL_TOLERANCE = 0.0005  # metres: centres this close to the best normal-line distance tie
 
@@ -121,10 +121,10 @@ def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace, margin: f
     A coarse grid over the horizontal plane, then a finer one around the best cell; among the candidates
     within a small tolerance of the fewest violations the centre of mass is taken, so a flat optimum gives
     its middle. Handles and other appendages simply count as violations and do not pull the axis.
-    With the outward normals (N, 3): the lines the horizontal normals draw all pass through the axis of a
-    body of revolution, so where they meet on one (REVOLUTION_FIT) that is the axis; otherwise, where the
-    free-space optimum is wide (UNDETERMINED_SPREAD), the candidates are first narrowed to those nearest the
-    lines (normal_line_distance).
+    Where that optimum is wide (UNDETERMINED_SPREAD) and the outward normals (N, 3) are given, the normals
+    decide: the lines the horizontal normals draw all pass through the axis of a body of revolution, so where
+    they meet on one (REVOLUTION_FIT) that is the axis; otherwise the candidates are first narrowed to those
+    nearest the lines (normal_line_distance).
     The search scores an evenly strided subset of ``n_search`` points; the reported fraction uses all.
     """
     up = up / np.linalg.norm(up)
@@ -137,10 +137,6 @@ def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace, margin: f
     best = centre_2d
     subset = slice(None, None, max(1, len(points) // n_search))
     lines = None if normals is None else _normal_lines(coords[subset], normals[subset] @ plane.T)
-    if lines is not None:
-        meeting, distance = normal_lines_meeting(*lines)
-        if distance < REVOLUTION_FIT * span:
-            return _symmetry_at(meeting, points, coords, plane, up, free, margin)
     use_normals = False
     for coarse in (True, False):
         offsets = np.linspace(-half, half, steps)
@@ -151,6 +147,10 @@ def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace, margin: f
         if coarse:
             spread = float(np.ptp(chosen, axis=0).max()) if len(chosen) > 1 else 0.0
             use_normals = lines is not None and spread > UNDETERMINED_SPREAD * span
+            if use_normals:
+                meeting, distance = normal_lines_meeting(*lines)
+                if distance < REVOLUTION_FIT * span:
+                    return _symmetry_at(meeting, points, coords, plane, up, free, margin)
         if use_normals:
             distance = normal_line_distance(chosen, *lines)
             chosen = chosen[distance <= distance.min() + NORMAL_TOLERANCE]
