@@ -48,6 +48,20 @@ def prepare(obj: DatasetObject) -> PreparedReference:
     return PreparedReference(obj, reference, values, seconds)
 
 
+def test_objects(objects: list[DatasetObject], only: list[str] | None = None) -> list[DatasetObject]:
+    """The test objects (role test, with a reference) of a dataset; only those named, when ``only`` is."""
+    return [o for o in objects if o.role == "test" and o.reference and (not only or o.name in only)]
+
+
+def check_test_objects(objects: list[DatasetObject], tests: list[DatasetObject], groundtruth: bool = True,
+                       reference_groundtruth: bool = False) -> None:
+    """bench.dataset.check_objects on the test objects and on the references they name (each once), with
+    or without their ground truth."""
+    names = by_name(objects)
+    check_objects(tests, groundtruth)
+    check_objects([names[n] for n in dict.fromkeys(o.reference for o in tests)], reference_groundtruth)
+
+
 def test_cases(objects: list[DatasetObject], limit: int | None = None,
                groundtruth: bool = True) -> list[Case]:
     """Every view of every test object (class transfer from its record's reference), up to ``limit`` views;
@@ -55,9 +69,8 @@ def test_cases(objects: list[DatasetObject], limit: int | None = None,
     (bench.dataset.check_objects; the test objects' ground truth too with ``groundtruth``); DatasetError
     when the dataset has no test view to run."""
     names = by_name(objects)
-    tests = [o for o in objects if o.role == "test" and o.reference]
-    check_objects(tests, groundtruth)
-    check_objects([names[n] for n in dict.fromkeys(o.reference for o in tests)], groundtruth=False)
+    tests = test_objects(objects)
+    check_test_objects(objects, tests, groundtruth)
     prepared: dict[str, PreparedReference] = {}
     cases = []
     for obj in tests:

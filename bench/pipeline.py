@@ -11,7 +11,7 @@ import argparse
 
 from bench.arguments import dataset_folder, gripper_names, output_file
 from bench.dataset import DEFAULT_DATASET
-from bench.report import write_report
+from bench.report import refusal, write_report
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -44,8 +44,7 @@ def run(args: argparse.Namespace) -> int:
                 result = plan_grasps(case.reference.reference, case.reference.task_values[task],
                                      Cloud(case.view.points), params, task=task)
             except PipelineError as exc:
-                failed.append({"object": case.obj.name, "view": case.view.name, "task": task,
-                               "n_points": len(case.view.points), "error": exc.code, "message": str(exc)})
+                failed.append(refusal(case.view, exc, task=task))
                 print(f"{case.obj.name} {case.view.name} {task}: refused ({exc.code}: {exc})", flush=True)
                 continue
             requests.append({"object": case.obj.name, "view": case.view.name, "task": task,

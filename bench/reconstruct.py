@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 
 from bench.arguments import dataset_folder, output_file, pick_objects
-from bench.report import write_report
+from bench.report import refusal, write_report
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -64,8 +64,7 @@ def bench_reconstruct(objects: list, progress=None) -> dict:
                 t_rec = time.perf_counter()
                 result = reconstruct(cloud, support_plane=view.support_plane, viewpoint=view.viewpoint)
             except PipelineError as exc:
-                failed.append({"object": obj.name, "class": obj.category, "view": view.name,
-                               "n_points": len(view.points), "error": exc.code, "message": str(exc)})
+                failed.append(refusal(view, exc, **{"class": obj.category}))
                 if progress:
                     progress(f"{obj.name} {view.name}: refused ({exc.code}: {exc})")
                 continue

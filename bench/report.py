@@ -19,3 +19,11 @@ def write_report(out: str | Path, report: dict, markdown: str) -> Path:
 def pct(value: float | None) -> str:
     """A percentage for a Markdown cell: one decimal, "-" when there is none."""
     return "-" if value is None else f"{value:.1f}"
+
+
+def refusal(view, exc, label: str = "name", **fields) -> dict:
+    """The report entry of a view (bench.dataset.View) the pipeline refused with PipelineError ``exc``:
+    object, view (its ``label`` attribute: name or index, as the report's cases name views), any other
+    ``fields`` (task, class), number of points, error code and message."""
+    return {"object": view.object, "view": getattr(view, label), **fields, "n_points": len(view.points),
+            "error": exc.code, "message": str(exc)}

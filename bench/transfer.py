@@ -18,7 +18,7 @@ import time
 from typing import TYPE_CHECKING
 
 from bench.arguments import dataset_folder, output_file, pick_objects
-from bench.report import pct, write_report
+from bench.report import pct, refusal, write_report
 
 if TYPE_CHECKING:
     import numpy as np
@@ -51,7 +51,9 @@ def run(args: argparse.Namespace) -> int:
     from threadpoolctl import threadpool_limits
 
     objects = load_dataset(args.dataset or DEFAULT_DATASET)
-    pick_objects(tested(objects), args.objects, "test objects")
+    from bench.cases import test_objects
+
+    pick_objects(test_objects(objects), args.objects, "test objects")
     check_scored(objects, args.objects)
     with threadpool_limits(limits=1):  # as a worker does: BLAS threads oversubscribe busy cores badly
         report = evaluate(objects, methods, modes, args.objects,
@@ -62,26 +64,22 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def tested(objects: list, only: list[str] | None = None) -> list:
-    """The test objects (with a reference) of a DatasetObject list; only those named, when ``only`` is."""
-    return [o for o in objects if o.role == "test" and o.reference and (not only or o.name in only)]
-
-
 def check_scored(objects: list, only: list[str] | None = None) -> None:
     """DatasetError when there is no test object to score, or when one or its reference lacks what scoring
-    reads (bench.dataset.check_objects, ground truth included)."""
-    from bench.dataset import DatasetError, by_name, check_objects
+    reads (bench.dataset.check_objects, ground truth included: class transfer reads the reference's)."""
+    from bench.cases import check_test_objects, test_objects
+    from bench.dataset import DatasetError
 
-    tests = tested(objects, only)
+    tests = test_objects(objects, only)
     if not tests:
         raise DatasetError("the dataset has no object with role \"test\" and a reference to transfer from")
-    named = by_name(objects)
-    check_objects(tests + [named[n] for n in dict.fromkeys(o.reference for o in tests)])
+    check_test_objects(objects, tests, reference_groundtruth=True)
 
 
 def evaluate(objects: list, methods: list[str], modes: list[str], only: list[str] | None = None,
              progress=None) -> dict:
     """Run the study on DatasetObjects; returns {"summary", "table1", "cases", "views", "failed"}."""
+    from bench.cases import test_objects
     from bench.dataset import by_name
     from pipeline.errors import PipelineError
     from pipeline.shapes import load_mesh
@@ -97,14 +95,13 @@ def evaluate(objects: list, methods: list[str], modes: list[str], only: list[str
         return models[name]
 
     cases, views, failed = [], [], []
-    for obj in tested(objects, only):
+    for obj in test_objects(objects, only):
         for view in obj.views() + obj.cuts():
             try:
                 entry, view_cases = evaluate_view(obj, view, named[obj.reference], model, methods, modes,
                                                   progress)
             except PipelineError as exc:  # an unusable cloud: a request answered with an error
-                failed.append({"object": obj.name, "view": view.index, "n_points": len(view.points),
-                               "error": exc.code, "message": str(exc)})
+                failed.append(refusal(view, exc, label="index"))
                 if progress:
                     progress(f"{obj.name} {view.name}: not scored ({exc.code}: {exc})")
                 continue

@@ -187,8 +187,7 @@ def normal_lines_meeting(through: np.ndarray, directions: np.ndarray, keep: floa
     for _ in range(rounds):
         projector = np.eye(2)[None] - directions[use, :, None] * directions[use, None, :]  # (k, 2, 2)
         point = np.linalg.solve(projector.sum(0), np.einsum("kij,kj->i", projector, through[use]))
-        rel = point - through
-        distance = np.abs(rel[:, 0] * directions[:, 1] - rel[:, 1] * directions[:, 0])
+        distance = _line_distance(point[None], through, directions)[0]
         use = distance <= np.quantile(distance, keep)
     return point, float(distance[use].mean())
 
@@ -198,10 +197,16 @@ def normal_line_distance(centres: np.ndarray, through: np.ndarray, directions: n
     """For each candidate centre (g, 2), the mean distance (metres) to the nearest ``keep`` fraction of the
     normal lines (through (k, 2), unit directions (k, 2)): trimmed, so that a handle's or a flat side's
     normals, which miss the axis, do not pull it."""
-    rel = centres[:, None, :] - through[None, :, :]
-    distance = np.abs(rel[..., 0] * directions[None, :, 1] - rel[..., 1] * directions[None, :, 0])
+    distance = _line_distance(centres, through, directions)
     k = max(1, int(keep * distance.shape[1]))
     return np.partition(distance, k - 1, axis=1)[:, :k].mean(axis=1)
+
+
+def _line_distance(centres: np.ndarray, through: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """Distances (g, k), metres, from each point centres (g, 2) to each line (through (k, 2), unit
+    directions (k, 2)): the 2-D cross product of the offset with the direction."""
+    rel = centres[:, None, :] - through[None, :, :]
+    return np.abs(rel[..., 0] * directions[None, :, 1] - rel[..., 1] * directions[None, :, 0])
 
 
 def _violations(points: np.ndarray, coords: np.ndarray, grid: np.ndarray, plane: np.ndarray, free: FreeSpace,
