@@ -104,6 +104,7 @@ class AlignParams:
     log_scale_sigma: float = 0.7  # prior on log s around its start
     anisotropy_sigma: float = 0.5  # prior on log s_z - log s_xy
     anisotropic: bool = True  # False: one scale factor (the ICP baseline as the paper's study ran it)
+    fixed_height: bool = False  # s_z stays at the observed height over the reference's (the top was seen)
     free_weight: float = 0.02  # metres of mean distance one unit of free-space fraction costs
     free_margin: float = 0.004
 
@@ -139,7 +140,7 @@ def icp(poses: list[Pose], observed: np.ndarray, reconstruction: np.ndarray, ref
 
     Observed points pull with weight 1, reconstruction vertices with ``reconstruction_weight``; pairs further
     apart than ``trim`` are dropped; the scales have a Gaussian prior around log_s0 (S, 2) and towards equal
-    scales (anisotropy_sigma); without ``scale`` they stay fixed.
+    scales (anisotropy_sigma); without ``scale`` they stay fixed, with ``params.fixed_height`` s_z does.
     """
     n_obs, n_rec = len(observed), max(len(reconstruction), 1)
     points = np.vstack([observed, reconstruction])
@@ -168,6 +169,8 @@ def icp(poses: list[Pose], observed: np.ndarray, reconstruction: np.ndarray, ref
                 H[:, 3:, 3:] += stiff * np.outer(a, a)
             g[:, 3:] += lam[:, None] * ((log_s - log_s0) / params.log_scale_sigma**2
                                         + np.outer(log_s @ a, a) / params.anisotropy_sigma**2)
+            if params.fixed_height:
+                H[:, 4, 4] += stiff[:, 0, 0]
         else:
             H[:, 3:, 3:] += stiff * np.eye(2)
         step = -np.linalg.solve(H, g[..., None])[..., 0]
@@ -214,11 +217,12 @@ def score_points(posed: np.ndarray, observed: np.ndarray, rec_tree: cKDTree | No
                           "free": free}
 
 
-def initial_log_scales(ref_points: np.ndarray, observed: np.ndarray,
-                       anisotropic: bool = True) -> list[np.ndarray]:
+def initial_log_scales(ref_points: np.ndarray, observed: np.ndarray, anisotropic: bool = True,
+                       fixed_height: bool = False) -> list[np.ndarray]:
     """Starting (log s_xy, log s_z): the observed horizontal extent against the reference's, with the height
     ratio (when the top was seen) or without it (a view that misses the top says nothing of the height), or
-    the height ratio for both.
+    the height ratio for both. fixed_height (the top was seen, so s_z is the height ratio): the starts keep
+    that s_z.
 
     The reconstruction is not used: a GP surface swells behind the seen part and would inflate the scale.
     """
@@ -228,8 +232,12 @@ def initial_log_scales(ref_points: np.ndarray, observed: np.ndarray,
     lo, hi = np.log(1 / 3), np.log(3)
     log_xy = float(np.clip(np.log(extent(observed) / extent(ref_points)), lo, hi))
     log_z = float(np.clip(np.log(observed[:, 2].max() / ref_points[:, 2].max()), lo, hi))
+    if fixed_height and not anisotropic:
+        return [np.full(2, log_z)]
     if abs(log_z - log_xy) < 0.05:
         return [np.array([log_xy, log_z])] if anisotropic else [np.full(2, 0.5 * (log_xy + log_z))]
+    if fixed_height:
+        return [np.array([log_xy, log_z]), np.array([log_z, log_z])]
     if not anisotropic:
         return [np.array([log_xy, log_xy]), np.array([log_z, log_z])]
     # a view of one side only (a slab) under-reports the width: the height ratio for both is the third start
@@ -245,7 +253,8 @@ def align(ref_points: np.ndarray, ref_normals: np.ndarray, observed: np.ndarray,
     params = params or AlignParams()
     ref_tree = ref_tree or cKDTree(ref_points)
     rec_tree = cKDTree(reconstruction) if len(reconstruction) else None
-    starts = initial_log_scales(ref_points, observed, params.anisotropic) if scale else [np.zeros(2)]
+    starts = ([np.zeros(2)] if not scale
+              else initial_log_scales(ref_points, observed, params.anisotropic, params.fixed_height))
     rng = np.random.default_rng(0)
     sub_obs = observed[rng.permutation(len(observed))[:params.n_coarse_points]]
     sub_rec = reconstruction[rng.permutation(len(reconstruction))[:params.n_coarse_points]]

@@ -31,11 +31,12 @@ METHODS = ("default", "fm", "icp", "cpd")
 # by more freedom without being explained better.
 ANISOTROPY_MARGIN = 0.9
 WARP_MARGIN = 0.97
-# When the camera saw empty space above the object's top, its height is measured and the class's proportions
-# need not be assumed: an alignment with a loose prior on s_z / s_xy (a pitcher is a mug drawn out upwards)
-# competes, and is kept only when it explains the request much better.
-LOOSE_ANISOTROPY_SIGMA = 2.0
-LOOSE_MARGIN = 0.75
+# When the camera saw empty space above the object's top, its height is measured: s_z is fixed at the
+# observed height over the reference's (the tops correspond: a bottle's cap, a cup's rim), and the class's
+# proportions need not be assumed, so s_xy has a loose prior around it (a pitcher is a mug drawn out
+# upwards, a bottle with a neck a taller mustard bottle). Fitted freely, the scales follow the body, which
+# outvotes a thin top: a cap was then left above the posed reference, without task value on its unseen side.
+MEASURED_ANISOTROPY_SIGMA = 2.0
 # metres: a reconstruction vertex further than SEEN_DISTANCE from every observed point is the reconstruction's
 # guess; its task value fades out between these distances from the posed reference (see unmatched_weight)
 SEEN_DISTANCE = 0.01
@@ -280,11 +281,13 @@ def transfer(reference: ReferenceModel, values: np.ndarray, target, observed_poi
 
 
 def _align(reference: ReferenceModel, request: Request, scale: bool, cache: dict, anisotropic: bool = True,
-           anisotropy_sigma: float = bl.AlignParams.anisotropy_sigma) -> bl.Alignment:
+           anisotropy_sigma: float = bl.AlignParams.anisotropy_sigma,
+           fixed_height: bool = False) -> bl.Alignment:
     """The upright alignment; baselines use one scale factor (anisotropic=False), the default one per axis."""
-    key = ("alignment", id(reference), scale, anisotropic and scale, anisotropy_sigma)
+    key = ("alignment", id(reference), scale, anisotropic and scale, anisotropy_sigma, fixed_height and scale)
     if key not in cache:
-        params = bl.AlignParams(anisotropic=anisotropic, anisotropy_sigma=anisotropy_sigma)
+        params = bl.AlignParams(anisotropic=anisotropic, anisotropy_sigma=anisotropy_sigma,
+                                fixed_height=fixed_height)
         cache[key] = bl.align(reference.samples, reference.sample_normals, request.observed, request.vertices,
                               scale, params, request.free_clearance)
     return cache[key]
@@ -355,20 +358,21 @@ def transfer_fm(reference: ReferenceModel, values: np.ndarray, request: Request,
 def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Request, scale: bool,
                      cache: dict) -> tuple:
     """Upright multi-start ICP; between two objects (scale) both the one-scale and the per-axis alignment are
-    made and the more consistent one (score_pose) is kept (and, when the height was seen, the per-axis one
-    with loose proportions), then the cylinder warp along gravity, kept when it explains the request better
-    still. Unseen surface that the posed reference does not explain gets no value (unmatched_weight)."""
+    made and the more consistent one (score_pose) is kept; when the height was seen, both have s_z fixed by
+    it (MEASURED_ANISOTROPY_SIGMA). Then the cylinder warp along gravity, kept when it explains the request
+    better still. Unseen surface that the posed reference does not explain gets no value
+    (unmatched_weight)."""
     from pipeline.warp import fit_warp
 
-    candidates = [_align(reference, request, scale, cache, anisotropic=a) for a in ((False, True) if scale
-                                                                                     else (True,))]
+    if scale and request.height_seen():  # the height is measured: s_z is, the proportions are not assumed
+        kinds = ({"anisotropic": False, "fixed_height": True},
+                 {"fixed_height": True, "anisotropy_sigma": MEASURED_ANISOTROPY_SIGMA})
+    else:
+        kinds = ({"anisotropic": False}, {}) if scale else ({},)
+    candidates = [_align(reference, request, scale, cache, **kind) for kind in kinds]
     alignment = candidates[-1]
     if scale and candidates[1].score > ANISOTROPY_MARGIN * candidates[0].score:
         alignment = candidates[0]  # the second scale must earn its place: ambiguous views keep one scale
-    if scale and request.height_seen():
-        candidates.append(_align(reference, request, scale, cache, anisotropy_sigma=LOOSE_ANISOTROPY_SIGMA))
-        if candidates[-1].score < LOOSE_MARGIN * alignment.score:
-            alignment = candidates[-1]
     diagnostics = _alignment_diagnostics(alignment)
     diagnostics["alignment_scores"] = [c.score for c in candidates]
     pose = alignment.pose

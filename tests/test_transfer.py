@@ -301,3 +301,32 @@ def test_unseen_surface_the_reference_does_not_explain_gets_no_value(shape, copy
     assert blob_g.max() == 0.0
     assert np.median(body_g) > 0.99
     assert values["seen"][1].min() > 0.99
+
+
+def test_a_bottle_with_a_neck_takes_the_cap_from_the_mustard_bottle(tmp_path):
+    """A procedural bottle 27 % taller than the mustard bottle, with a neck it lacks, seen from above its top:
+    the measured height fixes s_z, so the mustard bottle's cap lands on the bottle's cap and the cap's
+    unseen side keeps its open value (fitted freely, the body's fit left the cap above the posed reference,
+    and its hidden side got no value)."""
+    from bench.novel import place_and_render
+    from bench.procedural import bottle
+    from pipeline.reconstruct import reconstruct
+
+    instance = bottle(np.random.default_rng([7, 0, 0]))  # eval novel's bottle00 and its first view
+    views_rng = np.random.default_rng([7, 99, 0, 0])
+    T_world_object, [(T_world_camera, points)] = place_and_render(instance, views_rng, 1, tmp_path)
+    plane = np.array([0.0, 0.0, 1.0, 0.0])
+    viewpoint = T_world_camera[:3, 3]
+    cloud = clean_cloud(Cloud(points), viewpoint=viewpoint, support_plane=plane)
+    recon = reconstruct(cloud, plane, viewpoint)
+    mustard = by_name(load_dataset(DEFAULT_DATASET))["ycb_006_mustard_bottle"]
+    model = model_of(mustard)
+    result = transfer(model, mustard.function("open"), recon, cloud.points, plane, viewpoint=viewpoint)
+    height = instance.params["height"]
+    assert result.diagnostics["scale"][2] == pytest.approx(height / model.meta["height"], rel=0.03)
+    V = np.asarray(instance.mesh.vertices) @ T_world_object[:3, :3].T + T_world_object[:3, 3]
+    cap = V[:, 2] >= height - instance.params["cap_height"]
+    on_cap = cKDTree(V[cap]).query(recon.vertices)[0] < 0.003
+    unseen = cKDTree(cloud.points).query(recon.vertices)[0] > 0.01
+    assert (on_cap & unseen).sum() >= 10
+    assert result.values[on_cap].mean() > 0.7 and result.values[on_cap & unseen].mean() > 0.6
