@@ -205,6 +205,32 @@ def test_icp_start_with_no_pair_in_reach_stays_put():
             assert pose.theta == pytest.approx(0.3) and np.allclose(pose.log_s, 0.0)
 
 
+
+def test_fixed_height_pins_the_vertical_scale_and_fits_the_horizontal_one():
+    """ICP with fixed_height keeps s_z where it starts (the measured height) though the data pull it, and
+    still fits s_xy; without it s_z follows the data."""
+    from pipeline import baselines as bl
+
+    rng = np.random.default_rng(1)
+    angle, z = rng.uniform(0, 2 * np.pi, 1500), rng.uniform(0.0, 0.1, 1500)
+    side = np.column_stack([0.03 * np.cos(angle), 0.03 * np.sin(angle), z])  # a can: side and lid
+    radius = 0.03 * np.sqrt(rng.uniform(0, 1, 500))
+    lid = np.column_stack([radius * np.cos(angle[:500]), radius * np.sin(angle[:500]), np.full(500, 0.1)])
+    ref = np.vstack([side, lid])
+    normals = np.vstack([np.column_stack([np.cos(angle), np.sin(angle), np.zeros_like(z)]),
+                         np.tile([0.0, 0.0, 1.0], (500, 1))])
+    target = ref[::3] * [1.2, 1.2, 1.45]
+    start = np.array([0.0, np.log(1.4)])
+    fits = {}
+    for fixed in (False, True):
+        params = bl.AlignParams(fixed_height=fixed, anisotropy_sigma=2.0)
+        (pose,) = bl.icp([bl.Pose(0.0, log_s=start.copy())], target, target[:0], cKDTree(ref), ref, normals,
+                         15, params, True, start)
+        fits[fixed] = np.exp(pose.log_s)
+    assert fits[True][1] == pytest.approx(1.4, abs=1e-6)
+    assert 1.1 < fits[True][0] < 1.25  # from 1.0 towards 1.2; the prior around the start holds it back
+    assert fits[False][1] == pytest.approx(1.45, abs=0.01)
+
 @pytest.fixture(scope="module")
 def pitcher_view():
     test, ref, view, cloud, recon = reconstructed_view("ycb_019_pitcher_base", "ycb_025_mug", 0)
