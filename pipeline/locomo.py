@@ -6,11 +6,11 @@ Antipodal pairs (i, j) within the stroke, approach angles sampled about each gra
 open fingers against the observed cloud, the reconstruction and the support plane, ranking by score, and
 suppression of near duplicates. Poses use the API.md grasp frame (x approach, y closing, z = x × y). Metres.
 
-Beyond the paper: the pair score l_i l_j is weighted by the task utility of both contacts (u_i u_j, as if
-each were the chance that the contact lies in the task's part), so that a fit at the region's edge does not
-outrank one inside it, and optionally by how well the data back each contact (a contact on observed surface
-beats one on surface the reconstruction invented); the support plane is a collision body (the public code
-ignored the table); the fingers' straight approach is swept for collisions.
+Beyond the paper: the pair score l_i l_j is weighted by the task utility of both contacts (sqrt(u_i u_j)),
+so that of two equally good fits the one deeper inside the task region ranks first, and optionally by how well
+the data back each contact (a contact on observed surface beats one on surface the reconstruction invented);
+the support plane is a collision body (the public code ignored the table); the fingers' straight approach is
+swept for collisions.
 """
 
 from __future__ import annotations
@@ -231,9 +231,8 @@ class Pairs:
 def scored_pairs(surface: np.ndarray, normals: np.ndarray, candidates: np.ndarray, gripper: Gripper,
                  utility: np.ndarray | None, support: np.ndarray | None, p: LocomoParams) -> Pairs:
     """Antipodal pairs among the candidate surface points (indices (K,)) that fit the stroke, scored
-    s_ij = l_i l_j c_i c_j u_i u_j s_i s_j: contact likelihoods, the cosines between each normal and the
-    closing line (a pad flush with the surface), the utilities and the observation supports. Utility and
-    support enter as the chances that each contact lies in the task's part and on real surface: both must."""
+    s_ij = l_i l_j c_i c_j sqrt(u_i u_j) s_i s_j: contact likelihoods, the cosines between each normal and
+    the closing line (a pad flush with the surface), the utilities and the observation supports."""
     radius = p.contact_radius or 0.5 * min(gripper.finger_width, gripper.pad_length)
     shift = zero_moment_shift(surface, surface[candidates], radius)
     likelihood = contact_likelihood(shift, p.sigma or radius / 4.0)
@@ -247,7 +246,8 @@ def scored_pairs(surface: np.ndarray, normals: np.ndarray, candidates: np.ndarra
     flush = -np.einsum("pi,pi->p", normals[first], axis) * np.einsum("pi,pi->p", normals[second], axis)
     u = np.ones(len(surface)) if utility is None else np.clip(np.asarray(utility, float), 0.0, 1.0)
     backed = np.ones(len(surface)) if support is None else np.clip(np.asarray(support, float), 0.0, 1.0)
-    score = likelihood[i] * likelihood[j] * flush * u[first] * u[second] * backed[first] * backed[second]
+    score = likelihood[i] * likelihood[j] * flush * np.sqrt(u[first] * u[second]) * backed[first] \
+        * backed[second]
     return Pairs(first, second, a, b, axis, width, score)
 
 
@@ -317,7 +317,7 @@ def plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper: 
     surface, normals: (M, 3) the object's surface samples (the reconstruction's vertices) and outward unit
     normals; region: (M,) bool, where contacts may lie; observed: (N, 3) the observed cloud, which (with the
     surface itself) the palm and open fingers must not touch; support_plane: [nx, ny, nz, d] (n up) or None;
-    utility: (M,) in [0, 1] (u of eq. 8): the score is weighted by u_i u_j; support: (M,) in (0, 1],
+    utility: (M,) in [0, 1] (u of eq. 8): the score is weighted by sqrt(u_i u_j); support: (M,) in (0, 1],
     how much each surface point is backed by observed data: the score is weighted by s_i s_j. None = 1.
     """
     p = params or LocomoParams()

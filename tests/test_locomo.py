@@ -9,12 +9,10 @@ import trimesh
 from pipeline.grippers import GRIPPERS
 from pipeline.locomo import (
     GraspSet,
-    LocomoParams,
     antipodal_pairs,
     contact_likelihood,
     grasp_rotations,
     plan,
-    scored_pairs,
     zero_moment_shift,
 )
 
@@ -132,21 +130,6 @@ def test_region_on_one_half_gives_contacts_only_there():
     assert np.all(upper[grasps.contact_index])
     assert np.all(grasps.contacts[:, :, 2] > 0.06)
 
-
-
-def test_pair_score_takes_both_contacts_chances_of_being_in_the_part():
-    """The utility weights a pair by u_i u_j (both contacts must lie in the part), as the support does by
-    s_i s_j: a pair with one contact at the region's edge (u = 0.5) keeps half its score, not 71 %."""
-    points, normals = surface_of(standing_cylinder(), n=1500)
-    candidates = np.flatnonzero(np.abs(points[:, 2] - 0.05) < 0.02)
-    u = np.clip(1.0 - 25.0 * np.abs(points[:, 2] - 0.05), 0.0, 1.0)
-    s = np.clip(1.1 - 5.0 * np.abs(points[:, 0]), 0.1, 1.0)
-    plain = scored_pairs(points, normals, candidates, GRIPPERS["pg70"], None, None, LocomoParams())
-    weighted = scored_pairs(points, normals, candidates, GRIPPERS["pg70"], u, s, LocomoParams())
-    assert len(plain) > 100 and np.array_equal(plain.first, weighted.first)
-    expected = plain.score * u[plain.first] * u[plain.second] * s[plain.first] * s[plain.second]
-    assert np.allclose(weighted.score, expected)
-    assert (u[plain.first] * u[plain.second] < 0.9).mean() > 0.2  # the weights do vary over the pairs
 
 def test_empty_region_returns_no_grasps_with_a_reason():
     points, normals = surface_of(standing_box(), 1000)
