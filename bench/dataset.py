@@ -13,15 +13,11 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from bench.errors import DatasetError
 from pipeline.meshmap import sample_surface
 
 DEFAULT_DATASET = Path(__file__).resolve().parent.parent / "data" / "dataset"
 RECORD_KEYS = ("class", "role", "mesh")  # besides "object", what every record must name
-
-
-class DatasetError(ValueError):
-    """A dataset folder that does not follow its README's format; the message names the file and what to
-    fix. The command lines answer it with exit code 2."""
 
 
 @dataclass(frozen=True)

@@ -50,9 +50,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     from threadpoolctl import threadpool_limits
 
-    objects = load_dataset(args.dataset or DEFAULT_DATASET)
     from bench.cases import test_objects
 
+    objects = load_dataset(args.dataset or DEFAULT_DATASET)
     pick_objects(test_objects(objects), args.objects, "test objects")
     check_scored(objects, args.objects)
     with threadpool_limits(limits=1):  # as a worker does: BLAS threads oversubscribe busy cores badly

@@ -6,7 +6,7 @@ import argparse
 import importlib
 import sys
 
-from bench.dataset import DatasetError
+from bench.errors import DatasetError
 
 # (command, module, help). A module defines add_arguments(parser) and run(args) -> int.
 COMMANDS: list[tuple[str, str, str]] = [

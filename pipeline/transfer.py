@@ -364,7 +364,7 @@ def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Req
     (unmatched_weight)."""
     from pipeline.warp import fit_warp
 
-    if scale and request.height_seen():  # the height is measured: s_z is, the proportions are not assumed
+    if scale and request.height_seen():  # the height is measured, so s_z is known; the proportions are not
         kinds = ({"anisotropic": False, "fixed_height": True},
                  {"fixed_height": True, "anisotropy_sigma": MEASURED_ANISOTROPY_SIGMA})
     else:
