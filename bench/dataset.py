@@ -59,6 +59,11 @@ class View:
         T = np.linalg.inv(self.T_world_object)
         return points @ T[:3, :3].T + T[:3, 3]
 
+    def to_world(self, points: np.ndarray) -> np.ndarray:
+        """Object-frame points (N, 3) -> world frame (the cloud's)."""
+        T = self.T_world_object
+        return points @ T[:3, :3].T + T[:3, 3]
+
 
 @dataclass
 class DatasetObject:

@@ -31,6 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--objects", nargs="+", help="test objects (default: every test object)")
     parser.add_argument("--gripper", default="pg70", choices=gripper_names(), help="pg70 is the paper's")
     parser.add_argument("--seed", type=int, default=0, help="placements and views depend only on this")
+    parser.add_argument("--max-views", type=int, default=2,
+                        help="views per request: after a no-grasp answer whose part is out of sight, look "
+                             "again from its suggested viewpoint (1: the first view only)")
 
 
 def summarise(rows: list[dict]) -> dict:
@@ -49,8 +52,11 @@ def summarise(rows: list[dict]) -> dict:
 
     both = np.array([r["success"] and r["right_part"] for r in rows])
     can = np.array([r["feasible"] for r in rows])
+    again = np.array([r.get("views", 1) > 1 for r in rows])
     return {"n": len(rows), "right_part": pct("right_part"), "held": pct("success"),
             "success": float(100 * both.mean()),
+            "success_first_view": float(100 * (both & ~again).mean()),
+            "second_views": float(100 * again.mean()),
             "n_feasible": int(can.sum()), "right_part_feasible": pct("right_part", can),
             "success_feasible": float(100 * both[can].mean()) if can.any() else None,
             "no_grasp": float(100 * np.mean([r["n_grasps"] == 0 for r in rows])),
@@ -87,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.trials < 1:
         raise SystemExit("--trials must be at least 1")
+    if args.max_views < 1:
+        raise SystemExit("--max-views must be at least 1")
     objects = by_name(load_dataset(args.dataset))
     tests = pick_objects([o for o in objects.values() if o.role == "test" and o.reference in objects],
                          args.objects, "test objects")
@@ -99,12 +107,14 @@ def run(args: argparse.Namespace) -> int:
         reference = references[obj.reference]
         tasks = [t for t in obj.tasks if t in reference.task_values]
         for trial in range(args.trials):
-            trial_rows = run_trial(obj, reference, tasks, trial, args.seed, args.gripper)
+            trial_rows = run_trial(obj, reference, tasks, trial, args.seed, args.gripper,
+                                   max_views=args.max_views)
             rows += trial_rows
             print(f"{obj.name} trial {trial}: " + ", ".join(
                 f"{r['task']} {_verdict(r)}" for r in trial_rows), flush=True)
     classes = report_classes(rows)
     report = {"dataset": str(args.dataset), "gripper": args.gripper, "trials": args.trials, "seed": args.seed,
+              "max_views": args.max_views,
               "objects": [o.name for o in tests], "seconds": time.perf_counter() - start,
               "protocol": protocol_settings(),
               "overall": summarise(rows),
@@ -118,10 +128,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _verdict(row: dict) -> str:
+    looked = f" (view {row['views']})" if row.get("views", 1) > 1 else ""
     if row["executed_rank"] is None:
-        return row["reason_code"] or "no grasp"
+        return (row["reason_code"] or "no grasp") + looked
     return ("held" if row["success"] else f"dropped ({row['stage']})") + \
-        (", right part" if row["right_part"] else ", wrong part")
+        (", right part" if row["right_part"] else ", wrong part") + looked
 
 
 def report_classes(rows: list[dict]) -> list[str]:
@@ -133,22 +144,25 @@ def report_classes(rows: list[dict]) -> list[str]:
 def to_markdown(report: dict) -> str:
     """The per-class table, the paper's figures beside ours."""
     lines = [f"# Simulation (PyBullet, {report['gripper']}, {report['trials']} trial(s) per object, "
-             f"seed {report['seed']})", "",
+             f"seed {report['seed']}, up to {report.get('max_views', 1)} view(s) per request)", "",
              "| class | requests | right part % | paper | held (lift+rotate+shake) % | "
-             "held in right part % | paper | no grasp % | no free approach % | held given a grasp % | "
+             "held in right part % | paper | held in right part, first view % | second views % | "
+             "no grasp % | no free approach % | held given a grasp % | "
              "top reachable used % | approach collisions | feasible | right part % (feasible) | "
              "held in right part % (feasible) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, s in [*report["per_class"].items(), ("overall", report["overall"])]:
         paper = s.get("paper") or {}
         lines.append(f"| {name} | {s['n']} | {pct(s['right_part'])} | {pct(paper.get('right_part'))} | "
                      f"{pct(s['held'])} | {pct(s['success'])} | {pct(paper.get('success'))} | "
+                     f"{pct(s['success_first_view'])} | {pct(s['second_views'])} | "
                      f"{pct(s['no_grasp'])} | {pct(s['no_free_approach'])} | "
                      f"{pct(s['held_given_grasp'])} | "
                      f"{pct(s['top_reachable_used'])} | {s['approach_collisions']} | {s['n_feasible']} | "
                      f"{pct(s['right_part_feasible'])} | {pct(s['success_feasible'])} |")
     lines += ["", f"{report['seconds']:.0f} s. Right part: both planned contacts within 1 cm of the task's "
               "true part. Held in right part is the paper's overall success. A request with no executed "
-              "grasp fails every measure. Feasible: the hand has a collision-free grasp on the true part of "
+              "grasp fails every measure. First view: held in the right part without looking again. "
+              "Feasible: the hand has a collision-free grasp on the true part of "
               "the true mesh in that placement.", ""]
     return "\n".join(lines)

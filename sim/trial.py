@@ -1,6 +1,8 @@
 """One simulated trial: place a test object at random on the table, take one depth view, plan task-informed
 grasps with the class reference (pipeline.run.plan_grasps) for each task, and execute the best grasp whose
-approach is free, then score it.
+approach is free, then score it. When the answer is no grasp because the task's part is out of sight, the
+robot looks again from the viewpoint the answer suggests (stats.suggested_viewpoint) and plans on that view,
+up to max_views views per task.
 
 Per task: right part (both planned contacts within 1 cm of the task's true part, dataset README), protocol
 success (sim.protocol), whether the top-ranked reachable grasp was the one used, how many grasps were skipped
@@ -10,6 +12,7 @@ all in this placement (bench.dataset.part_graspable).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import zlib
 from pathlib import Path
@@ -22,7 +25,7 @@ from bench.dataset import DatasetObject, part_graspable, part_success
 from pipeline.cloud import Cloud, CloudError
 from pipeline.grippers import GRIPPERS
 from pipeline.run import PlanParams, plan_grasps
-from sim.camera import capture, sample_viewpoint
+from sim.camera import capture, look_at, sample_viewpoint
 from sim.gripper import grip_force
 from sim.protocol import check_approach, execute, grasp_pose
 from sim.scene import DEFAULT_CACHE, SimObject, load_object, new_world, pose, to_pybullet
@@ -37,8 +40,9 @@ def trial_rng(seed: int, name: str, trial: int) -> np.random.Generator:
 
 
 def run_trial(obj: DatasetObject, reference: PreparedReference, tasks: list[str], trial: int, seed: int,
-              gripper: str = "pg70", cache: Path = DEFAULT_CACHE) -> list[dict]:
-    """One placement and view of obj, every task in tasks; one row (dict) per task."""
+              gripper: str = "pg70", cache: Path = DEFAULT_CACHE, max_views: int = 2) -> list[dict]:
+    """One placement and view of obj, every task in tasks; one row (dict) per task. ``views`` in a row: how
+    many views its plan took (the last one's outcome is the row's)."""
     rng = trial_rng(seed, obj.name, trial)
     yaw = rng.uniform(0.0, 2 * np.pi)
     r, phi = PLACEMENT_RADIUS * np.sqrt(rng.uniform()), rng.uniform(0.0, 2 * np.pi)
@@ -48,15 +52,27 @@ def run_trial(obj: DatasetObject, reference: PreparedReference, tasks: list[str]
                            cache)
         T_world_object = body.T_world_object(client)
         lo, hi = pb.getAABB(body.body, physicsClientId=client)
-        T_world_camera = sample_viewpoint(rng, 0.5 * (np.asarray(lo) + np.asarray(hi)))
+        centre = 0.5 * (np.asarray(lo) + np.asarray(hi))
+        T_world_camera = sample_viewpoint(rng, centre)
         points = capture(client, body.body, T_world_camera, rng)
         base = {"object": obj.name, "class": obj.category, "trial": trial, "yaw": float(yaw),
                 "n_points": int(len(points)), "mass": body.mass}
         params = PlanParams(support_plane=(0.0, 0.0, 1.0, 0.0), viewpoint=tuple(T_world_camera[:3, 3]),
                             gripper=gripper)
-        return [{**base, "task": task, "feasible": part_graspable(obj, T_world_object, task, gripper),
-                 **_plan_and_execute(client, body, T_world_object, obj, reference, task, points, params)}
-                for task in tasks]
+        rows = []
+        for task in tasks:
+            row = {"views": 1, **_plan_and_execute(client, body, T_world_object, obj, reference, task, points,
+                                                   params)}
+            while row["views"] < max_views and row["n_grasps"] == 0 and row["suggested_viewpoint"]:
+                eye = np.asarray(row["suggested_viewpoint"])  # the camera moves there, aimed at the object
+                again = dataclasses.replace(params, viewpoint=tuple(eye))
+                more = capture(client, body.body, look_at(eye, centre), rng)
+                row = {"views": row["views"] + 1, "first_reason_code": row.get("first_reason_code",
+                                                                                row["reason_code"]),
+                       **_plan_and_execute(client, body, T_world_object, obj, reference, task, more, again)}
+            rows.append({**base, "task": task, "feasible": part_graspable(obj, T_world_object, task, gripper),
+                         **row})
+        return rows
     finally:
         pb.disconnect(physicsClientId=client)
 
@@ -68,7 +84,7 @@ def _plan_and_execute(client: int, body: SimObject, T_world_object: np.ndarray, 
     row: dict = {"n_grasps": 0, "reason_code": None, "executed_rank": None, "first_reachable_rank": None,
                  "top_reachable_used": False, "n_approach_collisions": 0, "n_unreachable": 0,
                  "right_part": False, "top1_right_part": False, "success": False, "stage": None,
-                 "held_after_lift": False, "held_after_rotate": False}
+                 "held_after_lift": False, "held_after_rotate": False, "suggested_viewpoint": None}
     start = time.perf_counter()
     try:
         result = plan_grasps(reference.reference, reference.task_values[task], Cloud(points), params,
@@ -80,7 +96,8 @@ def _plan_and_execute(client: int, body: SimObject, T_world_object: np.ndarray, 
     grasps = result.grasps
     row["n_grasps"] = len(grasps)
     if not grasps:
-        row.update(reason_code=result.stats.get("reason_code"), reason=result.stats.get("reason"))
+        row.update(reason_code=result.stats.get("reason_code"), reason=result.stats.get("reason"),
+                   suggested_viewpoint=result.stats.get("suggested_viewpoint"))
         return row
     contacts = np.array([g["contacts"] for g in grasps], float).reshape(-1, 3)
     T_object_world = np.linalg.inv(T_world_object)

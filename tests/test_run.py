@@ -195,17 +195,66 @@ def test_observation_support_prefers_seen_surface():
     assert support[2] == pytest.approx(0.05)  # the floor: unseen surface stays usable
 
 
-def test_a_hidden_part_is_named_in_the_reason(dataset):
-    """The pitcher's handle in view 2 is behind its body: the mug's `drink` lands on reconstructed surface
-    that no point supports, and the answer says so."""
+@pytest.fixture(scope="module")
+def hidden_handle(dataset):
+    """The pitcher's view 2, whose handle is behind the body, planned for the mug's `drink` (WSG-50)."""
     mug, pitcher = dataset["ycb_025_mug"], dataset["ycb_019_pitcher_base"]
     reference = Reference(np.asarray(mug.mesh.vertices), np.asarray(mug.mesh.faces), tuple(mug.up))
     drink = mug.record["tasks"]["drink"]
     values = task_function(np.asarray(mug.mesh.vertices), drink["points"], drink["values"],
                            drink["lengthscale"])
     view = pitcher.views()[2]
-    params = PlanParams(support_plane=[0, 0, 1, 0], viewpoint=view.viewpoint.tolist())
-    result = plan_grasps(reference, values, Cloud(view.points), params)
+    params = PlanParams(support_plane=[0, 0, 1, 0], viewpoint=view.viewpoint.tolist(), gripper="wsg50")
+    return reference, values, view, params, plan_grasps(reference, values, Cloud(view.points), params)
+
+
+def _azimuth(point: np.ndarray, about: np.ndarray) -> float:
+    return float(np.degrees(np.arctan2(point[1] - about[1], point[0] - about[0])))
+
+
+def test_a_hidden_part_is_named_in_the_reason_with_where_to_look(dataset, hidden_handle):
+    """The mug's `drink` lands on reconstructed surface that no point supports: the answer says so, and
+    suggests a camera on the handle's side, as far from it and as high as the camera was."""
+    *_, view, params, result = hidden_handle
     assert result.grasps == []
     assert result.stats["region_observed_fraction"] < 0.2
     assert "hidden from the camera" in result.stats["reason"]
+    assert result.stats["part_hidden"] is True
+    pitcher = dataset["ycb_019_pitcher_base"]
+    V = view.to_world(np.asarray(pitcher.mesh.vertices))
+    centre, handle = V.mean(0), V[pitcher.region("drink")].mean(0)
+    suggested = np.array(result.stats["suggested_viewpoint"])
+    turn = abs((_azimuth(suggested, centre) - _azimuth(handle, centre) + 180) % 360 - 180)
+    assert turn < 20  # the handle faces the new camera (the old one was 180 degrees away)
+    assert abs((_azimuth(view.viewpoint, centre) - _azimuth(handle, centre) + 180) % 360 - 180) > 150
+    assert suggested[2] >= view.viewpoint[2] - 0.05
+    assert 0.8 < np.linalg.norm(suggested - handle) / np.linalg.norm(view.viewpoint - handle) < 1.2
+
+
+def test_looking_again_from_the_suggestion_finds_the_handle(dataset, hidden_handle):
+    """A depth view rendered from the suggested viewpoint (PyBullet, as the simulation's camera) sees the
+    handle, and the plan on it grasps there."""
+    import dataclasses
+
+    import pybullet as pb
+
+    from sim.camera import capture, look_at
+    from sim.scene import to_pybullet
+
+    reference, values, view, params, result = hidden_handle
+    pitcher = dataset["ycb_019_pitcher_base"]
+    V = view.to_world(np.asarray(pitcher.mesh.vertices))
+    eye = np.array(result.stats["suggested_viewpoint"])
+    client = pb.connect(pb.DIRECT)
+    try:
+        shape = pb.createVisualShape(pb.GEOM_MESH, fileName=str(pitcher.mesh_path), physicsClientId=client)
+        position, quaternion = to_pybullet(view.T_world_object)
+        body = pb.createMultiBody(0.0, -1, shape, position, quaternion, physicsClientId=client)
+        points = capture(client, body, look_at(eye, 0.5 * (V.min(0) + V.max(0))), np.random.default_rng(0))
+    finally:
+        pb.disconnect(physicsClientId=client)
+    again = plan_grasps(reference, values, Cloud(points),
+                        dataclasses.replace(params, viewpoint=tuple(eye.tolist())))
+    assert again.grasps and again.stats["part_hidden"] is False and again.stats["suggested_viewpoint"] is None
+    contacts = view.to_object(np.array(again.grasps[0]["contacts"]))
+    assert part_success(contacts[None], np.asarray(pitcher.mesh.vertices), pitcher.region("drink"))[0]

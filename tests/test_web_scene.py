@@ -19,6 +19,7 @@ from web.scene import (
     frame_camera,
     read_npy,
     read_ply_mesh,
+    show_camera,
     show_grasps,
     show_mesh,
 )
@@ -203,6 +204,18 @@ def test_show_grasps_draws_glyphs_and_selected_label(server: viser.ViserServer) 
     assert nodes["/job/grasps/label"].text == "#2  score 0.800"
     show_grasps(server.scene, "/job/grasps", _job(_result(0)).result, selected=None)
     assert "/job/grasps/glyphs" not in server.scene._handle_from_node_name  # the old glyphs went
+
+
+def test_a_suggested_camera_looks_at_the_object(server: viser.ViserServer) -> None:
+    eye, target = np.array([0.6, -0.2, 0.4]), np.array([0.0, 0.05, 0.1])
+    show_camera(server.scene, "/job/next", eye, target, "look from here", (20, 160, 60))
+    nodes = server.scene._handle_from_node_name
+    frustum = nodes["/job/next/frustum"]
+    R = quaternion_to_matrix(np.asarray(frustum.wxyz))
+    forward = (target - eye) / np.linalg.norm(target - eye)
+    assert np.allclose(R[:, 2], forward, atol=1e-6)  # viser's frustum looks along its +z
+    assert R[:, 1] @ [0.0, 0.0, 1.0] < 0  # image down is down: the picture is upright
+    assert np.allclose(frustum.position, eye) and nodes["/job/next/label"].text == "look from here"
 
 
 def test_job_list_labels_and_timings() -> None:

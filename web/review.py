@@ -23,6 +23,7 @@ from web.scene import (
     fresh_group,
     read_npy,
     read_ply_mesh,
+    show_camera,
     show_grasps,
     show_mesh,
     show_points,
@@ -261,11 +262,23 @@ class ReviewPanel:
                     "of vertices in colour, the rest greyed</div>"
                 )
             show_mesh(scene, "/job/data/reconstruction", self.vertices, self.faces, colors)
+            self._draw_cameras()
             if self.cloud.value:
                 size = 0.0025 * float(np.linalg.norm(np.ptp(self.vertices, axis=0)))
                 show_points(scene, "/job/data/observed", self.observed, (230, 80, 30), size)
             self.legend.content = legend
             self._draw_grasp()
+
+    def _draw_cameras(self) -> None:
+        """The request's camera, and where the answer suggests to look from when the part was hidden."""
+        assert self.job is not None and self.job.result is not None
+        centre = 0.5 * (self.vertices.min(axis=0) + self.vertices.max(axis=0))
+        cameras = (("viewpoint", self.job.result.params, "camera", (120, 120, 120)),
+                   ("suggested_viewpoint", self.job.result.stats, "look from here: the part was hidden",
+                    (20, 160, 60)))
+        for key, source, label, color in cameras:
+            if source.get(key):
+                show_camera(self.session.client.scene, f"/job/data/{key}", source[key], centre, label, color)
 
     def _draw_grasp(self) -> None:
         assert self.job is not None and self.job.result is not None

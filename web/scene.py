@@ -13,6 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 import trimesh
 import viser
+from scipy.spatial.transform import Rotation
 
 from client import ObjectInfo, Result
 from web.glyphs import FRONT, LABEL_SEGMENT, SEGMENTS, HandShape, grasps_segments
@@ -137,3 +138,18 @@ def show_grasps(scene: viser.SceneApi, name: str, result: Result, selected: int 
             f"#{g.rank}  score {g.score:.3f}",
             position=segs[SEGMENTS * selected + LABEL_SEGMENT, 1],
         )
+
+
+def show_camera(scene: viser.SceneApi, name: str, eye: Sequence[float], target: Sequence[float],
+                label: str, color: tuple[int, int, int]) -> None:
+    """A camera frustum at eye (3,) looking at target (3,) (the cloud's frame, +z up), labelled."""
+    eye_, forward = np.asarray(eye, float), np.asarray(target, float) - np.asarray(eye, float)
+    z = forward / np.linalg.norm(forward)
+    side = np.cross(z, [0.0, 0.0, 1.0])
+    x = side / np.linalg.norm(side) if np.linalg.norm(side) > 1e-6 else np.array([1.0, 0.0, 0.0])
+    y = np.cross(z, x)  # the frustum's image down, as a camera's: x right, y down, z forward
+    wxyz = Rotation.from_matrix(np.stack([x, y, z], axis=1)).as_quat(scalar_first=True)
+    scale = 0.15 * float(np.linalg.norm(forward))
+    scene.add_camera_frustum(f"{name}/frustum", fov=0.8, aspect=4 / 3, scale=scale, color=color, wxyz=wxyz,
+                             position=eye_, thickness=2.0, thickness_units="screen")
+    scene.add_label(f"{name}/label", label, position=eye_)
