@@ -1,13 +1,14 @@
 """Where to look from next when the task's part was out of sight.
 
 A wrist camera can move: when a plan fails because the part the task needs lies on surface the camera did not
-see (a mug's handle behind its body), the answer suggests a camera position that faces that part. The part's
-outward direction is the task-weighted mean normal of its unseen reconstruction vertices: the transfer put
-the reference's part there, and a camera along that normal sees it head on. The suggestion keeps the present
-camera's distance to the part and does not drop below its elevation (a low view bounds the depth worst).
+see (a mug's handle behind its body), the answer suggests a camera position that faces that part: on the line
+from the object's centre through the task-weighted centroid of the part's unseen vertices (a handle sticks out
+sideways, a cap upwards, the far side of a body lies beyond the centre), turned OBLIQUE degrees towards the
+present camera. The suggestion keeps the present camera's distance to the part and does not drop below its
+elevation (a low view bounds the depth worst).
 
-Arrays: vertices (M, 3) and normals (M, 3) of the reconstruction, metres, in the cloud's frame; camera (3,)
-and up (3,) in that frame.
+Arrays: vertices (M, 3) of a surface of the object (the reconstruction, or the posed reference), metres, in
+the cloud's frame; camera (3,) and up (3,) in that frame.
 """
 
 from __future__ import annotations
@@ -18,13 +19,18 @@ import numpy as np
 ELEVATION_RANGE = (10.0, 75.0)
 # degrees: a suggestion that turns the camera less than this about the part is no new view
 MIN_TURN = 30.0
+# degrees: the new view looks at a sideways part this far off its outward line, from the present camera's
+# side. Head on, a handle is seen edge-on, its loop and the body behind it hidden; at an angle both its side
+# face and the body show (the alignment needs the body, the grasp closes on the side faces).
+OBLIQUE = 35.0
 
 
-def suggest_viewpoint(vertices: np.ndarray, normals: np.ndarray, g: np.ndarray, part: np.ndarray,
-                      seen: np.ndarray, camera: np.ndarray, up: np.ndarray) -> np.ndarray | None:
+def suggest_viewpoint(vertices: np.ndarray, g: np.ndarray, part: np.ndarray, seen: np.ndarray,
+                      camera: np.ndarray, up: np.ndarray) -> np.ndarray | None:
     """A camera position (3,) facing the unseen vertices of ``part`` (M,) bool, weighted by the task value g
     (M,); seen (M,) bool marks vertices backed by observed points. None when no vertex of the part is unseen,
-    the part has no outward direction, or the new view would be within MIN_TURN degrees of the present one."""
+    the part sits at the object's centre, or the new view would be within MIN_TURN degrees of the present
+    one."""
     up = np.asarray(up, float) / np.linalg.norm(up)
     camera = np.asarray(camera, float)
     hidden = part & ~seen
@@ -32,19 +38,30 @@ def suggest_viewpoint(vertices: np.ndarray, normals: np.ndarray, g: np.ndarray, 
     if weight.sum() <= 0:
         return None
     target = weight @ vertices / weight.sum()
-    outward = weight @ normals
-    if np.linalg.norm(outward) < 1e-9 * weight.sum():
+    outward = target - 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+    if np.linalg.norm(outward) < 1e-6:
         return None
     outward /= np.linalg.norm(outward)
     to_camera = camera - target
     distance = float(np.linalg.norm(to_camera))
     # a part facing up (a cap seen from too low) is looked at from the camera's own side, only higher
-    azimuth = outward if np.linalg.norm(np.cross(outward, up)) > 0.25 else to_camera
+    sideways = np.linalg.norm(np.cross(outward, up)) > 0.25
+    azimuth = _towards(outward, to_camera, up, OBLIQUE) if sideways else to_camera
     direction = _at_elevation(azimuth, up, max(_elevation(to_camera, up), _elevation(outward, up)))
     if direction is None:
         return None
     turn = np.degrees(np.arccos(np.clip(direction @ to_camera / distance, -1.0, 1.0)))
     return target + distance * direction if turn >= MIN_TURN else None
+
+
+def _towards(vector: np.ndarray, other: np.ndarray, up: np.ndarray, degrees: float) -> np.ndarray:
+    """vector (3,) turned about up (3,, unit) by ``degrees`` towards other's azimuth (anticlockwise when other
+    is exactly opposite), never past it."""
+    h, o = vector - (vector @ up) * up, other - (other @ up) * up
+    between = np.degrees(np.arctan2(np.cross(h, o) @ up, h @ o))
+    angle = np.radians(np.sign(between or 1.0) * min(degrees, abs(between)))
+    cos, sin = np.cos(angle), np.sin(angle)  # Rodrigues' rotation about up
+    return vector * cos + np.cross(up, vector) * sin + up * (up @ vector) * (1 - cos)
 
 
 def _elevation(vector: np.ndarray, up: np.ndarray) -> float:

@@ -21,7 +21,7 @@ from pipeline.cloud import Cloud, clean_cloud
 from pipeline.errors import PipelineError
 from pipeline.grippers import GRIPPERS, Gripper
 from pipeline.locomo import GraspSet, LocomoParams, plan
-from pipeline.nextview import suggest_viewpoint
+from pipeline.nograsp import Surface, explain, posed_part
 from pipeline.reconstruct import Reconstruction, reconstruct
 from pipeline.region import REGION_MODES, graspable_region, normalised_variance, utility
 from pipeline.transfer import METHODS, ReferenceModel, prepare_reference, transfer
@@ -290,12 +290,12 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
              "n_region_vertices": int(region.sum()), "max_utility": float(u.max()) if len(u) else 0.0,
              "region_observed_fraction": float(seen[region].mean()) if region.any() else 0.0,
              "n_grasps": len(grasps), "transfer_method": moved.method, "planner": grasps.diagnostics}
-    part = None if len(grasps) else hidden_part(grasps, params, g, u, seen, region)
-    stats["part_hidden"] = part is not None
-    stats["suggested_viewpoint"] = next_view(recon, g, part, seen, params)
+    stats.update(part_hidden=False, suggested_viewpoint=None)
     if len(grasps) == 0:
-        stats["reason_code"] = grasps.reason_code
-        stats["reason"] = _no_grasp_reason(grasps, params, g, u, seen, region, part is not None)
+        answer = explain(grasps, params, Surface(recon.vertices, g, seen), u, region,
+                         posed_part(moved.posed, task_values, cleaned.points))
+        stats.update(reason_code=grasps.reason_code, reason=answer.reason, part_hidden=answer.part_hidden,
+                     suggested_viewpoint=answer.suggested_viewpoint)
     return Result(task, frame_id, gripper, grasp_dicts(grasps, g, normalised_variance(recon.variance)), stats,
                   timings, cleaned.points, recon, g, u, region, params.to_dict())
 
@@ -326,59 +326,3 @@ def region_grasps(recon: Reconstruction, observed: np.ndarray, g: np.ndarray, u:
     weight = u if params.region == "uncertainty" else g
     return plan(recon.vertices, recon.normals, region, GRIPPERS[params.gripper], observed, params.plane,
                 weight, observation_support(recon.vertices, observed), params.max_grasps, LocomoParams())
-
-
-# below this share of observed region vertices (or of the vertices where the task's value is highest, when the
-# region is empty), a failed plan says the part may be out of sight
-UNSEEN_REGION = 0.2
-HIDDEN_HINT = ("so the task's part may be hidden from the camera: observe it from another side "
-               "(stats.suggested_viewpoint, when the request gave its viewpoint)")
-
-
-def _weight(params: PlanParams, g: np.ndarray, u: np.ndarray, seen: np.ndarray) -> tuple[np.ndarray, str]:
-    """The values (M,) the region is cut from, by the region mode, and their name."""
-    if params.region == "observed":
-        return np.where(seen, g, 0.0), "g"
-    return (u, "u") if params.region == "uncertainty" else (g, "g")
-
-
-def hidden_part(grasps: GraspSet, params: PlanParams, g: np.ndarray, u: np.ndarray, seen: np.ndarray,
-                region: np.ndarray) -> np.ndarray | None:
-    """For an empty GraspSet: the task's part (M,) bool when it is mostly out of sight, so that observing it
-    could give a grasp; else None. The part is the region, or where the task's weight is highest when the
-    region is empty. seen, region: (M,) bool."""
-    if grasps.reason_code == "empty_region":
-        weight, _ = _weight(params, g, u, seen)
-        best = weight >= 0.8 * weight.max()
-        unseen = params.region != "observed" and weight.max() > 0 and seen[best].mean() < UNSEEN_REGION
-        return best if unseen else None
-    return region if region.any() and seen[region].mean() < UNSEEN_REGION else None
-
-
-def _no_grasp_reason(grasps: GraspSet, params: PlanParams, g: np.ndarray, u: np.ndarray, seen: np.ndarray,
-                     region: np.ndarray, hidden: bool) -> str:
-    """The sentence for an empty GraspSet: the planner's reason, and what to try. seen, region: (M,) bool;
-    hidden: whether the part is out of sight (hidden_part)."""
-    if grasps.reason_code == "empty_region":
-        weight, name = _weight(params, g, u, seen)
-        where = " on the observed points" if params.region == "observed" else ""
-        text = (f"the graspable region is empty: the largest {name}{where} is {float(weight.max()):.2f}, not "
-                f"above epsilon = {params.epsilon}")
-        if hidden:
-            return f"{text}; the highest values lie on surface the camera did not see, {HIDDEN_HINT}"
-        return f"{text}; lower epsilon (or k_u), or observe the task's part of the object"
-    if hidden:  # the reconstruction there is a smooth guess, not the part
-        return (f"{grasps.reason}; only {100 * float(seen[region].mean()):.0f} % of the graspable region was "
-                f"observed, {HIDDEN_HINT}")
-    return grasps.reason
-
-
-def next_view(recon: Reconstruction, g: np.ndarray, part: np.ndarray | None, seen: np.ndarray,
-              params: PlanParams) -> list[float] | None:
-    """stats' suggested_viewpoint: a camera position facing the hidden part (pipeline.nextview), or None
-    without a hidden part or a viewpoint."""
-    if part is None or params.camera is None:
-        return None
-    up = np.array([0.0, 0.0, 1.0]) if params.plane is None else params.plane[:3]
-    view = suggest_viewpoint(recon.vertices, recon.normals, g, part, seen, params.camera, up)
-    return None if view is None else view.tolist()

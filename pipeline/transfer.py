@@ -137,11 +137,14 @@ class ReferenceModel:
 
 @dataclass
 class TransferResult:
-    """values (M,) in [0, 1] on the target's vertices; method; diagnostics (timings, alignment scores)."""
+    """values (M,) in [0, 1] on the target's vertices; method; diagnostics (timings, alignment scores);
+    posed (S, 3): the reference's stored vertices where the alignment put them, in the target's frame (where
+    the reference's parts should be, seen or not), None for the functional map, which has no pose."""
 
     values: np.ndarray
     method: str
     diagnostics: dict = field(default_factory=dict)
+    posed: np.ndarray | None = None
 
 
 def prepare_reference(vertices: np.ndarray, faces: np.ndarray, up=(0, 0, 1), n_samples: int = 3000,
@@ -274,10 +277,13 @@ def transfer(reference: ReferenceModel, values: np.ndarray, target, observed_poi
     if "request" not in cache:
         cache["request"] = prepare_request(target, observed_points, support_plane, up, viewpoint)
     run = {"default": transfer_default, "fm": transfer_fm, "icp": transfer_icp, "cpd": transfer_cpd}[method]
-    g, diagnostics = run(reference, values, cache["request"], scale, cache)
+    request = cache["request"]
+    g, diagnostics = run(reference, values, request, scale, cache)
+    posed = diagnostics.pop("posed", None)
     diagnostics["seconds"] = time.perf_counter() - t0
     diagnostics["cpu_seconds"] = time.process_time() - c0  # what a busy machine's wall time hides
-    return TransferResult(np.clip(g, 0.0, 1.0), method, diagnostics)
+    return TransferResult(np.clip(g, 0.0, 1.0), method, diagnostics,
+                          None if posed is None else request.frame.from_canonical(posed))
 
 
 def _align(reference: ReferenceModel, request: Request, scale: bool, cache: dict, anisotropic: bool = True,
@@ -301,17 +307,19 @@ def read_through_pose(reference: ReferenceModel, values: np.ndarray, pose: bl.Po
     return np.einsum("qk,qk...->q...", bary, values[reference.faces[face]])
 
 
-def _alignment_diagnostics(alignment: bl.Alignment) -> dict:
+def _alignment_diagnostics(alignment: bl.Alignment, reference: ReferenceModel) -> dict:
+    """The alignment's figures, and "posed": the stored vertices (S, 3) it carries into the request."""
     pose = alignment.pose
     return {"yaw_deg": float(np.degrees(pose.theta) % 360), "scale": pose.scale.tolist(),
-            "score": alignment.score, **{f"score_{k}": v for k, v in alignment.terms.items()}}
+            "score": alignment.score, **{f"score_{k}": v for k, v in alignment.terms.items()},
+            "posed": pose.to_request(reference.frame.to_canonical(reference.vertices))}
 
 
 def transfer_icp(reference: ReferenceModel, values: np.ndarray, request: Request, scale: bool,
                  cache: dict) -> tuple:
     alignment = _align(reference, request, scale, cache, anisotropic=False)
     g = read_through_pose(reference, values, alignment.pose, request.vertices)
-    return g, _alignment_diagnostics(alignment)
+    return g, _alignment_diagnostics(alignment, reference)
 
 
 def transfer_cpd(reference: ReferenceModel, values: np.ndarray, request: Request, scale: bool,
@@ -322,7 +330,7 @@ def transfer_cpd(reference: ReferenceModel, values: np.ndarray, request: Request
     tgt = request.vertices[rng.permutation(len(request.vertices))[:400]]
     deformed = bl.cpd_deform(alignment.pose.to_request(reference.samples[src]), tgt)
     g = _idw(deformed, reference.sample_values(values)[src], request.vertices)
-    return g, _alignment_diagnostics(alignment)
+    return g, _alignment_diagnostics(alignment, reference)
 
 
 def _idw(points: np.ndarray, point_values: np.ndarray, query: np.ndarray, k: int = 4) -> np.ndarray:
@@ -373,10 +381,10 @@ def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Req
     alignment = candidates[-1]
     if scale and candidates[1].score > ANISOTROPY_MARGIN * candidates[0].score:
         alignment = candidates[0]  # the second scale must earn its place: ambiguous views keep one scale
-    diagnostics = _alignment_diagnostics(alignment)
+    diagnostics = _alignment_diagnostics(alignment, reference)
     diagnostics["alignment_scores"] = [c.score for c in candidates]
     pose = alignment.pose
-    stored = pose.to_request(reference.frame.to_canonical(reference.vertices))
+    stored = diagnostics["posed"]
     if scale:
         posed = pose.to_request(reference.samples)
         normals = pose.normals_to_request(reference.sample_normals)
@@ -387,7 +395,7 @@ def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Req
                                    request.free_clearance, bl.AlignParams())
         diagnostics.update({"warp_score": score, "warp_a": warp.a.tolist(), "warp_b": warp.b.tolist()})
         if score < WARP_MARGIN * alignment.score:
-            stored = warp.apply(stored)
+            stored = diagnostics["posed"] = warp.apply(stored)
             diagnostics["warped"] = True
     face, bary, distance = closest_points(stored, reference.faces, request.vertices)
     g = np.einsum("qk,qk...->q...", bary, values[reference.faces[face]])

@@ -1,4 +1,4 @@
-"""The next-view suggestion on a cylinder: it faces the hidden part, keeps the camera's distance and height,
+"""The next-view suggestion on a cylinder: it sees the hidden part, keeps the camera's distance and height,
 raises a camera too low to see a top, and suggests nothing the present view already covers."""
 
 from __future__ import annotations
@@ -7,18 +7,18 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline.nextview import ELEVATION_RANGE, suggest_viewpoint
+from pipeline.nextview import ELEVATION_RANGE, OBLIQUE, suggest_viewpoint
 
 UP = np.array([0.0, 0.0, 1.0])
 
 
 @pytest.fixture(scope="module")
 def cylinder():
-    """A 4 cm radius, 12 cm tall cylinder standing on z = 0: vertices, normals."""
+    """The vertices of a 4 cm radius, 12 cm tall cylinder standing on z = 0."""
     mesh = trimesh.creation.cylinder(radius=0.04, height=0.12, sections=64)
     mesh = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, 0.005))
     mesh.apply_translation([0.0, 0.0, 0.06])
-    return np.asarray(mesh.vertices), np.asarray(mesh.vertex_normals)
+    return np.asarray(mesh.vertices)
 
 
 def _azimuth(v: np.ndarray) -> float:
@@ -26,14 +26,14 @@ def _azimuth(v: np.ndarray) -> float:
 
 
 def test_the_suggestion_faces_the_hidden_part(cylinder):
-    vertices, normals = cylinder
+    vertices = cylinder
     camera = np.array([0.5, 0.0, 0.3])  # sees the +x side
     seen = vertices[:, 0] > 0.01
     azimuth = np.degrees(np.arctan2(vertices[:, 1], vertices[:, 0]))
     part = (np.abs(azimuth - 150) < 25) & (vertices[:, 2] > 0.03) & (vertices[:, 2] < 0.09)
-    view = suggest_viewpoint(vertices, normals, np.ones(len(vertices)), part, seen, camera, UP)
+    view = suggest_viewpoint(vertices, np.ones(len(vertices)), part, seen, camera, UP)
     target = vertices[part].mean(0)
-    assert abs(_azimuth(view - target) - 150) < 10
+    assert abs(_azimuth(view - target) - (150 - OBLIQUE)) < 10  # at an angle, turned towards the camera
     assert np.linalg.norm(view - target) == pytest.approx(np.linalg.norm(camera - target))
     elevation = np.degrees(np.arcsin((view - target)[2] / np.linalg.norm(view - target)))
     assert elevation == pytest.approx(np.degrees(np.arcsin((camera - target)[2] /
@@ -41,11 +41,11 @@ def test_the_suggestion_faces_the_hidden_part(cylinder):
 
 
 def test_a_top_seen_from_too_low_is_looked_at_from_above(cylinder):
-    vertices, normals = cylinder
+    vertices = cylinder
     camera = np.array([0.5, 0.0, 0.06])  # level with the middle: the lid is edge-on
     part = vertices[:, 2] > 0.119
     seen = np.zeros(len(vertices), bool)
-    view = suggest_viewpoint(vertices, normals, np.ones(len(vertices)), part, seen, camera, UP)
+    view = suggest_viewpoint(vertices, np.ones(len(vertices)), part, seen, camera, UP)
     target = vertices[part].mean(0)
     assert abs(_azimuth(view - target)) < 1  # the camera's own side
     elevation = np.degrees(np.arcsin((view - target)[2] / np.linalg.norm(view - target)))
@@ -53,11 +53,11 @@ def test_a_top_seen_from_too_low_is_looked_at_from_above(cylinder):
 
 
 def test_no_suggestion_when_the_view_would_not_change(cylinder):
-    vertices, normals = cylinder
+    vertices = cylinder
     camera = np.array([0.5, 0.0, 0.3])
     part = vertices[:, 0] > 0.035  # facing the camera already, only marked unseen
     none_seen = np.zeros(len(vertices), bool)
     g = np.ones(len(vertices))
-    assert suggest_viewpoint(vertices, normals, g, part, none_seen, camera, UP) is None
-    assert suggest_viewpoint(vertices, normals, g, part, np.ones(len(vertices), bool), camera, UP) is None
-    assert suggest_viewpoint(vertices, normals, np.zeros(len(vertices)), part, none_seen, camera, UP) is None
+    assert suggest_viewpoint(vertices, g, part, none_seen, camera, UP) is None
+    assert suggest_viewpoint(vertices, g, part, np.ones(len(vertices), bool), camera, UP) is None
+    assert suggest_viewpoint(vertices, np.zeros(len(vertices)), part, none_seen, camera, UP) is None

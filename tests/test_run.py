@@ -214,7 +214,10 @@ def _azimuth(point: np.ndarray, about: np.ndarray) -> float:
 
 def test_a_hidden_part_is_named_in_the_reason_with_where_to_look(dataset, hidden_handle):
     """The mug's `drink` lands on reconstructed surface that no point supports: the answer says so, and
-    suggests a camera on the handle's side, as far from it and as high as the camera was."""
+    suggests a camera on the handle's side (at nextview.OBLIQUE to it), as far from it and as high as the
+    camera was."""
+    from pipeline.nextview import OBLIQUE
+
     *_, view, params, result = hidden_handle
     assert result.grasps == []
     assert result.stats["region_observed_fraction"] < 0.2
@@ -225,7 +228,7 @@ def test_a_hidden_part_is_named_in_the_reason_with_where_to_look(dataset, hidden
     centre, handle = V.mean(0), V[pitcher.region("drink")].mean(0)
     suggested = np.array(result.stats["suggested_viewpoint"])
     turn = abs((_azimuth(suggested, centre) - _azimuth(handle, centre) + 180) % 360 - 180)
-    assert turn < 20  # the handle faces the new camera (the old one was 180 degrees away)
+    assert abs(turn - OBLIQUE) < 15  # the handle faces the new camera (the old one was 180 degrees away)
     assert abs((_azimuth(view.viewpoint, centre) - _azimuth(handle, centre) + 180) % 360 - 180) > 150
     assert suggested[2] >= view.viewpoint[2] - 0.05
     assert 0.8 < np.linalg.norm(suggested - handle) / np.linalg.norm(view.viewpoint - handle) < 1.2

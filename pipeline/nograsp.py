@@ -1,0 +1,112 @@
+"""The answer when no grasp is found: why, whether the task's part was out of sight, and where to look from.
+
+Two views of the part: the reconstruction's vertices where the task's weight is highest (or the region), and,
+when the transfer has a pose, the reference's own part where the alignment put it. The second sees a hidden
+handle that the reconstruction has no surface for (it then lies mostly far from every observed point).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from pipeline.locomo import GraspSet
+from pipeline.nextview import suggest_viewpoint
+
+if TYPE_CHECKING:
+    from pipeline.run import PlanParams
+
+# below this share of observed region vertices (or of the vertices where the task's weight is highest, when
+# the region is empty), a failed plan says the part may be out of sight
+UNSEEN_REGION = 0.2
+# the posed reference's part is out of sight when more than this share of its task mass lies further than
+# SEEN_RADIUS (metres) from every observed point
+HIDDEN_SHARE = 0.5
+SEEN_RADIUS = 0.01
+HIDDEN_HINT = ("so the task's part may be hidden from the camera: observe it from another side "
+               "(stats.suggested_viewpoint, when the request gave its viewpoint)")
+
+
+@dataclass
+class Surface:
+    """A surface of the object in the cloud's frame: vertices (K, 3), the task's values (K,) and seen (K,)
+    bool, whether observed points back each vertex."""
+
+    vertices: np.ndarray
+    values: np.ndarray
+    seen: np.ndarray
+
+
+@dataclass
+class NoGrasp:
+    """reason: the sentence; part_hidden; suggested_viewpoint: [x, y, z] or None."""
+
+    reason: str
+    part_hidden: bool
+    suggested_viewpoint: list[float] | None
+
+
+def posed_part(posed: np.ndarray | None, values: np.ndarray, observed: np.ndarray) -> Surface | None:
+    """The reference's stored vertices as the transfer posed them (posed (S, 3) cloud frame), with their task
+    values (S,) and which lie within SEEN_RADIUS of the observed points (N, 3); None without a pose."""
+    if posed is None:
+        return None
+    seen = cKDTree(observed).query(posed, distance_upper_bound=SEEN_RADIUS)[0] <= SEEN_RADIUS
+    return Surface(posed, values, seen)
+
+
+def explain(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarray, region: np.ndarray,
+            reference: Surface | None) -> NoGrasp:
+    """The answer for an empty GraspSet. recon: the reconstruction with the transferred g; u (M,) its utility;
+    region (M,) bool; reference: posed_part's surface, or None."""
+    part, where = _reconstruction_part(grasps, params, recon, u, region), recon
+    if reference is not None and part is None:
+        weight = np.where(reference.values >= 0.5 * reference.values.max(), reference.values, 0.0)
+        if weight.sum() > 0 and weight[~reference.seen].sum() > HIDDEN_SHARE * weight.sum():
+            part = weight > 0
+    if reference is not None and part is not None:
+        where = reference  # the part as the class has it: the reconstruction may have no surface there
+        part = reference.values >= 0.5 * reference.values.max()
+    view = None
+    if part is not None and params.camera is not None:
+        up = np.array([0.0, 0.0, 1.0]) if params.plane is None else params.plane[:3]
+        view = suggest_viewpoint(where.vertices, where.values, part, where.seen, params.camera, up)
+    return NoGrasp(_reason(grasps, params, recon, u, part is not None), part is not None,
+                   None if view is None else view.tolist())
+
+
+def _weight(params: PlanParams, recon: Surface, u: np.ndarray) -> tuple[np.ndarray, str]:
+    """The values (M,) the region is cut from, by the region mode, and their name."""
+    if params.region == "observed":
+        return np.where(recon.seen, recon.values, 0.0), "g"
+    return (u, "u") if params.region == "uncertainty" else (recon.values, "g")
+
+
+def _reconstruction_part(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarray,
+                         region: np.ndarray) -> np.ndarray | None:
+    """The task's part on the reconstruction (M,) bool when it is mostly out of sight, else None: the region,
+    or where the task's weight is highest when the region is empty."""
+    if grasps.reason_code == "empty_region":
+        weight, _ = _weight(params, recon, u)
+        best = weight >= 0.8 * weight.max()
+        unseen = params.region != "observed" and weight.max() > 0 and recon.seen[best].mean() < UNSEEN_REGION
+        return best if unseen else None
+    return region if region.any() and recon.seen[region].mean() < UNSEEN_REGION else None
+
+
+def _reason(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarray, hidden: bool) -> str:
+    """The planner's reason, and what to try."""
+    if grasps.reason_code == "empty_region":
+        weight, name = _weight(params, recon, u)
+        where = " on the observed points" if params.region == "observed" else ""
+        text = (f"the graspable region is empty: the largest {name}{where} is {float(weight.max()):.2f}, not "
+                f"above epsilon = {params.epsilon}")
+        if hidden:
+            return f"{text}; the highest values lie on surface the camera did not see, {HIDDEN_HINT}"
+        return f"{text}; lower epsilon (or k_u), or observe the task's part of the object"
+    if hidden:  # the reconstruction there is a smooth guess, not the part
+        return f"{grasps.reason}; the task's part lies mostly where the camera did not see, {HIDDEN_HINT}"
+    return grasps.reason
