@@ -36,7 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def transferred(view, reference, tasks: list[str], params) -> tuple:
     """The task-independent stages of a request for a View and a bench.cases.PreparedReference: (cleaned
-    cloud, reconstruction, g (M, T) the tasks' functions transferred in one alignment)."""
+    cloud, reconstruction, g (M, T) the tasks' functions transferred in one alignment, the reference's stored
+    vertices as posed (S, 3) or None)."""
     import numpy as np
 
     from pipeline.cloud import Cloud
@@ -47,23 +48,30 @@ def transferred(view, reference, tasks: list[str], params) -> tuple:
     values = np.stack([reference.task_values[t] for t in tasks], axis=1)
     moved = transfer(reference.reference.prepared(), values, recon, cleaned.points, params.plane,
                      params.transfer, viewpoint=params.camera)
-    return cleaned, recon, moved.values.reshape(len(recon.vertices), -1)
+    return cleaned, recon, moved.values.reshape(len(recon.vertices), -1), moved.posed
 
 
-def grasp_outcome(view, cleaned, recon, g, params, true_vertices, truth) -> dict:
+def grasp_outcome(view, cleaned, recon, g, params, true_vertices, truth, posed=None) -> dict:
     """Region, grasps and part success for one task: g (M,) on the reconstruction; true_vertices (V, 3) and
-    truth (V,) bool, the true part, in the object frame. Returns the row fields n_grasps, top1, top5,
-    reason_code (None when a grasp is found) and planner_seconds."""
+    truth (V,) bool, the true part, in the object frame; posed: the posed reference's part for the task
+    (pipeline.nograsp.posed_part) or None. Returns the row fields n_grasps, top1, top5, reason_code (None
+    when a grasp is found), planner_seconds and, as a request's answer gives them, part_hidden and
+    suggested_viewpoint."""
     from bench.dataset import part_success
+    from pipeline.nograsp import Surface, explain
     from pipeline.run import region_grasps, task_region
 
-    u, _, region = task_region(recon, cleaned.points, g, params)
+    u, seen, region = task_region(recon, cleaned.points, g, params)
     grasps = region_grasps(recon, cleaned.points, g, u, region, params)
     contacts = view.to_object(grasps.contacts.reshape(-1, 3)).reshape(-1, 2, 3)
     ok = part_success(contacts, true_vertices, truth)
+    answer = None if len(grasps) else explain(grasps, params, Surface(recon.vertices, g, seen), u, region,
+                                              posed)
     return {"n_grasps": len(grasps), "top1": bool(ok[0]) if len(ok) else False,
             "top5": float(ok[:5].mean()) if len(ok) else 0.0, "reason_code": grasps.reason_code,
-            "planner_seconds": grasps.diagnostics.get("seconds")}
+            "planner_seconds": grasps.diagnostics.get("seconds"),
+            "part_hidden": bool(answer and answer.part_hidden),
+            "suggested_viewpoint": answer.suggested_viewpoint if answer else None}
 
 
 def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[float]) -> list[dict]:
@@ -77,22 +85,25 @@ def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[f
     from bench.cases import view_params
     from bench.dataset import part_graspable
     from pipeline.errors import PipelineError
+    from pipeline.nograsp import posed_part
 
     params = view_params(case.view, gripper=gripper, transfer=method, epsilon=epsilon)
     try:
-        cleaned, recon, g_all = transferred(case.view, case.reference, case.tasks, params)
+        cleaned, recon, g_all, posed = transferred(case.view, case.reference, case.tasks, params)
         refusal = None
     except PipelineError as exc:
         refusal = {"n_grasps": 0, "top1": False, "top5": 0.0, "reason_code": exc.code,
-                   "planner_seconds": None}
+                   "planner_seconds": None, "part_hidden": False, "suggested_viewpoint": None}
     vertices = np.asarray(case.obj.mesh.vertices)
     rows = []
     for t, task in enumerate(case.tasks):
         truth = case.obj.region(task)
         can = part_graspable(case.obj, case.view.T_world_object, task, gripper, case.view.support_plane)
+        part = None if refusal else posed_part(posed, case.reference.task_values[task], cleaned.points)
         for k_u in sweep:
             p = dataclasses.replace(params, k_u=k_u)
-            outcome = refusal or grasp_outcome(case.view, cleaned, recon, g_all[:, t], p, vertices, truth)
+            outcome = refusal or grasp_outcome(case.view, cleaned, recon, g_all[:, t], p, vertices, truth,
+                                               part)
             rows.append({"object": case.obj.name, "class": case.obj.category, "view": case.view.name,
                          "task": task, "k_u": k_u, "feasible": can, **outcome})
     return rows

@@ -78,84 +78,77 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=7, help="the objects, their yaw and the views")
     parser.add_argument("--elevation", type=elevation_range, default=(20.0, 60.0),
                         help="camera elevation range, degrees above the table (default 20,60: the dataset's)")
-
-
-def place_and_render(instance, rng, n_views: int, folder: Path,
-                     elevation: tuple[float, float] = (20.0, 60.0)):
-    """Put the instance on the table at a random yaw (and within 5 cm of the origin) and render n_views
-    noisy partial clouds from cameras ``elevation`` degrees above the table. Returns (T_world_object (4, 4),
-    [(T_world_camera (4, 4), points (N, 3) world)])."""
-    import numpy as np
-    import pybullet as pb
-    from scipy.spatial.transform import Rotation
-
-    from sim.camera import capture, sample_viewpoint
-    from sim.scene import pose, to_pybullet
-
-    path = folder / f"{instance.name}.obj"
-    instance.mesh.export(path)
-    yaw = rng.uniform(0.0, 2.0 * np.pi)
-    r, phi = 0.05 * np.sqrt(rng.uniform()), rng.uniform(0.0, 2.0 * np.pi)
-    T_world_object = pose(Rotation.from_euler("z", yaw).as_matrix(), np.array([r * np.cos(phi),
-                                                                               r * np.sin(phi), 0.0]))
-    client = pb.connect(pb.DIRECT)
-    try:
-        # only the object is drawn: the camera keeps its pixels (segmentation), the table needs no shape
-        visual = pb.createVisualShape(pb.GEOM_MESH, fileName=str(path), physicsClientId=client)
-        position, quaternion = to_pybullet(T_world_object)
-        body = pb.createMultiBody(0.0, -1, visual, position, quaternion, physicsClientId=client)
-        V = np.asarray(instance.mesh.vertices) @ T_world_object[:3, :3].T + T_world_object[:3, 3]
-        centre = 0.5 * (V.min(0) + V.max(0))
-        views = []
-        for _ in range(n_views):
-            T_world_camera = sample_viewpoint(rng, centre, elevation_deg=elevation)
-            views.append((T_world_camera, capture(client, body, T_world_camera, rng)))
-    finally:
-        pb.disconnect(physicsClientId=client)
-    return T_world_object, views
+    parser.add_argument("--max-views", type=view_count, default=1,
+                        help="views per request: after a no-grasp answer with a suggested viewpoint, look "
+                             "again from there (default 1: each rendered view on its own)")
 
 
 def evaluate_view(instance, reference, T_world_object, T_world_camera, points, feasible: dict[str, bool],
-                  gripper: str) -> list[dict]:
-    """One row per task of one rendered view: top-1 / top-5 part success, grasps found, the no-grasp reason.
+                  gripper: str, tasks: list[str] | None = None) -> list[dict]:
+    """One row per task of one rendered view: top-1 / top-5 part success, grasps found, the no-grasp reason
+    and the answer's suggested_viewpoint.
 
     reference: a bench.cases.PreparedReference of the class; points: (N, 3) world frame; feasible: task ->
-    whether the hand can grasp the true part at all."""
+    whether the hand can grasp the true part at all; tasks: those to plan (default: all the class's)."""
     import numpy as np
 
     from bench.cases import view_params
     from bench.dataset import View
     from bench.grasps import grasp_outcome, transferred
     from pipeline.errors import PipelineError
+    from pipeline.nograsp import posed_part
 
     view = View(instance.name, "view", 0, points, T_world_object, T_world_camera)
     params = view_params(view, gripper=gripper)
-    tasks = [t for t in instance.regions if t in reference.task_values]
+    tasks = [t for t in instance.regions if t in reference.task_values and (tasks is None or t in tasks)]
     base = {"object": instance.name, "class": instance.category, "n_points": int(len(points))}
     if instance.category == "mug":
         base["handle"] = "separate" if instance.params["separate_handle"] else "joined"
     try:
-        cleaned, recon, g_all = transferred(view, reference, tasks, params)
+        cleaned, recon, g_all, posed = transferred(view, reference, tasks, params)
     except PipelineError as exc:  # an unusable view is a request answered with an error: no grasp
         return [{**base, "task": t, "n_grasps": 0, "feasible": feasible[t], "top1": False, "top5": 0.0,
-                 "reason_code": exc.code} for t in tasks]
+                 "reason_code": exc.code, "suggested_viewpoint": None} for t in tasks]
     true_vertices = np.asarray(instance.mesh.vertices)
     return [{**base, "task": task, "feasible": feasible[task],
-             **grasp_outcome(view, cleaned, recon, g_all[:, t], params, true_vertices, instance.region(task))}
+             **grasp_outcome(view, cleaned, recon, g_all[:, t], params, true_vertices, instance.region(task),
+                             posed_part(posed, reference.task_values[task], cleaned.points))}
             for t, task in enumerate(tasks)]
 
 
+def look_again(stage, instance, reference, row: dict, feasible: dict[str, bool], gripper: str, rng,
+               max_views: int) -> dict:
+    """A row whose answer was no grasp with a suggested viewpoint, planned again on a view from there (the
+    camera aimed at the object), up to max_views views; the last view's outcome, with ``views`` and the
+    first view's ``first_top1``."""
+    first = row
+    while row["views"] < max_views and row["n_grasps"] == 0 and row.get("suggested_viewpoint"):
+        T_world_camera, points = stage.view_from(row["suggested_viewpoint"], rng)
+        [again] = evaluate_view(instance, reference, stage.T_world_object, T_world_camera, points, feasible,
+                                gripper, [row["task"]])
+        row = {**again, "views": row["views"] + 1}
+    return {**row, "view": first["view"], "first_top1": first["top1"]}
+
+
 def summary(rows: list[dict]) -> dict:
-    """bench.grasps.summarise's figures, and the count of each no-grasp reason code."""
+    """bench.grasps.summarise's figures, the count of each no-grasp reason code, the top-1 of the first
+    views alone and the share of requests that took a second view."""
+    import numpy as np
+
     reasons = Counter(r["reason_code"] for r in rows if r["n_grasps"] == 0)
-    return {**summarise(rows), "no_grasp_reasons": dict(sorted(reasons.items()))}
+    first = [r.get("first_top1", r["top1"]) for r in rows]
+    return {**summarise(rows), "no_grasp_reasons": dict(sorted(reasons.items())),
+            "top1_first_view": float(100 * np.mean(first)) if rows else None,
+            "second_views": float(100 * np.mean([r.get("views", 1) > 1 for r in rows])) if rows else None}
 
 
 def evaluate(references: dict, counts: dict[str, int], n_views: int, seed: int, gripper: str,
-             progress=None, elevation: tuple[float, float] = (20.0, 60.0)) -> tuple[list[dict], list[dict]]:
-    """Build, place, render (cameras ``elevation`` degrees above the table) and plan every instance.
-    references: class -> PreparedReference. Returns (rows, objects): a row per view and task, and each
-    object's drawn parameters and placement."""
+             progress=None, elevation: tuple[float, float] = (20.0, 60.0),
+             max_views: int = 1) -> tuple[list[dict], list[dict]]:
+    """Build, place, render (cameras ``elevation`` degrees above the table) and plan every instance; with
+    max_views > 1 a request answered with no grasp and a suggested viewpoint looks again from there (the
+    first views are the same either way). references: class -> PreparedReference. Returns (rows, objects):
+    a row per view and task, and each object's drawn parameters and placement."""
     import math
     import tempfile
 
@@ -163,6 +156,7 @@ def evaluate(references: dict, counts: dict[str, int], n_views: int, seed: int, 
 
     from bench.dataset import part_graspable
     from bench.procedural import build
+    from bench.staged import Stage, place
 
     rows, objects = [], []
     instances = build(counts, seed)
@@ -171,23 +165,29 @@ def evaluate(references: dict, counts: dict[str, int], n_views: int, seed: int, 
             # placement and views from their own stream: instance i is seen the same whatever the counts
             index = int(instance.name[len(instance.category):])
             rng = np.random.default_rng([seed, 99, CLASSES.index(instance.category), index])
-            T_world_object, views = place_and_render(instance, rng, n_views, Path(folder), elevation)
+            T_world_object = place(rng)
             feasible = {t: part_graspable(instance, T_world_object, t, gripper) for t in instance.regions}
             objects.append({"object": instance.name, "class": instance.category, "params": instance.params,
                             "yaw_deg": math.degrees(math.atan2(T_world_object[1, 0], T_world_object[0, 0])),
                             "n_vertices": len(instance.mesh.vertices), "feasible": feasible})
-            for v, (T_world_camera, points) in enumerate(views):
-                view_rows = evaluate_view(instance, references[instance.category], T_world_object,
-                                          T_world_camera, points, feasible, gripper)
-                rows += [{**r, "view": v} for r in view_rows]
-                if progress:
-                    progress(f"[{n}/{len(instances)}] {instance.name} view{v}: "
-                             + ", ".join(f"{r['task']} {_outcome(r)}" for r in view_rows))
+            reference = references[instance.category]
+            with Stage(instance, T_world_object, Path(folder)) as stage:
+                views = [stage.random_view(rng, elevation) for _ in range(n_views)]
+                for v, (T_world_camera, points) in enumerate(views):
+                    first = evaluate_view(instance, reference, T_world_object, T_world_camera, points,
+                                          feasible, gripper)
+                    view_rows = [look_again(stage, instance, reference, {**r, "view": v, "views": 1},
+                                            feasible, gripper, rng, max_views) for r in first]
+                    rows += view_rows
+                    if progress:
+                        progress(f"[{n}/{len(instances)}] {instance.name} view{v}: "
+                                 + ", ".join(f"{r['task']} {_outcome(r)}" for r in view_rows))
     return rows, objects
 
 
 def _outcome(row: dict) -> str:
-    return "ok" if row["top1"] else ("miss" if row["n_grasps"] else f"none ({row['reason_code']})")
+    looked = f" (view {row['views']})" if row.get("views", 1) > 1 else ""
+    return ("ok" if row["top1"] else ("miss" if row["n_grasps"] else f"none ({row['reason_code']})")) + looked
 
 
 def load_references(dataset: Path, counts: dict[str, int]) -> dict:
@@ -222,8 +222,10 @@ def run(args: argparse.Namespace) -> int:
     with threadpool_limits(limits=1):  # as a worker does: BLAS threads oversubscribe busy cores badly
         references = load_references(args.dataset, args.objects_per_class)
         rows, objects = evaluate(references, args.objects_per_class, args.views, args.seed, args.gripper,
-                                 progress=lambda line: print(line, flush=True), elevation=args.elevation)
+                                 progress=lambda line: print(line, flush=True), elevation=args.elevation,
+                                 max_views=args.max_views)
     settings = {"dataset": str(args.dataset), "gripper": args.gripper, "seed": args.seed, "views": args.views,
+                "max_views": args.max_views,
                 "elevation_deg": list(args.elevation),
                 "objects_per_class": args.objects_per_class,
                 "references": {c: REFERENCES[c] for c in references}, "seconds": time.perf_counter() - start}
@@ -239,18 +241,21 @@ def _line(name: str, s: dict) -> str:
     reasons = ", ".join(f"{k} {v}" for k, v in s["no_grasp_reasons"].items()) or "-"
     return (f"| {name} | {s['n']} | {pct(s['top1'])} | {pct(s['top5'])} | {pct(s['no_grasp'])} | "
             f"{pct(s['top1_given_grasp'])} | {s['n_feasible']} | {pct(s['top1_feasible'])} | "
-            f"{pct(s['no_grasp_feasible'])} | {reasons} |")
+            f"{pct(s['no_grasp_feasible'])} | {pct(s['top1_first_view'])} | {pct(s['second_views'])} | "
+            f"{reasons} |")
 
 
 def to_markdown(result: dict) -> str:
     s = result["summary"]
     head = ("| requests | top-1 % | top-5 % | no grasp % | top-1 given a grasp % | feasible | "
-            "top-1 % (feasible) | no grasp % (feasible) | no-grasp reasons |")
-    rule = "|---" * 10 + "|"
+            "top-1 % (feasible) | no grasp % (feasible) | top-1 % (first view) | second views % | "
+            "no-grasp reasons |")
+    rule = "|---" * 12 + "|"
     counts = ", ".join(f"{n} {c}" for c, n in s["objects_per_class"].items())
     low, high = s["elevation_deg"]
     lines = [f"# Grasp part success on procedural objects ({s['gripper']}, seed {s['seed']}: {counts}; "
-             f"{s['views']} views each from {low:g}-{high:g} degrees above the table; {s['seconds']:.0f} s)",
+             f"{s['views']} views each from {low:g}-{high:g} degrees above the table, up to "
+             f"{s.get('max_views', 1)} per request; {s['seconds']:.0f} s)",
              "",
              "| class " + head, rule]
     lines += [_line(c, v) for c, v in result["per_class"].items()] + [_line("overall", s), ""]

@@ -81,8 +81,23 @@ def test_a_tiny_run_writes_a_consistent_report(tmp_path):
     assert "| overall |" in out.with_suffix(".md").read_text()
 
 
+def test_a_second_view_is_taken_only_after_no_grasp(tmp_path):
+    out = tmp_path / "novel.json"
+    assert main(["eval", "novel", "--out", str(out), "--objects-per-class", "0,1,0,0", "--views", "2",
+                 "--max-views", "2"]) == 0
+    report = json.loads(out.read_text())
+    rows, summary = report["rows"], report["summary"]
+    assert len(rows) == 2 * 4 and summary["max_views"] == 2
+    again = [r for r in rows if r["views"] == 2]
+    assert not any(r["first_top1"] for r in again)  # only a request answered with no grasp looks again
+    assert all(r["views"] == 1 and r["first_top1"] == r["top1"] for r in rows if r not in again)
+    assert summary["second_views"] == pytest.approx(100 * len(again) / len(rows))
+    assert summary["top1_first_view"] == pytest.approx(100 * np.mean([r["first_top1"] for r in rows]))
+    assert summary["top1_first_view"] <= summary["top1"]
+
+
 def test_views_come_from_the_elevation_asked_for(tmp_path):
-    from bench.novel import place_and_render
+    from bench.staged import place_and_render
 
     instance = procedural.build({"cup": 1}, seed=2)[0]
     T_world_object, views = place_and_render(instance, np.random.default_rng(0), 2, tmp_path, (8.0, 12.0))

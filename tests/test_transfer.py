@@ -334,8 +334,8 @@ def test_a_bottle_with_a_neck_takes_the_cap_from_the_mustard_bottle(tmp_path):
     the measured height fixes s_z, so the mustard bottle's cap lands on the bottle's cap and the cap's
     unseen side keeps its open value (fitted freely, the body's fit left the cap above the posed reference,
     and its hidden side got no value)."""
-    from bench.novel import place_and_render
     from bench.procedural import bottle
+    from bench.staged import place_and_render
     from pipeline.reconstruct import reconstruct
 
     instance = bottle(np.random.default_rng([7, 0, 0]))  # eval novel's bottle00 and its first view
