@@ -56,3 +56,14 @@ def pick_objects(objects: list, names: list[str] | None, what: str = "objects") 
         raise SystemExit(f"not {what} of the dataset: {', '.join(unknown)}; choose from "
                          f"{', '.join(sorted(known))}")
     return [o for o in objects if o.name in set(names)]
+
+
+def view_count(value: str) -> int:
+    """argparse type of --views and --max-views: an integer in [1, 20]."""
+    try:
+        n = int(value)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= 20:
+        raise argparse.ArgumentTypeError(f"must be an integer in [1, 20], got {value!r}")
+    return n

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import argparse
 
-from bench.arguments import dataset_folder, gripper_names, output_file
+from bench.arguments import dataset_folder, gripper_names, output_file, view_count
 from bench.dataset import DEFAULT_DATASET
 from bench.report import pct, write_report
 from bench.transfer import METHODS
@@ -32,6 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epsilon", type=float, default=0.5)
     parser.add_argument("--k-u-sweep", default=DEFAULT_SWEEP, help="comma-separated K_u values for Fig. 5")
     parser.add_argument("--limit", type=int, help="only the first N test views (a quick look)")
+    parser.add_argument("--max-views", type=view_count, default=1,
+                        help="views per request at the headline K_u: after a no-grasp answer with a "
+                             "suggested viewpoint, render the object from there and plan again (default 1: "
+                             "the dataset's views alone)")
 
 
 def transferred(view, reference, tasks: list[str], params) -> tuple:
@@ -74,6 +78,42 @@ def grasp_outcome(view, cleaned, recon, g, params, true_vertices, truth, posed=N
             "suggested_viewpoint": answer.suggested_viewpoint if answer else None}
 
 
+def refused(code: str) -> dict:
+    """The row fields of a request the pipeline refused (an error answer: no grasp, its code as reason)."""
+    return {"n_grasps": 0, "top1": False, "top5": 0.0, "reason_code": code, "planner_seconds": None,
+            "part_hidden": False, "suggested_viewpoint": None}
+
+
+def plan_view(view, reference, tasks: list[str], params, true_vertices, region) -> dict[str, dict]:
+    """grasp_outcome per task of one view (one transfer for all): reference a bench.cases.PreparedReference,
+    true_vertices (V, 3) object frame, region(task) -> (V,) bool the true part."""
+    from pipeline.errors import PipelineError
+    from pipeline.nograsp import posed_part
+
+    try:
+        cleaned, recon, g_all, posed = transferred(view, reference, tasks, params)
+    except PipelineError as exc:
+        return {task: refused(exc.code) for task in tasks}
+    return {task: grasp_outcome(view, cleaned, recon, g_all[:, t], params, true_vertices, region(task),
+                                posed_part(posed, reference.task_values[task], cleaned.points))
+            for t, task in enumerate(tasks)}
+
+
+def look_again(stage, row: dict, reference, params_for, true_vertices, region, rng, max_views: int) -> dict:
+    """A row answered with no grasp and a suggested viewpoint, planned again on a view rendered from there
+    (bench.staged.Stage, the camera aimed at the object), up to max_views views: the last view's outcome,
+    with ``views`` and the first view's ``first_top1``. params_for(View) -> PlanParams."""
+    from bench.dataset import View
+
+    first, row = row, {**row, "views": row.get("views", 1)}
+    while row["views"] < max_views and row["n_grasps"] == 0 and row.get("suggested_viewpoint"):
+        T_world_camera, points = stage.view_from(row["suggested_viewpoint"], rng)
+        view = View(stage.instance.name, "view", 0, points, stage.T_world_object, T_world_camera)
+        outcome = plan_view(view, reference, [row["task"]], params_for(view), true_vertices, region)
+        row = {**row, **outcome[row["task"]], "views": row["views"] + 1}
+    return {**row, "first_top1": first["top1"]}
+
+
 def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[float]) -> list[dict]:
     """One row per task and K_u for a test view: top-1 / top-5 part success and the number of grasps. A view
     the pipeline refuses (too few points, say) is a request answered with an error: no grasp, its code as
@@ -92,8 +132,7 @@ def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[f
         cleaned, recon, g_all, posed = transferred(case.view, case.reference, case.tasks, params)
         refusal = None
     except PipelineError as exc:
-        refusal = {"n_grasps": 0, "top1": False, "top5": 0.0, "reason_code": exc.code,
-                   "planner_seconds": None, "part_hidden": False, "suggested_viewpoint": None}
+        refusal = refused(exc.code)
     vertices = np.asarray(case.obj.mesh.vertices)
     rows = []
     for t, task in enumerate(case.tasks):
@@ -111,7 +150,8 @@ def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[f
 
 def summarise(rows: list[dict]) -> dict:
     """Percentages over rows: top-1, top-5, no-grasp, top-1 among requests with a grasp; mean grasps found;
-    the share of feasible requests (see feasible) and top-1 and no-grasp over them."""
+    the share of feasible requests (see feasible) and top-1 and no-grasp over them; top-1 of the first views
+    alone and the share of requests that looked again (--max-views)."""
     import numpy as np
 
     if not rows:
@@ -125,7 +165,35 @@ def summarise(rows: list[dict]) -> dict:
             "mean_grasps": float(np.mean([r["n_grasps"] for r in rows])),
             "n_feasible": int(can.sum()),
             "top1_feasible": 100 * top1[can].mean() if can.any() else None,
-            "no_grasp_feasible": 100 * (1 - found[can].mean()) if can.any() else None}
+            "no_grasp_feasible": 100 * (1 - found[can].mean()) if can.any() else None,
+            "top1_first_view": 100 * np.mean([r.get("first_top1", r["top1"]) for r in rows]),
+            "second_views": 100 * np.mean([r.get("views", 1) > 1 for r in rows])}
+
+
+def looked_again(case, rows: list[dict], args: argparse.Namespace, n: int) -> list[dict]:
+    """The case's rows, those at the headline K_u answered with no grasp and a suggested viewpoint planned
+    again on the dataset object rendered from there (bench.staged; camera noise from a stream per case)."""
+    import dataclasses
+    import tempfile
+
+    import numpy as np
+
+    from bench.cases import view_params
+    from bench.staged import Stage
+
+    def params_for(view):
+        return dataclasses.replace(view_params(view, gripper=args.gripper, transfer=args.transfer,
+                                               epsilon=args.epsilon), k_u=args.k_u)
+
+    todo = [r["k_u"] == round(args.k_u, 3) and r["n_grasps"] == 0 and r.get("suggested_viewpoint")
+            for r in rows]
+    if not any(todo):
+        return rows
+    rng = np.random.default_rng([0, n])
+    vertices = np.asarray(case.obj.mesh.vertices)
+    with tempfile.TemporaryDirectory() as folder, Stage(case.obj, case.view.T_world_object, folder) as stage:
+        return [look_again(stage, r, case.reference, params_for, vertices, case.obj.region, rng,
+                           args.max_views) if again else r for r, again in zip(rows, todo, strict=True)]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -140,16 +208,19 @@ def run(args: argparse.Namespace) -> int:
     rows: list[dict] = []
     for n, case in enumerate(cases, 1):
         case_rows = evaluate_case(case, args.gripper, args.transfer, args.epsilon, sweep)
+        if args.max_views > 1:
+            case_rows = looked_again(case, case_rows, args, n)
         rows += case_rows
         head = [r for r in case_rows if r["k_u"] == round(args.k_u, 3)]
         print(f"[{n}/{len(cases)}] {case.obj.name} {case.view.name}: "
               + ", ".join(f"{r['task']} {'ok' if r['top1'] else ('none' if not r['n_grasps'] else 'miss')}"
-                          for r in head), flush=True)
+                          + (f" (view {r['views']})" if r.get("views", 1) > 1 else "") for r in head),
+              flush=True)
     headline = [r for r in rows if r["k_u"] == round(args.k_u, 3)]
     classes = sorted({r["class"] for r in headline})
     report = {
         "dataset": str(args.dataset), "gripper": args.gripper, "transfer": args.transfer, "k_u": args.k_u,
-        "epsilon": args.epsilon, "seconds": time.perf_counter() - start,
+        "epsilon": args.epsilon, "max_views": args.max_views, "seconds": time.perf_counter() - start,
         "overall": summarise(headline),
         "per_class": {c: {**summarise([r for r in headline if r["class"] == c]),
                           "paper_top1": PAPER_PART_SUCCESS.get(c)} for c in classes},
@@ -167,15 +238,18 @@ def run(args: argparse.Namespace) -> int:
 
 
 def to_markdown(report: dict) -> str:
+    views = report.get("max_views", 1)
     lines = [f"# Grasp part success (class transfer, {report['gripper']}, transfer {report['transfer']}, "
-             f"K_u = {report['k_u']}, epsilon = {report['epsilon']})", "",
+             f"K_u = {report['k_u']}, epsilon = {report['epsilon']}, up to {views} view(s) per request)", "",
              "| class | requests | top-1 % | top-5 % | no grasp % | top-1 given a grasp % | feasible | "
-             "top-1 % (feasible) | no grasp % (feasible) | paper top-1 % |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "top-1 % (feasible) | no grasp % (feasible) | top-1 % (first view) | second views % | "
+             "paper top-1 % |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, s in [*report["per_class"].items(), ("overall", report["overall"])]:
         lines.append(f"| {name} | {s['n']} | {pct(s['top1'])} | {pct(s['top5'])} | {pct(s['no_grasp'])} | "
                      f"{pct(s['top1_given_grasp'])} | {s['n_feasible']} | {pct(s['top1_feasible'])} | "
-                     f"{pct(s['no_grasp_feasible'])} | {pct(s.get('paper_top1'))} |")
+                     f"{pct(s['no_grasp_feasible'])} | {pct(s['top1_first_view'])} | "
+                     f"{pct(s['second_views'])} | {pct(s.get('paper_top1'))} |")
     lines += ["", "Feasible: the gripper has a collision-free antipodal grasp on the true part of the true "
               "mesh as it rests on the table; the other requests have no grasp for this hand to find."]
     lines += ["", "## K_u sweep (paper Fig. 5)", "", "| K_u | top-1 % | no grasp % | mean grasps found |",

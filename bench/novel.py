@@ -18,7 +18,7 @@ import argparse
 from collections import Counter
 from pathlib import Path
 
-from bench.arguments import dataset_folder, gripper_names, output_file
+from bench.arguments import dataset_folder, gripper_names, output_file, view_count
 from bench.dataset import DEFAULT_DATASET
 from bench.grasps import summarise
 from bench.procedural import CLASSES
@@ -42,17 +42,6 @@ def class_counts(value: str) -> dict[str, int]:
                                          f"({', '.join(CLASSES)}), non-negative and not all 0, such as "
                                          f"{DEFAULT_COUNTS}; got {value!r}")
     return dict(zip(CLASSES, counts, strict=True))
-
-
-def view_count(value: str) -> int:
-    """argparse type of --views: an integer in [1, 20]."""
-    try:
-        n = int(value)
-    except ValueError:
-        n = 0
-    if not 1 <= n <= 20:
-        raise argparse.ArgumentTypeError(f"--views must be an integer in [1, 20], got {value!r}")
-    return n
 
 
 def elevation_range(value: str) -> tuple[float, float]:
@@ -84,62 +73,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def evaluate_view(instance, reference, T_world_object, T_world_camera, points, feasible: dict[str, bool],
-                  gripper: str, tasks: list[str] | None = None) -> list[dict]:
+                  gripper: str) -> list[dict]:
     """One row per task of one rendered view: top-1 / top-5 part success, grasps found, the no-grasp reason
     and the answer's suggested_viewpoint.
 
     reference: a bench.cases.PreparedReference of the class; points: (N, 3) world frame; feasible: task ->
-    whether the hand can grasp the true part at all; tasks: those to plan (default: all the class's)."""
+    whether the hand can grasp the true part at all."""
     import numpy as np
 
-    from bench.cases import view_params
     from bench.dataset import View
-    from bench.grasps import grasp_outcome, transferred
-    from pipeline.errors import PipelineError
-    from pipeline.nograsp import posed_part
+    from bench.grasps import plan_view
 
     view = View(instance.name, "view", 0, points, T_world_object, T_world_camera)
-    params = view_params(view, gripper=gripper)
-    tasks = [t for t in instance.regions if t in reference.task_values and (tasks is None or t in tasks)]
+    tasks = [t for t in instance.regions if t in reference.task_values]
+    outcomes = plan_view(view, reference, tasks, params_for(gripper)(view),
+                         np.asarray(instance.mesh.vertices), instance.region)
     base = {"object": instance.name, "class": instance.category, "n_points": int(len(points))}
     if instance.category == "mug":
         base["handle"] = "separate" if instance.params["separate_handle"] else "joined"
-    try:
-        cleaned, recon, g_all, posed = transferred(view, reference, tasks, params)
-    except PipelineError as exc:  # an unusable view is a request answered with an error: no grasp
-        return [{**base, "task": t, "n_grasps": 0, "feasible": feasible[t], "top1": False, "top5": 0.0,
-                 "reason_code": exc.code, "suggested_viewpoint": None} for t in tasks]
-    true_vertices = np.asarray(instance.mesh.vertices)
-    return [{**base, "task": task, "feasible": feasible[task],
-             **grasp_outcome(view, cleaned, recon, g_all[:, t], params, true_vertices, instance.region(task),
-                             posed_part(posed, reference.task_values[task], cleaned.points))}
-            for t, task in enumerate(tasks)]
+    return [{**base, "task": task, "feasible": feasible[task], **outcomes[task]} for task in tasks]
 
 
-def look_again(stage, instance, reference, row: dict, feasible: dict[str, bool], gripper: str, rng,
-               max_views: int) -> dict:
-    """A row whose answer was no grasp with a suggested viewpoint, planned again on a view from there (the
-    camera aimed at the object), up to max_views views; the last view's outcome, with ``views`` and the
-    first view's ``first_top1``."""
-    first = row
-    while row["views"] < max_views and row["n_grasps"] == 0 and row.get("suggested_viewpoint"):
-        T_world_camera, points = stage.view_from(row["suggested_viewpoint"], rng)
-        [again] = evaluate_view(instance, reference, stage.T_world_object, T_world_camera, points, feasible,
-                                gripper, [row["task"]])
-        row = {**again, "views": row["views"] + 1}
-    return {**row, "view": first["view"], "first_top1": first["top1"]}
+def params_for(gripper: str):
+    """View -> the request parameters of a view (bench.cases.view_params) for this gripper."""
+    from bench.cases import view_params
+
+    return lambda view: view_params(view, gripper=gripper)
 
 
 def summary(rows: list[dict]) -> dict:
-    """bench.grasps.summarise's figures, the count of each no-grasp reason code, the top-1 of the first
-    views alone and the share of requests that took a second view."""
-    import numpy as np
-
+    """bench.grasps.summarise's figures, and the count of each no-grasp reason code."""
     reasons = Counter(r["reason_code"] for r in rows if r["n_grasps"] == 0)
-    first = [r.get("first_top1", r["top1"]) for r in rows]
-    return {**summarise(rows), "no_grasp_reasons": dict(sorted(reasons.items())),
-            "top1_first_view": float(100 * np.mean(first)) if rows else None,
-            "second_views": float(100 * np.mean([r.get("views", 1) > 1 for r in rows])) if rows else None}
+    return {**summarise(rows), "no_grasp_reasons": dict(sorted(reasons.items()))}
 
 
 def evaluate(references: dict, counts: dict[str, int], n_views: int, seed: int, gripper: str,
@@ -155,6 +120,7 @@ def evaluate(references: dict, counts: dict[str, int], n_views: int, seed: int, 
     import numpy as np
 
     from bench.dataset import part_graspable
+    from bench.grasps import look_again
     from bench.procedural import build
     from bench.staged import Stage, place
 
@@ -170,14 +136,14 @@ def evaluate(references: dict, counts: dict[str, int], n_views: int, seed: int, 
             objects.append({"object": instance.name, "class": instance.category, "params": instance.params,
                             "yaw_deg": math.degrees(math.atan2(T_world_object[1, 0], T_world_object[0, 0])),
                             "n_vertices": len(instance.mesh.vertices), "feasible": feasible})
-            reference = references[instance.category]
+            reference, true_vertices = references[instance.category], np.asarray(instance.mesh.vertices)
             with Stage(instance, T_world_object, Path(folder)) as stage:
                 views = [stage.random_view(rng, elevation) for _ in range(n_views)]
                 for v, (T_world_camera, points) in enumerate(views):
                     first = evaluate_view(instance, reference, T_world_object, T_world_camera, points,
                                           feasible, gripper)
-                    view_rows = [look_again(stage, instance, reference, {**r, "view": v, "views": 1},
-                                            feasible, gripper, rng, max_views) for r in first]
+                    view_rows = [look_again(stage, {**r, "view": v}, reference, params_for(gripper),
+                                            true_vertices, instance.region, rng, max_views) for r in first]
                     rows += view_rows
                     if progress:
                         progress(f"[{n}/{len(instances)}] {instance.name} view{v}: "

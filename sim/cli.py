@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import argparse
 
-from bench.arguments import dataset_folder, gripper_names, output_file, pick_objects
+from bench.arguments import dataset_folder, gripper_names, output_file, pick_objects, view_count
 from bench.dataset import DEFAULT_DATASET
 from bench.report import pct, write_report
 
@@ -31,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--objects", nargs="+", help="test objects (default: every test object)")
     parser.add_argument("--gripper", default="pg70", choices=gripper_names(), help="pg70 is the paper's")
     parser.add_argument("--seed", type=int, default=0, help="placements and views depend only on this")
-    parser.add_argument("--max-views", type=int, default=2,
+    parser.add_argument("--max-views", type=view_count, default=2,
                         help="views per request: after a no-grasp answer whose part is out of sight, look "
                              "again from its suggested viewpoint (1: the first view only)")
 
@@ -93,8 +93,6 @@ def run(args: argparse.Namespace) -> int:
 
     if args.trials < 1:
         raise SystemExit("--trials must be at least 1")
-    if args.max_views < 1:
-        raise SystemExit("--max-views must be at least 1")
     objects = by_name(load_dataset(args.dataset))
     tests = pick_objects([o for o in objects.values() if o.role == "test" and o.reference in objects],
                          args.objects, "test objects")

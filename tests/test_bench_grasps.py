@@ -42,3 +42,21 @@ def test_summary_separates_the_hand_from_the_method():
     assert s["top1"] == pytest.approx(25.0) and s["top1_feasible"] == pytest.approx(50.0)
     assert s["no_grasp"] == pytest.approx(75.0) and s["no_grasp_feasible"] == pytest.approx(50.0)
     assert s["top1_given_grasp"] == pytest.approx(100.0)
+
+
+def test_looking_again_at_a_hidden_handle_grasps_it(cases):
+    """eval grasps --max-views 2: the pitcher's view 2 hides the handle; the answer's suggested viewpoint,
+    rendered, shows it and the `drink` grasp lands there. The other tasks (and the K_u sweep) are untouched."""
+    import argparse
+
+    from bench.grasps import evaluate_case, looked_again
+
+    case = cases[("ycb_019_pitcher_base", "view2")]
+    rows = evaluate_case(case, "wsg50", "default", 0.5, [0.0, 0.8])
+    [drink] = [r for r in rows if r["task"] == "drink" and r["k_u"] == 0.8]
+    assert drink["n_grasps"] == 0 and drink["part_hidden"] and drink["suggested_viewpoint"]
+    args = argparse.Namespace(gripper="wsg50", transfer="default", epsilon=0.5, k_u=0.8, max_views=2)
+    again = looked_again(case, rows, args, 0)
+    [drink] = [r for r in again if r["task"] == "drink" and r["k_u"] == 0.8]
+    assert drink["views"] == 2 and drink["top1"] and not drink["first_top1"]
+    assert [r for r in again if r["k_u"] == 0.0] == [r for r in rows if r["k_u"] == 0.0]
