@@ -46,7 +46,7 @@ def test_summary_separates_the_hand_from_the_method():
 
 def test_looking_again_at_a_hidden_handle_grasps_it(cases):
     """eval grasps --max-views 2: the pitcher's view 2 hides the handle; the answer's suggested viewpoint,
-    rendered, shows it and the `drink` grasp lands there. The other tasks (and the K_u sweep) are untouched."""
+    rendered, shows it and the `drink` grasp lands there. The other tasks and the K_u sweep are untouched."""
     import argparse
 
     from bench.grasps import evaluate_case, looked_again

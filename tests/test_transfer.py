@@ -238,7 +238,7 @@ def pitcher_view():
 
 
 def test_height_is_seen_only_when_the_camera_saw_above_the_top(pitcher_view):
-    from pipeline.transfer import prepare_request
+    from pipeline.request import prepare_request
 
     _, _, view, cloud, recon, _ = pitcher_view
     seen = prepare_request(recon, cloud.points, view.support_plane, viewpoint=view.viewpoint)
@@ -265,7 +265,7 @@ def test_class_transfer_across_proportions_mug_to_pitcher(pitcher_view):
 def test_a_barely_seen_handle_decides_the_yaw():
     """pybullet_mug's view 2 sees its handle with 4 % of the points: the yaw must put the reference mug's
     handle there (within 20 degrees), not where the body alone fits a little better."""
-    from pipeline.transfer import prepare_request
+    from pipeline.request import prepare_request
 
     test, ref, view, cloud, recon = reconstructed_view("pybullet_mug", "ycb_025_mug", 2)
     model = model_of(ref)
