@@ -75,13 +75,14 @@ def grasp_outcome(view, cleaned, recon, g, params, true_vertices, truth, posed=N
             "top5": float(ok[:5].mean()) if len(ok) else 0.0, "reason_code": grasps.reason_code,
             "planner_seconds": grasps.diagnostics.get("seconds"),
             "part_hidden": bool(answer and answer.part_hidden),
-            "suggested_viewpoint": answer.suggested_viewpoint if answer else None}
+            "suggested_viewpoint": answer.suggested_viewpoint if answer else None,
+            "part_unseen_fraction": answer.part_unseen_fraction if answer else None}
 
 
 def refused(code: str) -> dict:
     """The row fields of a request the pipeline refused (an error answer: no grasp, its code as reason)."""
     return {"n_grasps": 0, "top1": False, "top5": 0.0, "reason_code": code, "planner_seconds": None,
-            "part_hidden": False, "suggested_viewpoint": None}
+            "part_hidden": False, "suggested_viewpoint": None, "part_unseen_fraction": None}
 
 
 def plan_view(view, reference, tasks: list[str], params, true_vertices, region) -> dict[str, dict]:

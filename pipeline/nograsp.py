@@ -23,8 +23,10 @@ if TYPE_CHECKING:
 # the region is empty), a failed plan says the part may be out of sight
 UNSEEN_REGION = 0.2
 # the posed reference's part is out of sight when more than this share of its task mass lies further than
-# SEEN_RADIUS (metres) from every observed point
-HIDDEN_SHARE = 0.5
+# SEEN_RADIUS (metres) from every observed point. A part on the far side (a handle behind the body) is all
+# unseen; one that goes round the object (a bottle's body) is about half unseen from any side, and another
+# view would show just another half of it
+HIDDEN_SHARE = 0.7
 SEEN_RADIUS = 0.01
 HIDDEN_HINT = ("so the task's part may be hidden from the camera: observe it from another side "
                "(stats.suggested_viewpoint, when the request gave its viewpoint)")
@@ -42,11 +44,13 @@ class Surface:
 
 @dataclass
 class NoGrasp:
-    """reason: the sentence; part_hidden; suggested_viewpoint: [x, y, z] or None."""
+    """reason: the sentence; part_hidden; suggested_viewpoint: [x, y, z] or None; part_unseen_fraction: the
+    share of the posed reference's part (by task value) that no observed point backs, None without a pose."""
 
     reason: str
     part_hidden: bool
     suggested_viewpoint: list[float] | None
+    part_unseen_fraction: float | None = None
 
 
 def posed_part(posed: np.ndarray | None, values: np.ndarray, observed: np.ndarray) -> Surface | None:
@@ -63,9 +67,11 @@ def explain(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarray,
     """The answer for an empty GraspSet. recon: the reconstruction with the transferred g; u (M,) its utility;
     region (M,) bool; reference: posed_part's surface, or None."""
     part, where = _reconstruction_part(grasps, params, recon, u, region), recon
-    if reference is not None and part is None:
+    unseen = None
+    if reference is not None:
         weight = np.where(reference.values >= 0.5 * reference.values.max(), reference.values, 0.0)
-        if weight.sum() > 0 and weight[~reference.seen].sum() > HIDDEN_SHARE * weight.sum():
+        unseen = float(weight[~reference.seen].sum() / weight.sum()) if weight.sum() > 0 else None
+        if part is None and unseen is not None and unseen > HIDDEN_SHARE:
             part = weight > 0
     if reference is not None and part is not None:
         where = reference  # the part as the class has it: the reconstruction may have no surface there
@@ -75,7 +81,7 @@ def explain(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarray,
         up = np.array([0.0, 0.0, 1.0]) if params.plane is None else params.plane[:3]
         view = suggest_viewpoint(where.vertices, where.values, part, where.seen, params.camera, up)
     return NoGrasp(_reason(grasps, params, recon, u, part is not None), part is not None,
-                   None if view is None else view.tolist())
+                   None if view is None else view.tolist(), unseen)
 
 
 def _weight(params: PlanParams, recon: Surface, u: np.ndarray) -> tuple[np.ndarray, str]:

@@ -295,7 +295,8 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
         answer = explain(grasps, params, Surface(recon.vertices, g, seen), u, region,
                          posed_part(moved.posed, task_values, cleaned.points))
         stats.update(reason_code=grasps.reason_code, reason=answer.reason, part_hidden=answer.part_hidden,
-                     suggested_viewpoint=answer.suggested_viewpoint)
+                     suggested_viewpoint=answer.suggested_viewpoint,
+                     part_unseen_fraction=answer.part_unseen_fraction)
     return Result(task, frame_id, gripper, grasp_dicts(grasps, g, normalised_variance(recon.variance)), stats,
                   timings, cleaned.points, recon, g, u, region, params.to_dict())
 

@@ -97,7 +97,8 @@ def _plan_and_execute(client: int, body: SimObject, T_world_object: np.ndarray, 
     row["n_grasps"] = len(grasps)
     if not grasps:
         row.update(reason_code=result.stats.get("reason_code"), reason=result.stats.get("reason"),
-                   suggested_viewpoint=result.stats.get("suggested_viewpoint"))
+                   suggested_viewpoint=result.stats.get("suggested_viewpoint"),
+                   part_unseen_fraction=result.stats.get("part_unseen_fraction"))
         return row
     contacts = np.array([g["contacts"] for g in grasps], float).reshape(-1, 3)
     T_object_world = np.linalg.inv(T_world_object)
