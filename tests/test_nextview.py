@@ -61,3 +61,33 @@ def test_no_suggestion_when_the_view_would_not_change(cylinder):
     assert suggest_viewpoint(vertices, g, part, none_seen, camera, UP) is None
     assert suggest_viewpoint(vertices, g, part, np.ones(len(vertices), bool), camera, UP) is None
     assert suggest_viewpoint(vertices, np.zeros(len(vertices)), part, none_seen, camera, UP) is None
+
+
+def _explain(cylinder, part: np.ndarray, seen: np.ndarray):
+    """explain() for a plan with no antipodal pair on the cylinder, the task's part ``part`` on the posed
+    reference (here the cylinder itself) and the reconstruction the seen half of it."""
+    from pipeline.locomo import GraspSet
+    from pipeline.nograsp import Surface, explain
+    from pipeline.run import PlanParams
+
+    vertices = cylinder
+    values = part.astype(float)
+    grasps = GraspSet.empty("no antipodal pair", "no_antipodal_pairs", {})
+    params = PlanParams(support_plane=(0, 0, 1, 0), viewpoint=(0.5, 0.0, 0.3))
+    recon = Surface(vertices, values, seen)
+    return explain(grasps, params, recon, values, part & seen, Surface(vertices, values, seen))
+
+
+def test_a_part_behind_the_object_is_hidden_one_round_it_is_not(cylinder):
+    """A part on the far side is all unseen: the answer says it is hidden and where to look from. A band
+    round the object is half seen from any side: looking again would show another half, not the part."""
+    seen = cylinder[:, 0] > 0.0  # the camera's half
+    azimuth = np.degrees(np.arctan2(cylinder[:, 1], cylinder[:, 0]))
+    behind = (np.abs(np.abs(azimuth) - 180) < 40) & (cylinder[:, 2] > 0.03) & (cylinder[:, 2] < 0.09)
+    answer = _explain(cylinder, behind, seen)
+    assert answer.part_hidden and answer.part_unseen_fraction == pytest.approx(1.0)
+    assert answer.suggested_viewpoint is not None and "hidden from the camera" in answer.reason
+    band = (cylinder[:, 2] > 0.03) & (cylinder[:, 2] < 0.09)
+    answer = _explain(cylinder, band, seen)
+    assert not answer.part_hidden and answer.suggested_viewpoint is None
+    assert 0.3 < answer.part_unseen_fraction < 0.7 and answer.reason == "no antipodal pair"

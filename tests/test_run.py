@@ -222,7 +222,7 @@ def test_a_hidden_part_is_named_in_the_reason_with_where_to_look(dataset, hidden
     assert result.grasps == []
     assert result.stats["region_observed_fraction"] < 0.2
     assert "hidden from the camera" in result.stats["reason"]
-    assert result.stats["part_hidden"] is True
+    assert result.stats["part_hidden"] is True and result.stats["part_unseen_fraction"] > 0.9
     pitcher = dataset["ycb_019_pitcher_base"]
     V = view.to_world(np.asarray(pitcher.mesh.vertices))
     centre, handle = V.mean(0), V[pitcher.region("drink")].mean(0)
