@@ -196,6 +196,9 @@ def print_summary(result: dict, top: int = 5) -> None:
           f"{stats['graspable_fraction']:.2f}, {stats['n_reconstruction_vertices']} reconstruction vertices")
     if not result["grasps"]:
         print(f"no grasp: {stats['reason']}")
+        if stats.get("suggested_viewpoint"):
+            x, y, z = stats["suggested_viewpoint"]
+            print(f"look again from ({x:.3f}, {y:.3f}, {z:.3f}): --viewpoint {x:.3f} {y:.3f} {z:.3f}")
     for g in result["grasps"][:top]:
         p, a = g["position"], g["approach"]
         print(f"  #{g['rank']} score {g['score']:.3f} width {1000 * g['width']:.1f} mm at "

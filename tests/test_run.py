@@ -261,3 +261,17 @@ def test_looking_again_from_the_suggestion_finds_the_handle(dataset, hidden_hand
     assert again.grasps and again.stats["part_hidden"] is False and again.stats["suggested_viewpoint"] is None
     contacts = view.to_object(np.array(again.grasps[0]["contacts"]))
     assert part_success(contacts[None], np.asarray(pitcher.mesh.vertices), pitcher.region("drink"))[0]
+
+
+def test_plan_prints_where_to_look_again(capsys):
+    from cli.plan import print_summary
+
+    stats = {"n_grasps": 0, "graspable_fraction": 0.0, "n_reconstruction_vertices": 900,
+             "reason": "the handle may be hidden", "suggested_viewpoint": [0.4, -0.25, 0.398]}
+    print_summary({"task": "drink", "stats": stats, "grasps": [], "timings": {"total": 1.0}})
+    out = capsys.readouterr().out
+    assert "no grasp: the handle may be hidden" in out
+    assert "look again from (0.400, -0.250, 0.398): --viewpoint 0.400 -0.250 0.398" in out
+    print_summary({"task": "drink", "stats": {**stats, "suggested_viewpoint": None}, "grasps": [],
+                   "timings": {}})
+    assert "look again" not in capsys.readouterr().out
