@@ -147,6 +147,7 @@ def test_grasp_job_result_and_artifacts(world: World, finished_job) -> None:
     assert best.rank == 0 and np.isclose(np.linalg.norm(best.orientation), 1.0)
     np.testing.assert_allclose(best.rotation @ best.rotation.T, np.eye(3), atol=1e-6)
     assert result.stats["n_points"] == len(world.cloud)
+    assert result.stats["part_hidden"] is False and result.stats["suggested_viewpoint"] is None
     assert set(finished_job.timings) >= {"queue_wait", "plan_grasps"}
     # the effective parameters: the request's, defaults filled in
     assert result.params["support_plane"] == PLAN["support_plane"]
