@@ -69,13 +69,11 @@ def explain(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarray,
     part, where = _reconstruction_part(grasps, params, recon, u, region), recon
     unseen = None
     if reference is not None:
-        weight = np.where(reference.values >= 0.5 * reference.values.max(), reference.values, 0.0)
+        posed = reference.values >= 0.5 * reference.values.max()
+        weight = np.where(posed, reference.values, 0.0)
         unseen = float(weight[~reference.seen].sum() / weight.sum()) if weight.sum() > 0 else None
-        if part is None and unseen is not None and unseen > HIDDEN_SHARE:
-            part = weight > 0
-    if reference is not None and part is not None:
-        where = reference  # the part as the class has it: the reconstruction may have no surface there
-        part = reference.values >= 0.5 * reference.values.max()
+        if part is not None or (unseen is not None and unseen > HIDDEN_SHARE):
+            part, where = posed, reference  # the part as the class has it: the reconstruction may lack it
     view = None
     if part is not None and params.camera is not None:
         up = np.array([0.0, 0.0, 1.0]) if params.plane is None else params.plane[:3]
