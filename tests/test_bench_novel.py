@@ -83,12 +83,13 @@ def test_a_tiny_run_writes_a_consistent_report(tmp_path):
 
 def test_a_second_view_is_taken_only_after_no_grasp(tmp_path):
     out = tmp_path / "novel.json"
-    assert main(["eval", "novel", "--out", str(out), "--objects-per-class", "0,1,0,0", "--views", "2",
+    assert main(["eval", "novel", "--out", str(out), "--objects-per-class", "0,1,0,0", "--views", "1",
                  "--max-views", "2"]) == 0
     report = json.loads(out.read_text())
     rows, summary = report["rows"], report["summary"]
-    assert len(rows) == 2 * 4 and summary["max_views"] == 2
+    assert len(rows) == 4 and summary["max_views"] == 2
     again = [r for r in rows if r["views"] == 2]
+    assert again  # mug00's `store` answer suggests another view
     assert not any(r["first_top1"] for r in again)  # only a request answered with no grasp looks again
     assert all(r["views"] == 1 and r["first_top1"] == r["top1"] for r in rows if r not in again)
     assert summary["second_views"] == pytest.approx(100 * len(again) / len(rows))
