@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import multiprocessing.connection
 import os
 import threading
 from collections.abc import Callable
@@ -76,6 +77,13 @@ def _prepare(database_url: str, object_id: int) -> bool:
     return prepare_object(database_url, object_id)
 
 
+def _intact(pool: ProcessPoolExecutor) -> bool:
+    """False as soon as one of the pool's worker processes has exited; the executor breaks the pool a moment
+    later. (``_processes`` is private, but the executor offers no public view of its workers.)"""
+    sentinels = [process.sentinel for process in (getattr(pool, "_processes", None) or {}).values()]
+    return not multiprocessing.connection.wait(sentinels, timeout=0)
+
+
 def _log_failure(what: str, future: Future) -> None:
     if not future.cancelled() and future.exception() is not None:
         log.warning("%s failed: %r", what, future.exception())
@@ -89,7 +97,7 @@ class LocalRunner:
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
         self._pool: ProcessPoolExecutor | None = None
-        self._inflight: set[int] = set()
+        self._inflight: dict[int, Future] = {}  # job -> its latest future (an earlier one may still fail)
         self._lock = threading.Lock()
         self._on_lost: Callable[[], None] = lambda: None
 
@@ -108,6 +116,12 @@ class LocalRunner:
         with self._lock:
             if self._pool is None:
                 raise QueueUnavailable("the local runner is stopped")
+            if not _intact(self._pool):
+                # The watchdog saw the dead worker before the executor did: a job handed to that pool now
+                # could be claimed by a sibling worker the executor is about to terminate, losing an attempt.
+                log.warning("local pool lost a worker: starting a new one")
+                self._pool.shutdown(wait=False)
+                self._pool = self._new_pool()
             try:
                 future = self._pool.submit(_run, self.settings.database_url, job_id,
                                            self.settings.heartbeat_seconds)
@@ -116,7 +130,7 @@ class LocalRunner:
                 self._pool = self._new_pool()
                 future = self._pool.submit(_run, self.settings.database_url, job_id,
                                            self.settings.heartbeat_seconds)
-            self._inflight.add(job_id)
+            self._inflight[job_id] = future
             pool = self._pool
         future.add_done_callback(lambda f, j=job_id, p=pool: self._done(j, f, p))
 
@@ -132,7 +146,8 @@ class LocalRunner:
 
     def _done(self, job_id: int, future: Future, pool: ProcessPoolExecutor) -> None:
         with self._lock:
-            self._inflight.discard(job_id)
+            if self._inflight.get(job_id) is future:
+                del self._inflight[job_id]
         if future.cancelled():
             return
         exc = future.exception()

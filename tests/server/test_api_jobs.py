@@ -14,6 +14,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import httpx
 import numpy as np
+import psutil
 import pytest
 from sqlalchemy import select
 from tigrasp_live import PLAN, World, live_server
@@ -71,6 +72,25 @@ def test_a_killed_worker_process_job_is_retried(world: World, db_url: str) -> No
     assert final.status == "succeeded"
     with db.session() as s:
         assert s.get(Job, job.id).attempts == 2
+    db.dispose()
+
+
+def _pool_workers() -> list[psutil.Process]:
+    """The local runner's worker processes (spawned children of this test process, which hosts the server)."""
+    return [p for p in psutil.Process().children() if "spawn_main" in " ".join(p.cmdline())]
+
+
+def test_a_worker_killed_while_idle_costs_the_next_job_no_attempt(world: World, db_url: str) -> None:
+    victim = _pool_workers()[0]
+    victim.kill()
+    while victim.is_running() and victim.status() != psutil.STATUS_ZOMBIE:  # dead before the request, but
+        time.sleep(0.005)  # not reaped: the executor may not have noticed yet
+    db = Database(db_url)
+    job = world.robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN)
+    final = world.robot.wait(job.id, timeout=180)
+    assert final.status == "succeeded"
+    with db.session() as s:
+        assert s.get(Job, job.id).attempts == 1  # not claimed by a sibling of the dead worker
     db.dispose()
 
 
