@@ -12,7 +12,17 @@ from client import Job, ObjectInfo
 from pipeline.grippers import GRIPPERS
 from web.glyphs import FRONT, SEGMENTS, HandShape, grasps_segments
 from web.picking import quaternion_to_matrix
-from web.review import JOB_REGION, NO_REGION, WHAT_IF, job_label, region_rule, shown_region, timings_markdown
+from web.review import (
+    JOB_REGION,
+    NO_JOBS,
+    NO_REGION,
+    WHAT_IF,
+    job_label,
+    labelled_job_id,
+    region_rule,
+    shown_region,
+    timings_markdown,
+)
 from web.scene import (
     SceneDataError,
     by_category,
@@ -221,6 +231,9 @@ def test_a_suggested_camera_looks_at_the_object(server: viser.ViserServer) -> No
 def test_job_list_labels_and_timings() -> None:
     running = _job(None, status="running")
     assert job_label(running) == "#7 running - locomo 40%"
+    # the panel finds a job by the id its label starts with: a stale label still names the right job
+    assert labelled_job_id(job_label(running)) == 7 == labelled_job_id(job_label(_job(_result(3))))
+    assert labelled_job_id(NO_JOBS) is None
     table = timings_markdown(running.timings)
     assert "| reconstruct | 0.910 |" in table and "**1.110**" in table
     assert timings_markdown({}) == ""

@@ -48,6 +48,12 @@ def job_label(job: Job) -> str:
     return label
 
 
+def labelled_job_id(label: str) -> int | None:
+    """The id a list label starts with (``#12 running - ...``); None for the placeholder."""
+    head = label.split(" ", 1)[0]
+    return int(head[1:]) if head.startswith("#") and head[1:].isdigit() else None
+
+
 def timings_markdown(timings: dict[str, float]) -> str:
     """Stage timings as a Markdown table (seconds, in the order the pipeline ran them)."""
     if not timings:
@@ -89,7 +95,7 @@ class ReviewPanel:
     def __init__(self, session: Session) -> None:
         self.session = session
         self.quiet = Quiet()
-        self.jobs: dict[str, Job] = {}
+        self.jobs: dict[int, Job] = {}  # the listed jobs by id
         self.job: Job | None = None
         self.fields: dict[str, np.ndarray] = {}
         self.vertices = np.zeros((0, 3))
@@ -120,7 +126,7 @@ class ReviewPanel:
                 self.reviews = gui.add_markdown("")
             with gui.add_folder("Stage timings", expand_by_default=False):
                 self.timings = gui.add_markdown("")
-        self.job_list.on_update(lambda _: self.quiet or self.select(self.job_list.value))
+        self.job_list.on_update(lambda _: self.quiet or self.select(labelled_job_id(self.job_list.value)))
         for widget in (self.color_by, self.region, self.epsilon, self.cloud):
             widget.on_update(lambda _: self.quiet or self.draw())
         self.step.on_click(lambda _: self.move(-1 if self.step.value == "Previous" else 1))
@@ -145,21 +151,21 @@ class ReviewPanel:
         and re-show the shown one when its status changed (it finished)."""
         jobs = sorted(self.session.api.list_jobs(limit=50), key=lambda j: -j.id)
         with self.session.lock:
-            self.jobs = {job_label(j): j for j in jobs}
-            options = list(self.jobs) or [NO_JOBS]
+            self.jobs = {j.id: j for j in jobs}
+            options = [job_label(j) for j in jobs] or [NO_JOBS]
             shown = self.job
-            current = next(
-                (lab for lab, j in self.jobs.items() if shown is not None and j.id == shown.id), None
-            )
-            if tuple(options) != self.job_list.options:
+            current = self.jobs.get(shown.id) if shown is not None else None
+            # A choice made in the browser can arrive after a refresh and name a label that is gone: the
+            # list then shows the shown job's current label again.
+            if tuple(options) != self.job_list.options or self.job_list.value not in options:
                 with self.quiet:
                     self.job_list.options = options
-                    self.job_list.value = current or options[0]
-            if shown is None and self.jobs:
-                self.select(options[0])
-            elif current is not None and self.jobs[current].status != shown.status:
+                    self.job_list.value = job_label(current) if current is not None else options[0]
+            if shown is None and jobs:
+                self.select(jobs[0].id)
+            elif current is not None and current.status != shown.status:
                 if self.session.workspace == "/job":  # not while an admin is painting meanwhile
-                    self.select(current)
+                    self.select(current.id)
 
     def _follow(self, job_id: int) -> None:
         """Read a running job's event stream into the progress bar; reload the job when it is done."""
@@ -176,19 +182,16 @@ class ReviewPanel:
         if self.following == job_id:
             self.following = None
             if self.session.workspace == "/job":  # not while an admin paints meanwhile
-                self.select(
-                    next((lab for lab, j in self.jobs.items() if j.id == job_id), self.job_list.value)
-                )
+                self.select(job_id)
 
     # -- one job ------------------------------------------------------------------------------------------
 
-    def select(self, label: str) -> None:
-        """Show the job of that list label: progress while it runs, its whole scene once it has a result."""
-        listed = self.jobs.get(label)
-        if listed is None:
+    def select(self, job_id: int | None) -> None:
+        """Show that listed job: progress while it runs, its whole scene once it has a result."""
+        if job_id not in self.jobs:
             return
         api = self.session.api
-        job = api.get_job(listed.id)
+        job = api.get_job(job_id)
         with self.session.lock:
             self.job, self.index, self.fields = job, 0, {}
             self.session.focus("/job")
