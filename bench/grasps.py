@@ -96,7 +96,8 @@ def plan_view(view, reference, tasks: list[str], params, true_vertices, region) 
     except PipelineError as exc:
         return {task: refused(exc.code) for task in tasks}
     return {task: grasp_outcome(view, cleaned, recon, g_all[:, t], params, true_vertices, region(task),
-                                posed_part(posed, reference.task_values[task], cleaned.points))
+                                posed_part(posed, reference.task_values[task], cleaned.points, params.camera,
+                                           params.up))
             for t, task in enumerate(tasks)}
 
 
@@ -139,7 +140,8 @@ def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[f
     for t, task in enumerate(case.tasks):
         truth = case.obj.region(task)
         can = part_graspable(case.obj, case.view.T_world_object, task, gripper, case.view.support_plane)
-        part = None if refusal else posed_part(posed, case.reference.task_values[task], cleaned.points)
+        part = None if refusal else posed_part(posed, case.reference.task_values[task], cleaned.points,
+                                               params.camera, params.up)
         for k_u in sweep:
             p = dataclasses.replace(params, k_u=k_u)
             outcome = refusal or grasp_outcome(case.view, cleaned, recon, g_all[:, t], p, vertices, truth,

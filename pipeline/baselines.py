@@ -40,10 +40,18 @@ class Frame:
         return (x - self.t) @ self.R
 
     @classmethod
-    def upright(cls, points: np.ndarray, up: np.ndarray, base: float | None = None) -> Frame:
+    def upright(cls, points: np.ndarray, up: np.ndarray, base: float | None = None,
+                heading: np.ndarray | None = None) -> Frame:
         """z along ``up``; z = 0 at height ``base`` along up (default: the lowest point); origin above the
-        middle of the points' horizontal bounding box."""
+        middle of the points' horizontal bounding box. heading (3,): a direction whose horizontal part becomes
+        +x (the camera's line of sight: the frame then turns with the scene, not with the robot's axes)."""
         R = rotation_to_z(up)
+        if heading is not None:
+            h = R @ np.asarray(heading, float)
+            length = float(np.hypot(h[0], h[1]))
+            if length > 1e-9:
+                c, s = h[0] / length, h[1] / length
+                R = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) @ R
         p = points @ R.T
         z0 = float(p[:, 2].min()) if base is None else float(base)
         mid = 0.5 * (p[:, :2].min(axis=0) + p[:, :2].max(axis=0))

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from pipeline.baselines import Frame
 from pipeline.errors import PipelineError
 
 MIN_POINTS = 50
@@ -150,7 +151,9 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     centroids = np.zeros((len(counts), 3))
     np.add.at(centroids, inverse, points)
     centroids /= counts[:, None]
-    d = np.linalg.norm(points - centroids[inverse], axis=1)
+    # Rounded to a nanometre: a sensor's pixel lattice puts several points at one distance from a voxel's
+    # centroid, and those ties go to the earlier point, not to the rounding of the cloud's frame.
+    d = np.round(np.linalg.norm(points - centroids[inverse], axis=1), 9)
     order = np.lexsort((d, inverse))
     first = np.ones(len(order), bool)
     first[1:] = inverse[order][1:] != inverse[order][:-1]
@@ -204,9 +207,44 @@ def orient_normals(points: np.ndarray, normals: np.ndarray,
     return normals
 
 
+def _thin(points: np.ndarray, target: int, plane: np.ndarray | None,
+          viewpoint: np.ndarray | None) -> np.ndarray:
+    """Indices of about ``target`` of the points (N, 3), one per voxel of a grid laid out in the scene's
+    frame (so the choice does not depend on the robot's frame)."""
+    frame = scene_frame(points, plane, None if viewpoint is None else np.asarray(viewpoint, float))
+    grid_points = points if frame is None else frame.to_canonical(points)
+    return voxel_downsample(grid_points, voxel_for_count(grid_points, target))
+
+
 def _take(points: np.ndarray, normals: np.ndarray | None,
           index: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
     return points[index], None if normals is None else normals[index]
+
+
+def scene_frame(points: np.ndarray, plane: np.ndarray | None, viewpoint: np.ndarray | None) -> Frame | None:
+    """The frame a reconstruction is built in, fixed by the scene and not by the robot's choice of frame:
+    z along the table's unit normal, the table at z = 0, x the camera's horizontal viewing direction (the
+    points' main horizontal axis without a camera, or with one overhead), the origin under the points'
+    centroid. points (N, 3), plane (4,) with a unit normal, viewpoint (3,) or None, in the cloud's frame.
+    Grids, the symmetry search and the GP's box are laid out along its axes, so they turn with the scene.
+    None without a table (up is unknown): the cloud's own frame is used."""
+    if plane is None:
+        return None
+    up = plane[:3]
+    centroid = points.mean(axis=0)
+    flat = points - centroid
+    flat -= np.outer(flat @ up, up)
+    heading = np.zeros(3)
+    if viewpoint is not None:
+        heading = centroid - viewpoint
+        heading -= (heading @ up) * up
+    if np.linalg.norm(heading) < 1e-3:  # no camera, or one straight overhead
+        heading = np.linalg.eigh(flat.T @ flat)[1][:, -1]
+        heading *= 1.0 if ((flat @ heading) ** 3).sum() >= 0 else -1.0  # the longer tail decides the sign
+    x = heading / np.linalg.norm(heading)
+    R = np.stack([x, np.cross(up, x), up])
+    origin = centroid - (centroid @ up + plane[3]) * up
+    return Frame(R, -R @ origin)
 
 
 def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | None = None,
@@ -219,6 +257,7 @@ def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | 
     """
     points = validate_cloud(cloud).points
     normals = cloud.normals
+    plane = None
     if support_plane is not None:
         plane = np.asarray(support_plane, float)
         plane = plane / np.linalg.norm(plane[:3])
@@ -228,12 +267,10 @@ def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | 
     # Outliers are judged on a cloud thinned to a few times the working size: the same statistic, far less
     # neighbour search on dense sensor clouds.
     if len(points) > 4 * target_points:
-        thin = voxel_downsample(points, voxel_for_count(points, 4 * target_points))
-        points, normals = _take(points, normals, thin)
+        points, normals = _take(points, normals, _thin(points, 4 * target_points, plane, viewpoint))
     points, normals = _take(points, normals, np.flatnonzero(remove_outliers(points)))
     if len(points) > target_points:
-        chosen = voxel_downsample(points, voxel_for_count(points, target_points))
-        points, normals = _take(points, normals, chosen)
+        points, normals = _take(points, normals, _thin(points, target_points, plane, viewpoint))
     if normals is None:
         return Cloud(points, estimate_normals(points, viewpoint=viewpoint))
     length = np.linalg.norm(normals, axis=1)

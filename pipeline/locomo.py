@@ -16,11 +16,13 @@ swept for collisions.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from pipeline.baselines import Frame
+from pipeline.cloud import scene_frame
 from pipeline.collision import blocked_pairs, hits_points, table_free
 from pipeline.grippers import Gripper
 
@@ -80,6 +82,12 @@ class GraspSet:
 
     def __len__(self) -> int:
         return len(self.scores)
+
+    def from_frame(self, frame: Frame) -> GraspSet:
+        """The grasps planned in ``frame`` (x_c = R x + t), in the frame that one was made from."""
+        contacts = frame.from_canonical(self.contacts.reshape(-1, 3)).reshape(self.contacts.shape)
+        return replace(self, rotations=np.einsum("ji,gjk->gik", frame.R, self.rotations),
+                       positions=frame.from_canonical(self.positions), contacts=contacts)
 
     @classmethod
     def empty(cls, reason: str, reason_code: str, diagnostics: dict) -> GraspSet:
@@ -311,7 +319,7 @@ def _stroke_note(widths: np.ndarray, gripper: Gripper) -> str:
 def plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper: Gripper, observed: np.ndarray,
          support_plane: np.ndarray | None = None, utility: np.ndarray | None = None,
          support: np.ndarray | None = None, max_grasps: int = 20,
-         params: LocomoParams | None = None) -> GraspSet:
+         params: LocomoParams | None = None, viewpoint: np.ndarray | None = None) -> GraspSet:
     """Ranked collision-free parallel-jaw grasps with both contacts in the region.
 
     surface, normals: (M, 3) the object's surface samples (the reconstruction's vertices) and outward unit
@@ -319,10 +327,26 @@ def plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper: 
     surface itself) the palm and open fingers must not touch; support_plane: [nx, ny, nz, d] (n up) or None;
     utility: (M,) in [0, 1] (u of eq. 8): the score is weighted by sqrt(u_i u_j); support: (M,) in (0, 1],
     how much each surface point is backed by observed data: the score is weighted by s_i s_j. None = 1.
+    viewpoint (3,): the camera, if known. With a support plane the grasps are planned in the scene's frame
+    (``scene_frame``), so the robot's choice of frame does not change them.
     """
+    surface, normals = np.asarray(surface, float), np.asarray(normals, float)
+    observed = np.asarray(observed, float).reshape(-1, 3)
+    if support_plane is None:
+        return _plan(surface, normals, region, gripper, observed, None, utility, support, max_grasps, params)
+    plane = np.asarray(support_plane, float) / np.linalg.norm(support_plane[:3])
+    frame = scene_frame(surface, plane, None if viewpoint is None else np.asarray(viewpoint, float))
+    grasps = _plan(frame.to_canonical(surface), normals @ frame.R.T, region, gripper,
+                   frame.to_canonical(observed), np.array([0.0, 0.0, 1.0, 0.0]), utility, support, max_grasps,
+                   params)
+    return grasps.from_frame(frame)
+
+
+def _plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper: Gripper,
+          observed: np.ndarray, support_plane: np.ndarray | None, utility: np.ndarray | None,
+          support: np.ndarray | None, max_grasps: int, params: LocomoParams | None) -> GraspSet:
     p = params or LocomoParams()
     t0 = time.perf_counter()
-    surface, normals = np.asarray(surface, float), np.asarray(normals, float)
     region = np.asarray(region, bool)
     diag: dict = {"n_region_vertices": int(region.sum())}
     if not region.any():
@@ -354,7 +378,7 @@ def plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper: 
     inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-9)
     # what the palm and fingers must not touch: the observed points and the reconstructed surface, thinned
     # together (they overlap on the seen side) to at most half the thickness of an inflated finger
-    obstacles = np.concatenate([np.asarray(observed, float).reshape(-1, 3), surface])
+    obstacles = np.concatenate([observed, surface])
     spacing = min(p.obstacle_spacing, 0.5 * gripper.finger_thickness + p.collision_margin)
     obstacles = obstacles[thin_candidates(obstacles, spacing, len(obstacles))]
     kept, rotations = free_grasps(pairs, above, gripper, obstacles, inward, max_grasps, p, diag)

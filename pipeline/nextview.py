@@ -13,6 +13,8 @@ the cloud's frame; camera (3,) and up (3,) in that frame.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 # degrees above the table a suggested camera keeps to: the table hides what is below, straight down no side
@@ -23,6 +25,7 @@ MIN_TURN = 30.0
 # side. Head on, a handle is seen edge-on, its loop and the body behind it hidden; at an angle both its side
 # face and the body show (the alignment needs the body, the grasp closes on the side faces).
 OBLIQUE = 35.0
+ARC_STEP = 10.0  # degrees between the turns hidden_arc_turn tries
 
 
 def suggest_viewpoint(vertices: np.ndarray, g: np.ndarray, part: np.ndarray, seen: np.ndarray,
@@ -54,14 +57,41 @@ def suggest_viewpoint(vertices: np.ndarray, g: np.ndarray, part: np.ndarray, see
     return target + distance * direction if turn >= MIN_TURN else None
 
 
+def hidden_arc_turn(points: np.ndarray, centre: np.ndarray, up: np.ndarray,
+                    out_of_sight: Callable[[np.ndarray], bool]) -> float:
+    """Degrees about the vertical line through centre (3,) (up (3,), unit) that take a part's points (K, 3) to
+    the middle of the arc of turns, through 0, that keep it out_of_sight (a predicate on turned points). As
+    far as the view can tell, a part it did not see (a handle behind the body) may sit anywhere on that arc:
+    its middle is the best guess, not wherever the alignment's start left it. 0 when the part is in sight or
+    every turn hides it."""
+    def hidden(degrees: float) -> bool:
+        return out_of_sight(centre + turned(points - centre, up, degrees))
+
+    steps = int(180 / ARC_STEP)
+    ends = []
+    for sign in (1.0, -1.0):
+        k = 0
+        while k < steps and hidden(sign * (k + 1) * ARC_STEP):
+            k += 1
+        ends.append(k)
+    if not hidden(0.0) or ends == [steps, steps]:
+        return 0.0
+    return 0.5 * (ends[0] - ends[1]) * ARC_STEP
+
+
+def turned(vectors: np.ndarray, up: np.ndarray, degrees: float) -> np.ndarray:
+    """Vectors (..., 3) turned anticlockwise about the unit axis up (3,) by ``degrees`` (Rodrigues)."""
+    angle = np.radians(degrees)
+    cos, sin = np.cos(angle), np.sin(angle)
+    return vectors * cos + np.cross(up, vectors) * sin + np.multiply.outer(vectors @ up, up) * (1 - cos)
+
+
 def _towards(vector: np.ndarray, other: np.ndarray, up: np.ndarray, degrees: float) -> np.ndarray:
     """vector (3,) turned about up (3,, unit) by ``degrees`` towards other's azimuth (anticlockwise when other
     is exactly opposite), never past it."""
     h, o = vector - (vector @ up) * up, other - (other @ up) * up
     between = np.degrees(np.arctan2(np.cross(h, o) @ up, h @ o))
-    angle = np.radians(np.sign(between or 1.0) * min(degrees, abs(between)))
-    cos, sin = np.cos(angle), np.sin(angle)  # Rodrigues' rotation about up
-    return vector * cos + np.cross(up, vector) * sin + up * (up @ vector) * (1 - cos)
+    return turned(vector, up, np.sign(between or 1.0) * min(degrees, abs(between)))
 
 
 def _elevation(vector: np.ndarray, up: np.ndarray) -> float:

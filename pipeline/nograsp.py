@@ -13,8 +13,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial import cKDTree
 
+from pipeline.freespace import FreeSpace
 from pipeline.locomo import GraspSet
-from pipeline.nextview import suggest_viewpoint
+from pipeline.nextview import hidden_arc_turn, suggest_viewpoint, turned
 
 if TYPE_CHECKING:
     from pipeline.run import PlanParams
@@ -28,6 +29,7 @@ UNSEEN_REGION = 0.2
 # view would show just another half of it
 HIDDEN_SHARE = 0.7
 SEEN_RADIUS = 0.01
+FREE_MARGIN = 0.004  # metres in front of the observed surface that count as seen empty
 HIDDEN_HINT = ("so the task's part may be hidden from the camera: observe it from another side "
                "(stats.suggested_viewpoint, when the request gave its viewpoint)")
 
@@ -53,13 +55,35 @@ class NoGrasp:
     part_unseen_fraction: float | None = None
 
 
-def posed_part(posed: np.ndarray | None, values: np.ndarray, observed: np.ndarray) -> Surface | None:
+def posed_part(posed: np.ndarray | None, values: np.ndarray, observed: np.ndarray,
+               camera: np.ndarray | None = None, up: np.ndarray | None = None) -> Surface | None:
     """The reference's stored vertices as the transfer posed them (posed (S, 3) cloud frame), with their task
-    values (S,) and which lie within SEEN_RADIUS of the observed points (N, 3); None without a pose."""
+    values (S,) and which lie within SEEN_RADIUS of the observed points (N, 3); None without a pose.
+
+    With the camera (3,) and up (3,): a part that is out of sight (more than HIDDEN_SHARE of it neither near
+    an observed point nor in space the camera saw empty) is turned about the object's vertical axis to the
+    middle of the arc of places that keep it so (nextview.hidden_arc_turn); the view does not say where on
+    that arc it is."""
     if posed is None:
         return None
-    seen = cKDTree(observed).query(posed, distance_upper_bound=SEEN_RADIUS)[0] <= SEEN_RADIUS
-    return Surface(posed, values, seen)
+    tree = cKDTree(observed)
+
+    def seen_at(vertices: np.ndarray) -> np.ndarray:
+        return tree.query(vertices, distance_upper_bound=SEEN_RADIUS)[0] <= SEEN_RADIUS
+
+    part = values >= 0.5 * values.max() if values.max() > 0 else np.zeros(len(values), bool)
+    if camera is not None and up is not None and part.any():
+        free = FreeSpace.from_view(observed, np.asarray(camera, float))
+        up = np.asarray(up, float) / np.linalg.norm(up)
+
+        def out_of_sight(points: np.ndarray) -> bool:
+            shown = seen_at(points) | (free.clearance(points) > FREE_MARGIN)
+            return float(shown.mean()) < 1.0 - HIDDEN_SHARE
+
+        centre = 0.5 * (posed.min(axis=0) + posed.max(axis=0))
+        turn = hidden_arc_turn(posed[part], centre, up, out_of_sight)
+        posed = centre + turned(posed - centre, up, turn)
+    return Surface(posed, values, seen_at(posed))
 
 
 def explain(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarray, region: np.ndarray,
@@ -76,8 +100,7 @@ def explain(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarray,
             part, where = posed, reference  # the part as the class has it: the reconstruction may lack it
     view = None
     if part is not None and params.camera is not None:
-        up = np.array([0.0, 0.0, 1.0]) if params.plane is None else params.plane[:3]
-        view = suggest_viewpoint(where.vertices, where.values, part, where.seen, params.camera, up)
+        view = suggest_viewpoint(where.vertices, where.values, part, where.seen, params.camera, params.up)
     return NoGrasp(_reason(grasps, params, recon, u, part is not None), part is not None,
                    None if view is None else view.tolist(), unseen)
 

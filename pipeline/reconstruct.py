@@ -23,7 +23,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
-from pipeline.cloud import Cloud, CloudError, voxel_downsample, voxel_for_count
+from pipeline.cloud import Cloud, CloudError, scene_frame, voxel_downsample, voxel_for_count
 from pipeline.freespace import FreeSpace, Symmetry, find_symmetry, table_axes
 from pipeline.gpis import GPIS, available_workers
 from pipeline.isosurface import keep_components_near, sparse_marching_cubes
@@ -96,27 +96,38 @@ def reconstruct(cloud: Cloud, support_plane: np.ndarray | None = None, viewpoint
 
     support_plane: (4,) [nx, ny, nz, d], n up, n.x + d = 0 on the table; gives 'up' and closes the bottom.
     viewpoint: (3,) camera position; gives seen-free space and enables the symmetric completion.
-    Deterministic for a given input.
+    Deterministic for a given input; with a support plane, the same scene in any frame of the robot's gives
+    the same surface (it is built in ``scene_frame``).
     """
-    workers = available_workers()  # BLAS's own thread count, read before it is held to one
-    with threadpool_limits(limits=1, user_api="blas"):  # threaded BLAS stalls on a busy machine
-        return _reconstruct(cloud, support_plane, viewpoint, params or GPISParams(), workers)
-
-
-def _reconstruct(cloud: Cloud, support_plane: np.ndarray | None, viewpoint: np.ndarray | None,
-                 params: GPISParams, workers: int) -> Reconstruction:
-    timings: dict[str, float] = {}
-    start = time.perf_counter()
     points = np.asarray(cloud.points, np.float64)
     if cloud.normals is None or len(points) < 10:
         raise CloudError("reconstruct needs a cleaned cloud with normals (use clean_cloud)", "invalid_cloud")
+    normals = np.asarray(cloud.normals, np.float64)
     plane = _unit_plane(support_plane)
     view = None if viewpoint is None else np.asarray(viewpoint, np.float64).ravel()
     if view is not None and (view.size != 3 or not np.isfinite(view).all()):
         raise CloudError("viewpoint must be 3 finite numbers: the camera position in the cloud's frame",
                          "invalid_viewpoint")
+    frame = scene_frame(points, plane, view)
+    if frame is not None:
+        points, normals = frame.to_canonical(points), normals @ frame.R.T
+        plane, view = np.array([0.0, 0.0, 1.0, 0.0]), None if view is None else frame.to_canonical(view)
+    workers = available_workers()  # BLAS's own thread count, read before it is held to one
+    with threadpool_limits(limits=1, user_api="blas"):  # threaded BLAS stalls on a busy machine
+        result = _reconstruct(points, normals, plane, view, params or GPISParams(), workers)
+    if frame is not None:
+        result.vertices, result.normals = frame.from_canonical(result.vertices), result.normals @ frame.R
+        centre = result.diagnostics["symmetry_centre"]
+        if centre is not None:
+            result.diagnostics["symmetry_centre"] = frame.from_canonical(np.asarray(centre)).tolist()
+    return result
 
-    training = build_training_set(points, np.asarray(cloud.normals, np.float64), plane, view, params)
+
+def _reconstruct(points: np.ndarray, normals: np.ndarray, plane: np.ndarray | None, view: np.ndarray | None,
+                 params: GPISParams, workers: int) -> Reconstruction:
+    timings: dict[str, float] = {}
+    start = time.perf_counter()
+    training = build_training_set(points, normals, plane, view, params)
     timings["labels"] = time.perf_counter() - start
 
     # Normalise: centre on the surface's box, unit half-extent, so the noise levels do not depend on size.

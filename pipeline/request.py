@@ -63,7 +63,8 @@ def prepare_request(target, observed_points: np.ndarray, support_plane=None, up=
     up = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, float) / np.linalg.norm(up)
     if base is None:
         base = float((observed @ up).min())
-    frame = bl.Frame.upright(vertices, up, base)
+    heading = None if viewpoint is None else observed.mean(axis=0) - np.asarray(viewpoint, float)
+    frame = bl.Frame.upright(vertices, up, base, heading)
     free = None
     if viewpoint is not None:
         from pipeline.freespace import FreeSpace
@@ -73,6 +74,7 @@ def prepare_request(target, observed_points: np.ndarray, support_plane=None, up=
         def free(X: np.ndarray) -> np.ndarray:
             return space.clearance(frame.from_canonical(X))
 
-    if len(observed) > max_observed:
+    observed = frame.to_canonical(observed)
+    if len(observed) > max_observed:  # on a grid along the frame's axes, which turn with the scene
         observed = observed[voxel_downsample(observed, voxel_for_count(observed, max_observed))]
-    return Request(frame, frame.to_canonical(vertices), faces, frame.to_canonical(observed), free)
+    return Request(frame, frame.to_canonical(vertices), faces, observed, free)

@@ -105,6 +105,11 @@ class PlanParams:
         return None if self.support_plane is None else np.asarray(self.support_plane, float)
 
     @property
+    def up(self) -> np.ndarray:
+        """Gravity's up (3,): the support plane's normal, else the frame's +z."""
+        return np.array([0.0, 0.0, 1.0]) if self.support_plane is None else self.plane[:3]
+
+    @property
     def camera(self) -> np.ndarray | None:
         """viewpoint as an array (3,), or None."""
         return None if self.viewpoint is None else np.asarray(self.viewpoint, float)
@@ -293,7 +298,7 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
     stats.update(part_hidden=False, suggested_viewpoint=None)
     if len(grasps) == 0:
         answer = explain(grasps, params, Surface(recon.vertices, g, seen), u, region,
-                         posed_part(moved.posed, task_values, cleaned.points))
+                         posed_part(moved.posed, task_values, cleaned.points, params.camera, params.up))
         stats.update(reason_code=grasps.reason_code, reason=answer.reason, part_hidden=answer.part_hidden,
                      suggested_viewpoint=answer.suggested_viewpoint,
                      part_unseen_fraction=answer.part_unseen_fraction)
@@ -326,4 +331,5 @@ def region_grasps(recon: Reconstruction, observed: np.ndarray, g: np.ndarray, u:
     the uncertainty) and the observation support of each contact."""
     weight = u if params.region == "uncertainty" else g
     return plan(recon.vertices, recon.normals, region, GRIPPERS[params.gripper], observed, params.plane,
-                weight, observation_support(recon.vertices, observed), params.max_grasps, LocomoParams())
+                weight, observation_support(recon.vertices, observed), params.max_grasps, LocomoParams(),
+                params.camera)

@@ -288,6 +288,27 @@ def test_bad_inputs(half_sphere):
 
 
 @pytest.mark.skipif(not (DEFAULT_DATASET / "index.json").exists(), reason="dataset not present")
+def test_a_robot_frame_does_not_change_the_surface():
+    """A real mug view, as a robot with its table 70 cm up and its axes turned would send it: the cleaned
+    cloud keeps the same points and the surface is the same one (it was built along the world's axes before,
+    and moved by 2 mm on average)."""
+    view = by_name(load_dataset())["ycb_025_mug"].views()[1]
+    rotation = Rotation.from_euler("z", 50, degrees=True).as_matrix()
+    shift = np.array([0.4, -0.2, 0.7])
+    world = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint, support_plane=TABLE)
+    normal = rotation @ TABLE[:3]
+    plane, camera = np.r_[normal, -normal @ shift], rotation @ view.viewpoint + shift
+    robot = clean_cloud(Cloud(view.points @ rotation.T + shift), viewpoint=camera, support_plane=plane)
+    same = cKDTree(world.points).query((robot.points - shift) @ rotation)[0] < 1e-9
+    assert same.all()
+    first = reconstruct(world, TABLE, view.viewpoint)
+    turned = reconstruct(Cloud(world.points @ rotation.T + shift, world.normals @ rotation.T), plane, camera)
+    back = (turned.vertices - shift) @ rotation
+    gap = np.r_[cKDTree(first.vertices).query(back)[0], cKDTree(back).query(first.vertices)[0]]
+    assert gap.mean() < 0.0006
+
+
+@pytest.mark.skipif(not (DEFAULT_DATASET / "index.json").exists(), reason="dataset not present")
 @pytest.mark.parametrize("name, index, limit_mm",
                          [("ycb_006_mustard_bottle", 1, 3.0), ("ycb_017_orange", 0, 2.5)])
 def test_real_view(name, index, limit_mm):
