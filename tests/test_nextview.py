@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline.nextview import ELEVATION_RANGE, OBLIQUE, suggest_viewpoint
+from pipeline.nextview import ARC_STEP, ELEVATION_RANGE, OBLIQUE, hidden_arc_turn, suggest_viewpoint, turned
 
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -91,3 +91,22 @@ def test_a_part_behind_the_object_is_hidden_one_round_it_is_not(cylinder):
     answer = _explain(cylinder, band, seen)
     assert not answer.part_hidden and answer.suggested_viewpoint is None
     assert 0.3 < answer.part_unseen_fraction < 0.7 and answer.reason == "no antipodal pair"
+
+
+def test_a_hidden_part_is_put_in_the_middle_of_where_it_could_hide(cylinder):
+    """A handle-like part that the alignment left at azimuth 140, where the view (camera at azimuth 0) hides
+    everything from 110 to 250 degrees: it is turned to 180, the middle of that arc. A part in sight, or one
+    hidden at every turn, stays where it is."""
+    part = cylinder[np.abs(np.degrees(np.arctan2(cylinder[:, 1], cylinder[:, 0])) - 140) < 15]
+    centre = np.array([0.0, 0.0, 0.06])
+
+    def hidden_between(lo: float, hi: float):
+        def out_of_sight(points: np.ndarray) -> bool:
+            return lo < _azimuth(points.mean(0)) % 360 < hi
+        return out_of_sight
+
+    assert hidden_arc_turn(part, centre, UP, hidden_between(110, 250)) == pytest.approx(40, abs=ARC_STEP)
+    assert hidden_arc_turn(part, centre, UP, hidden_between(150, 250)) == 0.0  # in sight where it is
+    assert hidden_arc_turn(part, centre, UP, lambda points: True) == 0.0
+    moved = centre + turned(part - centre, UP, 40.0)
+    assert _azimuth(moved.mean(0)) % 360 == pytest.approx(180, abs=1) and np.allclose(moved[:, 2], part[:, 2])

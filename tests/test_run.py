@@ -92,6 +92,25 @@ def test_top_grasp_is_on_the_pour_part(planned, dataset, view):
     assert part_success(contacts, np.asarray(bleach.mesh.vertices), bleach.region("pour"))[0]
 
 
+def test_a_robot_frame_gets_the_same_grasps(reference, pour, view, planned):
+    """The view as a robot sends it, its table 70 cm up and its axes turned: the same grasps, moved with the
+    frame (each stage works in the scene's own frame; before, this view's scores moved by 10 %)."""
+    result, _ = planned
+    rotation = Rotation.from_euler("z", 50, degrees=True).as_matrix()
+    shift = np.array([0.4, -0.2, 0.7])
+    normal = rotation @ [0.0, 0.0, 1.0]
+    params = PlanParams(support_plane=[*normal.tolist(), float(-normal @ shift)],
+                        viewpoint=(rotation @ view.viewpoint + shift).tolist(), max_grasps=10)
+    moved = plan_grasps(reference, pour, Cloud(view.points @ rotation.T + shift), params)
+    assert len(moved.grasps) == len(result.grasps) > 0
+    back = (np.array([g["contacts"] for g in moved.grasps]) - shift) @ rotation
+    np.testing.assert_allclose(back, [g["contacts"] for g in result.grasps], atol=1e-6)
+    np.testing.assert_allclose([g["score"] for g in moved.grasps], [g["score"] for g in result.grasps],
+                               rtol=1e-4)
+    approach = np.array([g["approach"] for g in moved.grasps]) @ rotation
+    np.testing.assert_allclose(approach, [g["approach"] for g in result.grasps], atol=1e-6)
+
+
 def test_timings_and_progress(planned):
     result, stages = planned
     for stage in ("clean", "reconstruct", "transfer", "region", "grasps"):
