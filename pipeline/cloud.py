@@ -222,12 +222,12 @@ def _take(points: np.ndarray, normals: np.ndarray | None,
 
 
 def scene_frame(points: np.ndarray, plane: np.ndarray | None, viewpoint: np.ndarray | None) -> Frame | None:
-    """The frame a reconstruction is built in, fixed by the scene and not by the robot's choice of frame:
-    z along the table's unit normal, the table at z = 0, x the camera's horizontal viewing direction (the
-    points' main horizontal axis without a camera, or with one overhead), the origin under the points'
+    """The frame the pipeline lays its grids out in, fixed by the scene and not by the robot's choice of
+    frame: z along the table's unit normal, the table at z = 0, x the camera's horizontal viewing direction
+    (the points' main horizontal axis without a camera, or with one overhead), the origin under the points'
     centroid. points (N, 3), plane (4,) with a unit normal, viewpoint (3,) or None, in the cloud's frame.
-    Grids, the symmetry search and the GP's box are laid out along its axes, so they turn with the scene.
-    None without a table (up is unknown): the cloud's own frame is used."""
+    The voxel grids, the GP's box and symmetry search and the planner's candidate grid follow its axes, so
+    they turn with the scene. None without a table (up is unknown): the cloud's own frame is used."""
     if plane is None:
         return None
     up = plane[:3]
