@@ -67,6 +67,8 @@ def hidden_arc_turn(points: np.ndarray, centre: np.ndarray, up: np.ndarray,
     def hidden(degrees: float) -> bool:
         return out_of_sight(centre + turned(points - centre, up, degrees))
 
+    if not hidden(0.0):
+        return 0.0
     steps = int(180 / ARC_STEP)
     ends = []
     for sign in (1.0, -1.0):
@@ -74,9 +76,7 @@ def hidden_arc_turn(points: np.ndarray, centre: np.ndarray, up: np.ndarray,
         while k < steps and hidden(sign * (k + 1) * ARC_STEP):
             k += 1
         ends.append(k)
-    if not hidden(0.0) or ends == [steps, steps]:
-        return 0.0
-    return 0.5 * (ends[0] - ends[1]) * ARC_STEP
+    return 0.0 if ends == [steps, steps] else 0.5 * (ends[0] - ends[1]) * ARC_STEP
 
 
 def turned(vectors: np.ndarray, up: np.ndarray, degrees: float) -> np.ndarray:

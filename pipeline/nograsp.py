@@ -71,7 +71,7 @@ def posed_part(posed: np.ndarray | None, values: np.ndarray, observed: np.ndarra
     def seen_at(vertices: np.ndarray) -> np.ndarray:
         return tree.query(vertices, distance_upper_bound=SEEN_RADIUS)[0] <= SEEN_RADIUS
 
-    part = values >= 0.5 * values.max() if values.max() > 0 else np.zeros(len(values), bool)
+    part = _task_part(values)
     if camera is not None and up is not None and part.any():
         free = FreeSpace.from_view(observed, np.asarray(camera, float))
         up = np.asarray(up, float) / np.linalg.norm(up)
@@ -86,6 +86,11 @@ def posed_part(posed: np.ndarray | None, values: np.ndarray, observed: np.ndarra
     return Surface(posed, values, seen_at(posed))
 
 
+def _task_part(values: np.ndarray) -> np.ndarray:
+    """(S,) bool: the reference's part for the task, where its value (S,) is at least half its highest."""
+    return values >= 0.5 * values.max() if values.max() > 0 else np.zeros(len(values), bool)
+
+
 def explain(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarray, region: np.ndarray,
             reference: Surface | None) -> NoGrasp:
     """The answer for an empty GraspSet. recon: the reconstruction with the transferred g; u (M,) its utility;
@@ -93,7 +98,7 @@ def explain(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarray,
     part, where = _reconstruction_part(grasps, params, recon, u, region), recon
     unseen = None
     if reference is not None:
-        posed = reference.values >= 0.5 * reference.values.max()
+        posed = _task_part(reference.values)
         weight = np.where(posed, reference.values, 0.0)
         unseen = float(weight[~reference.seen].sum() / weight.sum()) if weight.sum() > 0 else None
         if part is not None or (unseen is not None and unseen > HIDDEN_SHARE):
