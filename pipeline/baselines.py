@@ -89,6 +89,30 @@ class Pose:
         m = (n / self.scale) @ self._rz(self.theta).T  # normals transform by the inverse transpose
         return m / np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-12)
 
+    def turned(self, centre: np.ndarray, degrees: float) -> Pose:
+        """This pose followed by a turn of ``degrees`` anticlockwise about the vertical line through centre
+        (2,) (request-canonical x, y)."""
+        angle = np.radians(degrees)
+        turn = self._rz(angle)[:2, :2]
+        return Pose(self.theta + angle, centre + turn @ (self.t - centre), self.log_s.copy())
+
+
+def body_axis(points: np.ndarray, keep: float = 0.8, rounds: int = 3) -> np.ndarray:
+    """Where the vertical axis of an upright body crosses the horizontal plane (2,): the centre of the
+    circle that best fits (algebraically) the ``keep`` share of the points (K, 3) nearest to it, refitted
+    ``rounds`` times, so that a handle or a spout does not pull it off the body."""
+    xy = points[:, :2]
+    near = np.ones(len(xy), bool)
+    centre = xy.mean(axis=0)
+    for _ in range(rounds):
+        A = np.c_[2.0 * xy[near], np.ones(int(near.sum()))]
+        solution = np.linalg.lstsq(A, (xy[near] ** 2).sum(1), rcond=None)[0]
+        centre = solution[:2]
+        radius = np.sqrt(max(solution[2] + centre @ centre, 0.0))
+        misfit = np.abs(np.linalg.norm(xy - centre, axis=1) - radius)
+        near = misfit <= np.quantile(misfit, keep)
+    return centre
+
 
 @dataclass
 class AlignParams:

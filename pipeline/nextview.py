@@ -25,7 +25,7 @@ MIN_TURN = 30.0
 # side. Head on, a handle is seen edge-on, its loop and the body behind it hidden; at an angle both its side
 # face and the body show (the alignment needs the body, the grasp closes on the side faces).
 OBLIQUE = 35.0
-ARC_STEP = 10.0  # degrees between the turns hidden_arc_turn tries
+ARC_STEP = 10.0  # degrees between the turns arc_middle_turn tries
 
 
 def suggest_viewpoint(vertices: np.ndarray, g: np.ndarray, part: np.ndarray, seen: np.ndarray,
@@ -57,23 +57,23 @@ def suggest_viewpoint(vertices: np.ndarray, g: np.ndarray, part: np.ndarray, see
     return target + distance * direction if turn >= MIN_TURN else None
 
 
-def hidden_arc_turn(points: np.ndarray, centre: np.ndarray, up: np.ndarray,
-                    out_of_sight: Callable[[np.ndarray], bool]) -> float:
-    """Degrees about the vertical line through centre (3,) (up (3,), unit) that take a part's points (K, 3) to
-    the middle of the arc of turns, through 0, that keep it out_of_sight (a predicate on turned points). As
-    far as the view can tell, a part it did not see (a handle behind the body) may sit anywhere on that arc:
-    its middle is the best guess, not wherever the alignment's start left it. 0 when the part is in sight or
-    every turn hides it."""
-    def hidden(degrees: float) -> bool:
-        return out_of_sight(centre + turned(points - centre, up, degrees))
+def arc_middle_turn(points: np.ndarray, centre: np.ndarray, up: np.ndarray,
+                    holds: Callable[[np.ndarray], bool]) -> float:
+    """Degrees about the vertical line through centre (3,) (up (3,), unit) that take points (K, 3) to the
+    middle of the arc of turns, through 0, for which ``holds`` (a predicate on turned points) stays true: a
+    handle behind the body may be anywhere its view would still hide it (holds: out of sight), a pose
+    anywhere the view is still explained as well. The middle is the best guess, not wherever the search's
+    start left it. 0 when it does not hold at 0, or holds at every turn (nothing to tell the turns apart)."""
+    def holds_at(degrees: float) -> bool:
+        return holds(centre + turned(points - centre, up, degrees))
 
-    if not hidden(0.0):
+    if not holds_at(0.0):
         return 0.0
     steps = int(180 / ARC_STEP)
     ends = []
     for sign in (1.0, -1.0):
         k = 0
-        while k < steps and hidden(sign * (k + 1) * ARC_STEP):
+        while k < steps and holds_at(sign * (k + 1) * ARC_STEP):
             k += 1
         ends.append(k)
     return 0.0 if ends == [steps, steps] else 0.5 * (ends[0] - ends[1]) * ARC_STEP

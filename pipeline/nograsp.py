@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 
 from pipeline.freespace import FreeSpace
 from pipeline.locomo import GraspSet
-from pipeline.nextview import hidden_arc_turn, suggest_viewpoint, turned
+from pipeline.nextview import arc_middle_turn, suggest_viewpoint, turned
 
 if TYPE_CHECKING:
     from pipeline.run import PlanParams
@@ -62,7 +62,7 @@ def posed_part(posed: np.ndarray | None, values: np.ndarray, observed: np.ndarra
 
     With the camera (3,) and up (3,): a part that is out of sight (more than HIDDEN_SHARE of it neither near
     an observed point nor in space the camera saw empty) is turned about the object's vertical axis to the
-    middle of the arc of places that keep it so (nextview.hidden_arc_turn); the view does not say where on
+    middle of the arc of places that keep it so (nextview.arc_middle_turn); the view does not say where on
     that arc it is."""
     if posed is None:
         return None
@@ -81,7 +81,7 @@ def posed_part(posed: np.ndarray | None, values: np.ndarray, observed: np.ndarra
             return float(shown.mean()) < 1.0 - HIDDEN_SHARE
 
         centre = 0.5 * (posed.min(axis=0) + posed.max(axis=0))
-        turn = hidden_arc_turn(posed[part], centre, up, out_of_sight)
+        turn = arc_middle_turn(posed[part], centre, up, out_of_sight)
         posed = centre + turned(posed - centre, up, turn)
     return Surface(posed, values, seen_at(posed))
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import io
 import json
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 from pipeline import baselines as bl
 from pipeline import fmap
 from pipeline.meshmap import closest_points, sample_surface, vertex_normals
+from pipeline.nextview import arc_middle_turn
 from pipeline.request import Request, TransferError, prepare_request
 from pipeline.shapes import MeshError, working_mesh
 
@@ -40,6 +41,11 @@ MEASURED_ANISOTROPY_SIGMA = 2.0
 # guess; its task value fades out between these distances from the posed reference (see unmatched_weight)
 SEEN_DISTANCE = 0.01
 UNMATCHED_DISTANCE = (0.008, 0.016)
+# What a view leaves open: the alignment is turned about the body's axis to the middle of the arc of turns
+# whose consistency score stays within this factor of its own (a handle out of sight may be anywhere behind
+# the body); YAW_SAMPLES of the reference's samples score each turn
+YAW_TOLERANCE = 1.05
+YAW_SAMPLES = 1000
 
 
 @dataclass
@@ -310,8 +316,10 @@ def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Req
     alignment = candidates[-1]
     if scale and candidates[1].score > ANISOTROPY_MARGIN * candidates[0].score:
         alignment = candidates[0]  # the second scale must earn its place: ambiguous views keep one scale
+    alignment, turn = centred_yaw(alignment, reference, request)
     diagnostics = _alignment_diagnostics(alignment, reference)
     diagnostics["alignment_scores"] = [c.score for c in candidates]
+    diagnostics["yaw_turn_deg"] = turn
     pose = alignment.pose
     stored = diagnostics["posed"]
     if scale:
@@ -331,6 +339,30 @@ def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Req
     support = unmatched_weight(distance, request)
     diagnostics["unmatched_fraction"] = float((support < 0.5).mean())
     return g * (support if g.ndim == 1 else support[:, None]), diagnostics
+
+
+def centred_yaw(alignment: bl.Alignment, reference: ReferenceModel, request: Request) -> tuple:
+    """The alignment turned about the posed reference's body axis (baselines.body_axis) to the middle of the
+    arc of turns that explain the request as well (score within YAW_TOLERANCE of the alignment's), and the
+    turn in degrees. A seen handle or an oval body allows no turn; a handle behind the body allows the arc
+    where it stays out of sight, and the multi-start search stops anywhere on it."""
+    pose, params = alignment.pose, bl.AlignParams()
+    samples = reference.samples[:: max(1, len(reference.samples) // YAW_SAMPLES)]
+    rec_tree = cKDTree(request.vertices)
+
+    def score(posed: np.ndarray) -> float:
+        return bl.score_points(posed, request.observed, rec_tree, request.free_clearance, params)[0]
+
+    posed = pose.to_request(samples)
+    axis = pose.to_request(np.r_[bl.body_axis(reference.samples), 0.0][None])[0]
+    limit = YAW_TOLERANCE * score(posed)
+    turn = arc_middle_turn(posed, axis, np.array([0.0, 0.0, 1.0]), lambda p: score(p) <= limit)
+    if turn == 0.0:
+        return alignment, 0.0
+    turned = pose.turned(axis[:2], turn)
+    total, terms = bl.score_pose(turned, request.observed, reference.samples, rec_tree,
+                                 request.free_clearance, params)
+    return replace(alignment, pose=turned, score=total, terms=terms), turn
 
 
 def unmatched_weight(distance: np.ndarray, request: Request) -> np.ndarray:

@@ -262,12 +262,16 @@ def test_class_transfer_across_proportions_mug_to_pitcher(pitcher_view):
         assert mae < 0.08, (task, mae)
 
 
-def test_a_barely_seen_handle_decides_the_yaw():
+@pytest.mark.parametrize(("test_name", "index"), [("pybullet_mug", 2), ("ycb_019_pitcher_base", 2)])
+def test_the_yaw_puts_the_handle_where_the_view_says(test_name, index):
     """pybullet_mug's view 2 sees its handle with 4 % of the points: the yaw must put the reference mug's
-    handle there (within 20 degrees), not where the body alone fits a little better."""
+    handle there (within 20 degrees), not where the body alone fits a little better. The pitcher's view 2 has
+    its handle straight behind the body (177 degrees from the camera), out of sight: the view allows any yaw
+    that keeps it hidden, and the middle of that arc is behind (within 20 degrees; where the multi-start
+    search stopped was 43 degrees off)."""
     from pipeline.request import prepare_request
 
-    test, ref, view, cloud, recon = reconstructed_view("pybullet_mug", "ycb_025_mug", 2)
+    test, ref, view, cloud, recon = reconstructed_view(test_name, "ycb_025_mug", index)
     model = model_of(ref)
     result = transfer(model, ref.function("drink"), recon, cloud.points, view.support_plane,
                       viewpoint=view.viewpoint)
@@ -278,6 +282,25 @@ def test_a_barely_seen_handle_decides_the_yaw():
                           - np.arctan2(ref_handle[1], ref_handle[0]))
     error = (result.diagnostics["yaw_deg"] - true_yaw + 180.0) % 360.0 - 180.0
     assert abs(error) < 20.0, (result.diagnostics["yaw_deg"], true_yaw % 360)
+
+
+def test_a_turned_pose_turns_what_it_poses_and_the_body_axis_ignores_a_handle():
+    """Pose.turned is the pose followed by the turn about a vertical line; body_axis finds a cylinder's axis
+    with a handle-like lump beside it."""
+    rng = np.random.default_rng(3)
+    angle = rng.uniform(0, 2 * np.pi, 2000)
+    ring = np.column_stack([0.04 * np.cos(angle) + 0.1, 0.04 * np.sin(angle) - 0.2])
+    body = np.column_stack([ring, rng.uniform(0, 0.1, 2000)])
+    lump = np.array([0.165, -0.2, 0.05]) + rng.normal(0, 0.005, (300, 3))
+    assert np.allclose(bl.body_axis(np.vstack([body, lump])), [0.1, -0.2], atol=1e-3)
+
+    pose = bl.Pose(0.3, np.array([0.02, -0.01]), np.log([1.2, 0.9]))
+    points = rng.normal(0, 0.05, (50, 3))
+    centre, degrees = np.array([0.05, 0.03]), 70.0
+    c, s = np.cos(np.radians(degrees)), np.sin(np.radians(degrees))
+    expected = pose.to_request(points)
+    expected[:, :2] = centre + (expected[:, :2] - centre) @ np.array([[c, -s], [s, c]]).T
+    assert np.allclose(pose.turned(centre, degrees).to_request(points), expected)
 
 
 def test_the_score_pays_for_a_small_part_left_unexplained():
