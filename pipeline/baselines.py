@@ -97,6 +97,21 @@ class Pose:
         return Pose(self.theta + angle, centre + turn @ (self.t - centre), self.log_s.copy())
 
 
+def turn_symmetric(points: np.ndarray, axis: np.ndarray, distance: float = 0.01, share: float = 0.01,
+                   step: float = 10.0) -> bool:
+    """Whether turning the surface points (K, 3) about the vertical line through axis (2,) by any multiple of
+    ``step`` degrees leaves at most ``share`` of them further than ``distance`` metres from the surface: a
+    cup or an apple (no yaw to tell apart), not a mug (its handle) or an oval bottle."""
+    tree = cKDTree(points)
+    centre = np.r_[axis, 0.0]
+    for degrees in np.arange(step, 360.0, step):
+        c, s = np.cos(np.radians(degrees)), np.sin(np.radians(degrees))
+        moved = (points - centre) @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) + centre
+        if (tree.query(moved, distance_upper_bound=distance)[0] > distance).mean() > share:
+            return False
+    return True
+
+
 def body_axis(points: np.ndarray, keep: float = 0.8, rounds: int = 3) -> np.ndarray:
     """Where the vertical axis of an upright body crosses the horizontal plane (2,): the centre of the
     circle that best fits (algebraically) the ``keep`` share of the points (K, 3) nearest to it, refitted

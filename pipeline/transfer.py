@@ -345,16 +345,20 @@ def centred_yaw(alignment: bl.Alignment, reference: ReferenceModel, request: Req
     """The alignment turned about the posed reference's body axis (baselines.body_axis) to the middle of the
     arc of turns that explain the request as well (score within YAW_TOLERANCE of the alignment's), and the
     turn in degrees. A seen handle or an oval body allows no turn; a handle behind the body allows the arc
-    where it stays out of sight, and the multi-start search stops anywhere on it."""
+    where it stays out of sight, and the multi-start search stops anywhere on it. A reference that looks the
+    same from every side (baselines.turn_symmetric) is left as it is: its arc is the score's noise."""
     pose, params = alignment.pose, bl.AlignParams()
     samples = reference.samples[:: max(1, len(reference.samples) // YAW_SAMPLES)]
+    centre = bl.body_axis(reference.samples)
+    if bl.turn_symmetric(samples, centre):
+        return alignment, 0.0
     rec_tree = cKDTree(request.vertices)
 
     def score(posed: np.ndarray) -> float:
         return bl.score_points(posed, request.observed, rec_tree, request.free_clearance, params)[0]
 
     posed = pose.to_request(samples)
-    axis = pose.to_request(np.r_[bl.body_axis(reference.samples), 0.0][None])[0]
+    axis = pose.to_request(np.r_[centre, 0.0][None])[0]
     limit = YAW_TOLERANCE * score(posed)
     turn = arc_middle_turn(posed, axis, np.array([0.0, 0.0, 1.0]), lambda p: score(p) <= limit)
     if turn == 0.0:

@@ -284,15 +284,17 @@ def test_the_yaw_puts_the_handle_where_the_view_says(test_name, index):
     assert abs(error) < 20.0, (result.diagnostics["yaw_deg"], true_yaw % 360)
 
 
-def test_a_turned_pose_turns_what_it_poses_and_the_body_axis_ignores_a_handle():
+def test_turning_a_pose_about_the_body_axis():
     """Pose.turned is the pose followed by the turn about a vertical line; body_axis finds a cylinder's axis
-    with a handle-like lump beside it."""
+    with a handle-like lump beside it; the cylinder looks the same turned, with the lump it does not."""
     rng = np.random.default_rng(3)
     angle = rng.uniform(0, 2 * np.pi, 2000)
     ring = np.column_stack([0.04 * np.cos(angle) + 0.1, 0.04 * np.sin(angle) - 0.2])
     body = np.column_stack([ring, rng.uniform(0, 0.1, 2000)])
     lump = np.array([0.165, -0.2, 0.05]) + rng.normal(0, 0.005, (300, 3))
     assert np.allclose(bl.body_axis(np.vstack([body, lump])), [0.1, -0.2], atol=1e-3)
+    assert bl.turn_symmetric(body, np.array([0.1, -0.2]))
+    assert not bl.turn_symmetric(np.vstack([body, lump]), np.array([0.1, -0.2]))
 
     pose = bl.Pose(0.3, np.array([0.02, -0.01]), np.log([1.2, 0.9]))
     points = rng.normal(0, 0.05, (50, 3))
