@@ -107,6 +107,15 @@ def summary(rows: list[dict]) -> dict:
     return {**summarise(rows), "no_grasp_reasons": dict(sorted(reasons.items()))}
 
 
+def scene_rng(seed: int, instance):
+    """The random stream an instance is placed and seen with (bench.staged.place, then its views): its own,
+    so that instance i is seen the same whatever the counts of the others."""
+    import numpy as np
+
+    index = int(instance.name[len(instance.category):])
+    return np.random.default_rng([seed, 99, CLASSES.index(instance.category), index])
+
+
 def evaluate(references: dict, counts: dict[str, int], n_views: int, seed: int, gripper: str,
              progress=None, elevation: tuple[float, float] = (20.0, 60.0),
              max_views: int = 1) -> tuple[list[dict], list[dict]]:
@@ -128,9 +137,7 @@ def evaluate(references: dict, counts: dict[str, int], n_views: int, seed: int, 
     instances = build(counts, seed)
     with tempfile.TemporaryDirectory() as folder:
         for n, instance in enumerate(instances, 1):
-            # placement and views from their own stream: instance i is seen the same whatever the counts
-            index = int(instance.name[len(instance.category):])
-            rng = np.random.default_rng([seed, 99, CLASSES.index(instance.category), index])
+            rng = scene_rng(seed, instance)
             T_world_object = place(rng)
             feasible = {t: part_graspable(instance, T_world_object, t, gripper) for t in instance.regions}
             objects.append({"object": instance.name, "class": instance.category, "params": instance.params,

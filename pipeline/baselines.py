@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from pipeline.nextview import turned
+
 
 def rotation_to_z(up: np.ndarray) -> np.ndarray:
     """The rotation R (3, 3) with R @ up = e_z (the shortest turn; a half turn about x for up = -z)."""
@@ -103,10 +105,9 @@ def turn_symmetric(points: np.ndarray, axis: np.ndarray, distance: float = 0.01,
     ``step`` degrees leaves at most ``share`` of them further than ``distance`` metres from the surface: a
     cup or an apple (no yaw to tell apart), not a mug (its handle) or an oval bottle."""
     tree = cKDTree(points)
-    centre = np.r_[axis, 0.0]
+    centre, up = np.r_[axis, 0.0], np.array([0.0, 0.0, 1.0])
     for degrees in np.arange(step, 360.0, step):
-        c, s = np.cos(np.radians(degrees)), np.sin(np.radians(degrees))
-        moved = (points - centre) @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) + centre
+        moved = centre + turned(points - centre, up, degrees)
         if (tree.query(moved, distance_upper_bound=distance)[0] > distance).mean() > share:
             return False
     return True

@@ -12,6 +12,7 @@ import io
 import json
 import time
 from dataclasses import dataclass, field, fields, replace
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -77,6 +78,19 @@ class ReferenceModel:
     spectral_scale: float
     wks: np.ndarray
     meta: dict = field(default_factory=dict)
+
+    @cached_property
+    def yaw_samples(self) -> np.ndarray:
+        """About YAW_SAMPLES of the samples (canonical frame), turned by centred_yaw."""
+        return self.samples[:: max(1, len(self.samples) // YAW_SAMPLES)]
+
+    @cached_property
+    def yaw_axis(self) -> np.ndarray | None:
+        """Where the body's vertical axis meets the canonical frame's ground plane (2,), which centred_yaw
+        turns the posed reference about; None when the reference looks the same turned about it (a cup, an
+        apple: baselines.turn_symmetric). Computed once per model, not stored in its bytes."""
+        axis = bl.body_axis(self.samples)
+        return None if bl.turn_symmetric(self.yaw_samples, axis) else axis
 
     @property
     def frame(self) -> bl.Frame:
@@ -346,19 +360,17 @@ def centred_yaw(alignment: bl.Alignment, reference: ReferenceModel, request: Req
     arc of turns that explain the request as well (score within YAW_TOLERANCE of the alignment's), and the
     turn in degrees. A seen handle or an oval body allows no turn; a handle behind the body allows the arc
     where it stays out of sight, and the multi-start search stops anywhere on it. A reference that looks the
-    same from every side (baselines.turn_symmetric) is left as it is: its arc is the score's noise."""
-    pose, params = alignment.pose, bl.AlignParams()
-    samples = reference.samples[:: max(1, len(reference.samples) // YAW_SAMPLES)]
-    centre = bl.body_axis(reference.samples)
-    if bl.turn_symmetric(samples, centre):
+    same from every side (ReferenceModel.yaw_axis is None) is left as it is: its arc is the score's noise."""
+    if reference.yaw_axis is None:
         return alignment, 0.0
+    pose, params = alignment.pose, bl.AlignParams()
     rec_tree = cKDTree(request.vertices)
 
     def score(posed: np.ndarray) -> float:
         return bl.score_points(posed, request.observed, rec_tree, request.free_clearance, params)[0]
 
-    posed = pose.to_request(samples)
-    axis = pose.to_request(np.r_[centre, 0.0][None])[0]
+    posed = pose.to_request(reference.yaw_samples)
+    axis = pose.to_request(np.r_[reference.yaw_axis, 0.0][None])[0]
     limit = YAW_TOLERANCE * score(posed)
     turn = arc_middle_turn(posed, axis, np.array([0.0, 0.0, 1.0]), lambda p: score(p) <= limit)
     if turn == 0.0:

@@ -19,7 +19,8 @@ import numpy as np
 from bench.cases import prepare, test_cases, view_params
 from bench.dataset import View, by_name, load_dataset
 from bench.grasps import transferred
-from bench.procedural import CLASSES, build
+from bench.novel import scene_rng
+from bench.procedural import build
 from bench.staged import Stage, place
 
 DATASET = Path(__file__).resolve().parent.parent / "data" / "dataset"
@@ -65,8 +66,7 @@ def main() -> None:
     seed = 7  # eval novel's default: the same mugs, placements and views
     with tempfile.TemporaryDirectory() as folder:
         for instance in build({"bottle": 0, "mug": args.mugs, "cup": 0, "fruit": 0}, seed):
-            index = int(instance.name[len("mug"):])
-            rng = np.random.default_rng([seed, 99, CLASSES.index("mug"), index])
+            rng = scene_rng(seed, instance)
             T_world_object = place(rng)
             with Stage(instance, T_world_object, Path(folder)) as stage:
                 views = [stage.random_view(rng, (20.0, 60.0)) for _ in range(3)]
