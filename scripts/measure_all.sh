@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# Every figure of the README's "Measured" section, one command after the other (about 50 minutes on a 2-core
+# machine; the timing benchmarks first, while the machine is quiet). Each writes JSON plus a Markdown table into
+# OUT (default results/all) and its console output into OUT/NAME.log.
+#
+#     bash scripts/measure_all.sh [OUT]
+set -uo pipefail
+cd "$(dirname "$0")/.."
+OUT=${1:-results/all}
+DATASET=data/dataset
+mkdir -p "$OUT"
+
+measure() {  # NAME COMMAND...: run it, log it, say how long it took
+    local name=$1
+    shift
+    echo "$name: started $(date +%T), load $(cut -d' ' -f1 /proc/loadavg)"
+    local start=$SECONDS
+    "$@" > "$OUT/$name.log" 2>&1
+    echo "$name: exit $? after $((SECONDS - start)) s"
+}
+
+tigrasp=.venv/bin/tigrasp
+measure bench_reconstruct $tigrasp bench reconstruct --dataset $DATASET --out "$OUT/bench_reconstruct.json"
+measure bench_pipeline $tigrasp bench pipeline --dataset $DATASET --out "$OUT/bench_pipeline.json"
+measure bench_service $tigrasp bench service --out "$OUT/bench_service.json"
+measure eval_transfer $tigrasp eval transfer --dataset $DATASET --out "$OUT/eval_transfer.json"
+for gripper in pg70 wsg50; do
+    sweep=()
+    [ $gripper = wsg50 ] && sweep=(--k-u-sweep 0.8)  # the K_u sweep is the paper's, with its hand
+    for views in 1 2; do
+        measure "eval_grasps_${gripper}_views$views" $tigrasp eval grasps --dataset $DATASET --gripper $gripper \
+            "${sweep[@]}" --max-views $views --out "$OUT/eval_grasps_${gripper}_views$views.json"
+        measure "eval_novel_${gripper}_views$views" $tigrasp eval novel --dataset $DATASET --gripper $gripper \
+            --max-views $views --out "$OUT/eval_novel_${gripper}_views$views.json"
+    done
+done
+for views in 1 2; do
+    measure "eval_novel_low_wsg50_views$views" $tigrasp eval novel --dataset $DATASET --gripper wsg50 \
+        --elevation 5,15 --max-views $views --out "$OUT/eval_novel_low_wsg50_views$views.json"
+done
+for gripper in pg70 wsg50; do
+    measure "sim_$gripper" $tigrasp sim --dataset $DATASET --trials 5 --gripper $gripper --out "$OUT/sim_$gripper.json"
+    measure "frame_check_${gripper}_dataset" .venv/bin/python scripts/frame_check.py --gripper $gripper
+    measure "frame_check_${gripper}_robot" .venv/bin/python scripts/frame_check.py --yaw 137 --height 0.75 \
+        --gripper $gripper
+done
+measure handle_yaw .venv/bin/python scripts/handle_yaw.py
