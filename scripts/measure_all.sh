@@ -40,8 +40,7 @@ for views in 1 2; do
 done
 for gripper in pg70 wsg50; do
     measure "sim_$gripper" $tigrasp sim --dataset $DATASET --trials 5 --gripper $gripper --out "$OUT/sim_$gripper.json"
-    measure "frame_check_${gripper}_dataset" .venv/bin/python scripts/frame_check.py --gripper $gripper
-    measure "frame_check_${gripper}_robot" .venv/bin/python scripts/frame_check.py --yaw 137 --height 0.75 \
-        --gripper $gripper
+    measure "frame_check_$gripper" .venv/bin/python scripts/frame_check.py --yaw 137 --height 0.75 \
+        --gripper $gripper --compare
 done
 measure handle_yaw .venv/bin/python scripts/handle_yaw.py
