@@ -5,8 +5,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from pipeline import baselines as bl
 from pipeline.errors import PipelineError
@@ -29,6 +31,11 @@ class Request:
     faces: np.ndarray
     observed: np.ndarray
     free_clearance: Callable[[np.ndarray], np.ndarray] | None = None
+
+    @cached_property
+    def vertex_tree(self) -> cKDTree:
+        """KD-tree of the vertices, built once and shared by the stages that score poses against them."""
+        return cKDTree(self.vertices)
 
     def height_seen(self, above: float = 0.01, margin: float = 0.004) -> bool:
         """Whether the camera saw free space ``above`` metres over most of the observed top (the points within

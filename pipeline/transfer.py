@@ -342,7 +342,7 @@ def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Req
         rng = np.random.default_rng(0)
         rec = request.vertices[rng.permutation(len(request.vertices))[:600]]
         warp = fit_warp(posed, normals, pose.t, request.observed, rec)
-        score, _ = bl.score_points(warp.apply(posed), request.observed, cKDTree(request.vertices),
+        score, _ = bl.score_points(warp.apply(posed), request.observed, request.vertex_tree,
                                    request.free_clearance, bl.AlignParams())
         diagnostics.update({"warp_score": score, "warp_a": warp.a.tolist(), "warp_b": warp.b.tolist()})
         if score < WARP_MARGIN * alignment.score:
@@ -364,7 +364,7 @@ def centred_yaw(alignment: bl.Alignment, reference: ReferenceModel, request: Req
     if reference.yaw_axis is None:
         return alignment, 0.0
     pose, params = alignment.pose, bl.AlignParams()
-    rec_tree = cKDTree(request.vertices)
+    rec_tree = request.vertex_tree
 
     def score(posed: np.ndarray) -> float:
         return bl.score_points(posed, request.observed, rec_tree, request.free_clearance, params)[0]
