@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial import cKDTree
 
+from pipeline.baselines import Frame, body_axis
 from pipeline.freespace import FreeSpace
 from pipeline.locomo import GraspSet
 from pipeline.nextview import arc_middle_turn, suggest_viewpoint, turned
@@ -63,7 +64,8 @@ def posed_part(posed: np.ndarray | None, values: np.ndarray, observed: np.ndarra
     With the camera (3,) and up (3,): a part that is out of sight (more than HIDDEN_SHARE of it neither near
     an observed point nor in space the camera saw empty) is turned about the object's vertical axis to the
     middle of the arc of places that keep it so (nextview.arc_middle_turn); the view does not say where on
-    that arc it is."""
+    that arc it is. The turn is about the body's axis (vertical_axis_point), so a turned handle stays at the
+    body's side."""
     if posed is None:
         return None
     tree = cKDTree(observed)
@@ -80,10 +82,18 @@ def posed_part(posed: np.ndarray | None, values: np.ndarray, observed: np.ndarra
             shown = seen_at(points) | (free.clearance(points) > FREE_MARGIN)
             return float(shown.mean()) < 1.0 - HIDDEN_SHARE
 
-        centre = 0.5 * (posed.min(axis=0) + posed.max(axis=0))
+        centre = vertical_axis_point(posed, up)
         turn = arc_middle_turn(posed[part], centre, up, out_of_sight)
         posed = centre + turned(posed - centre, up, turn)
     return Surface(posed, values, seen_at(posed))
+
+
+def vertical_axis_point(points: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """A point (3,) on the vertical axis (along unit ``up``) of the upright body that the surface points
+    (K, 3) outline: baselines.body_axis in their upright frame. A handle or spout does not pull it off the
+    body, as it pulls the bounding box's middle."""
+    frame = Frame.upright(points, up)
+    return frame.from_canonical(np.r_[body_axis(frame.to_canonical(points)), 0.0][None])[0]
 
 
 def _task_part(values: np.ndarray) -> np.ndarray:

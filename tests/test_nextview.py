@@ -12,13 +12,25 @@ from pipeline.nextview import ARC_STEP, ELEVATION_RANGE, OBLIQUE, arc_middle_tur
 UP = np.array([0.0, 0.0, 1.0])
 
 
-@pytest.fixture(scope="module")
-def cylinder():
-    """The vertices of a 4 cm radius, 12 cm tall cylinder standing on z = 0."""
+def _cylinder_mesh() -> trimesh.Trimesh:
+    """A 4 cm radius, 12 cm tall cylinder standing on z = 0, with edges of at most 5 mm."""
     mesh = trimesh.creation.cylinder(radius=0.04, height=0.12, sections=64)
     mesh = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, 0.005))
     mesh.apply_translation([0.0, 0.0, 0.06])
-    return np.asarray(mesh.vertices)
+    return mesh
+
+
+@pytest.fixture(scope="module")
+def cylinder():
+    """The vertices of the cylinder."""
+    return np.asarray(_cylinder_mesh().vertices)
+
+
+@pytest.fixture(scope="module")
+def cylinder_seen_from_x():
+    """A dense cloud of the cylinder's surface that a camera on the +x side sees: its half and its lid."""
+    points = np.asarray(trimesh.sample.sample_surface(_cylinder_mesh(), 20000, seed=0)[0])
+    return points[(points[:, 0] > 0.0) | (points[:, 2] > 0.119)]
 
 
 def _azimuth(v: np.ndarray) -> float:
@@ -110,3 +122,24 @@ def test_a_hidden_part_is_put_in_the_middle_of_where_it_could_hide(cylinder):
     assert arc_middle_turn(part, centre, UP, lambda points: True) == 0.0
     moved = centre + turned(part - centre, UP, 40.0)
     assert _azimuth(moved.mean(0)) % 360 == pytest.approx(180, abs=1) and np.allclose(moved[:, 2], part[:, 2])
+
+
+def test_a_hidden_handle_is_turned_about_the_body_axis(cylinder, cylinder_seen_from_x):
+    """A handle that the alignment left behind the body, off the middle of the arc the view hides, is turned
+    about the body's axis, not the bounding box's middle (which the handle pulls aside): it keeps its
+    distance from the body and its height, and ends up straight behind the body."""
+    from pipeline.nograsp import posed_part
+
+    camera = np.array([0.5, 0.0, 0.3])
+    radius, azimuth, height = np.meshgrid(np.linspace(0.045, 0.07, 6), np.radians(np.linspace(155, 165, 5)),
+                                          np.linspace(0.04, 0.08, 9))
+    handle = np.c_[(radius * np.cos(azimuth)).ravel(), (radius * np.sin(azimuth)).ravel(), height.ravel()]
+    posed = np.vstack([cylinder, handle])
+    values = np.r_[np.zeros(len(cylinder)), np.ones(len(handle))]
+    surface = posed_part(posed, values, cylinder_seen_from_x, camera, UP)
+    moved = surface.vertices[len(cylinder):]
+    assert _azimuth(moved.mean(0)) % 360 == pytest.approx(180, abs=2 * ARC_STEP)
+    assert _azimuth(moved.mean(0)) % 360 != pytest.approx(160, abs=ARC_STEP)  # it was turned
+    assert np.allclose(np.hypot(moved[:, 0], moved[:, 1]), np.hypot(handle[:, 0], handle[:, 1]), atol=1e-3)
+    assert np.allclose(moved[:, 2], handle[:, 2])
+    assert np.allclose(surface.vertices[:len(cylinder), 2], cylinder[:, 2])
