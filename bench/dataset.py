@@ -325,6 +325,13 @@ def part_graspable(obj: DatasetObject, T_world_object: np.ndarray, task: str, gr
     """Whether the gripper has a collision-free antipodal grasp with both contacts in the true part of the
     task, on the true mesh placed by T_world_object (4, 4) above the support plane [nx, ny, nz, d]: the
     planner run on the ground truth. A part wider than the stroke everywhere has none, whatever the method."""
+    return len(part_grasps(obj, T_world_object, task, gripper, support_plane, max_grasps=1)) > 0
+
+
+def part_grasps(obj: DatasetObject, T_world_object: np.ndarray, task: str, gripper: str,
+                support_plane: np.ndarray | None = (0.0, 0.0, 1.0, 0.0), max_grasps: int = 20):
+    """The planner's best grasps (pipeline.locomo.GraspSet, world frame) with both contacts in the task's true
+    part of the true mesh placed by T_world_object (4, 4), free of that mesh and of the support plane."""
     from pipeline.grippers import GRIPPERS
     from pipeline.locomo import plan
     from pipeline.meshmap import vertex_normals
@@ -332,6 +339,5 @@ def part_graspable(obj: DatasetObject, T_world_object: np.ndarray, task: str, gr
     vertices = np.asarray(obj.mesh.vertices, float) @ T_world_object[:3, :3].T + T_world_object[:3, 3]
     faces = np.asarray(obj.mesh.faces, np.int64)
     plane = None if support_plane is None else np.asarray(support_plane, float)
-    grasps = plan(vertices, vertex_normals(vertices, faces), obj.region(task), GRIPPERS[gripper], vertices,
-                  plane, max_grasps=1)
-    return len(grasps) > 0
+    return plan(vertices, vertex_normals(vertices, faces), obj.region(task), GRIPPERS[gripper], vertices,
+                plane, max_grasps=max_grasps)

@@ -161,6 +161,6 @@ def to_markdown(report: dict) -> str:
     lines += ["", f"{report['seconds']:.0f} s. Right part: both planned contacts within 1 cm of the task's "
               "true part. Held in right part is the paper's overall success. A request with no executed "
               "grasp fails every measure. First view: held in the right part without looking again. "
-              "Feasible: the hand has a collision-free grasp on the true part of "
-              "the true mesh in that placement.", ""]
+              "Feasible: one of the 20 best grasps on the true part of the true mesh in that placement "
+              "has an approach free of the table and of the simulated body.", ""]
     return "\n".join(lines)

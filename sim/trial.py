@@ -7,7 +7,7 @@ up to max_views views per task.
 Per task: right part (both planned contacts within 1 cm of the task's true part, dataset README), protocol
 success (sim.protocol), whether the top-ranked reachable grasp was the one used, how many grasps were skipped
 because the approach ran into the object or under the table, and whether the hand can grasp the true part at
-all in this placement (bench.dataset.part_graspable).
+all in this placement, in the simulation (part_reachable).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy as np
 import pybullet as pb
 
 from bench.cases import PreparedReference
-from bench.dataset import DatasetObject, part_graspable, part_success
+from bench.dataset import DatasetObject, part_grasps, part_success
 from pipeline.cloud import Cloud, CloudError
 from pipeline.grippers import GRIPPERS
 from pipeline.run import PlanParams, plan_grasps
@@ -31,6 +31,7 @@ from sim.protocol import check_approach, execute, grasp_pose
 from sim.scene import DEFAULT_CACHE, SimObject, load_object, new_world, pose, to_pybullet
 
 PLACEMENT_RADIUS = 0.05  # m: the object's table position, uniform in a disc about the origin
+FEASIBLE_CANDIDATES = 20  # true-mesh grasps tried by part_reachable, as many as a request returns
 
 
 def trial_rng(seed: int, name: str, trial: int) -> np.random.Generator:
@@ -70,11 +71,23 @@ def run_trial(obj: DatasetObject, reference: PreparedReference, tasks: list[str]
                 row = {"views": row["views"] + 1, "first_reason_code": row.get("first_reason_code",
                                                                                 row["reason_code"]),
                        **_plan_and_execute(client, body, T_world_object, obj, reference, task, more, again)}
-            rows.append({**base, "task": task, "feasible": part_graspable(obj, T_world_object, task, gripper),
-                         **row})
+            feasible = part_reachable(client, body.body, obj, T_world_object, task, gripper)
+            rows.append({**base, "task": task, "feasible": feasible, **row})
         return rows
     finally:
         pb.disconnect(physicsClientId=client)
+
+
+def part_reachable(client: int, body: int, obj: DatasetObject, T_world_object: np.ndarray, task: str,
+                   gripper: str) -> bool:
+    """Whether the hand can grasp the task's true part here in the simulation: one of the FEASIBLE_CANDIDATES
+    best grasps the planner finds on the true mesh (bench.dataset.part_grasps) has a straight approach free
+    of the table and of the simulated body, whose collision shape (a convex decomposition) is coarser than
+    the mesh. On the pitcher's rim none of them is: the true mesh alone would call its ``stack`` feasible."""
+    model = GRIPPERS[gripper]
+    grasps = part_grasps(obj, T_world_object, task, gripper, max_grasps=FEASIBLE_CANDIDATES)
+    return any(check_approach(client, model, grasp_pose(grasps.rotations[k], grasps.positions[k]),
+                              float(grasps.openings[k]), body) is None for k in range(len(grasps)))
 
 
 def _plan_and_execute(client: int, body: SimObject, T_world_object: np.ndarray, obj: DatasetObject,

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from functools import cached_property
+
 import numpy as np
 import pybullet as pb
 import pytest
+import trimesh
 from scipy.spatial import cKDTree
 
 from bench.dataset import DEFAULT_DATASET, by_name, load_dataset
@@ -93,6 +97,37 @@ def test_approach_check_finds_the_object_and_the_table(box):
     assert check_approach(client, PG70, pose(np.stack([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]], axis=1),
                                                   np.array([0.0, 0.0, 0.05])), 0.07, body) == "object"
     assert check_approach(client, PG70, pose(TOP, np.array([0.3, 0.0, 0.0])), 0.07, body) == "table"
+
+
+@dataclass
+class BoxPart:
+    """A stand-in for a dataset object whose true mesh is a box standing on the table, all of it the part."""
+
+    size: tuple[float, float, float]
+
+    @cached_property
+    def mesh(self) -> trimesh.Trimesh:
+        mesh = trimesh.creation.box(self.size)
+        mesh = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, 0.004))
+        mesh.apply_translation([0.0, 0.0, 0.5 * self.size[2]])
+        return mesh
+
+    def region(self, task: str) -> np.ndarray:
+        return np.ones(len(self.mesh.vertices), bool)
+
+
+def test_feasibility_is_judged_against_the_simulated_body(box):
+    """The true mesh's grasps must also be free of the simulated body: a true part inside it (a thinner box
+    than the collision shape) has true-mesh grasps, and none of them can be reached; the body's own shape
+    can be grasped."""
+    from bench.dataset import part_grasps
+    from sim.trial import part_reachable
+
+    client, body = box
+    thin = BoxPart((0.02, 0.02, 0.1))
+    assert len(part_grasps(thin, np.eye(4), "any", "pg70")) > 0
+    assert not part_reachable(client, body, thin, np.eye(4), "any", "pg70")
+    assert part_reachable(client, body, BoxPart(tuple(2 * HALF)), np.eye(4), "any", "pg70")
 
 
 def test_dataset_object_pose_matches_its_cloud(tmp_path):
