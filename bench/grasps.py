@@ -41,18 +41,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def transferred(view, reference, tasks: list[str], params) -> tuple:
     """The task-independent stages of a request for a View and a bench.cases.PreparedReference: (cleaned
     cloud, reconstruction, g (M, T) the tasks' functions transferred in one alignment, the reference's stored
-    vertices as posed (S, 3) or None)."""
+    vertices as posed (S, 3) or None, what several views saw empty or None: pipeline.run.observe)."""
     import numpy as np
 
     from pipeline.cloud import Cloud
     from pipeline.run import observe
     from pipeline.transfer import transfer
 
-    cleaned, recon = observe(Cloud(view.points), params)
+    cleaned, recon, seen_free = observe(Cloud(view.points), params)
     values = np.stack([reference.task_values[t] for t in tasks], axis=1)
     moved = transfer(reference.reference.prepared(), values, recon, cleaned.points, params.plane,
-                     params.transfer, viewpoint=params.camera)
-    return cleaned, recon, moved.values.reshape(len(recon.vertices), -1), moved.posed
+                     params.transfer, viewpoint=params.camera, free=seen_free)
+    return cleaned, recon, moved.values.reshape(len(recon.vertices), -1), moved.posed, seen_free
 
 
 def grasp_outcome(view, cleaned, recon, g, params, true_vertices, truth, posed=None) -> dict:
@@ -92,26 +92,39 @@ def plan_view(view, reference, tasks: list[str], params, true_vertices, region) 
     from pipeline.nograsp import posed_part
 
     try:
-        cleaned, recon, g_all, posed = transferred(view, reference, tasks, params)
+        cleaned, recon, g_all, posed, seen_free = transferred(view, reference, tasks, params)
     except PipelineError as exc:
         return {task: refused(exc.code) for task in tasks}
     return {task: grasp_outcome(view, cleaned, recon, g_all[:, t], params, true_vertices, region(task),
                                 posed_part(posed, reference.task_values[task], cleaned.points, params.camera,
-                                           params.up))
+                                           params.up, seen_free))
             for t, task in enumerate(tasks)}
 
 
-def look_again(stage, row: dict, reference, params_for, true_vertices, region, rng, max_views: int) -> dict:
-    """A row answered with no grasp and a suggested viewpoint, planned again on a view rendered from there
-    (bench.staged.Stage, the camera aimed at the object), up to max_views views: the last view's outcome,
-    with ``views`` and the first view's ``first_top1``. params_for(View) -> PlanParams."""
+def look_again(stage, row: dict, first_view: tuple, reference, params_for, true_vertices, region, rng,
+               max_views: int) -> dict:
+    """A row answered with no grasp and a suggested viewpoint, planned again once a view is rendered from
+    there (bench.staged.Stage, the camera aimed at the object), up to max_views views: the last plan's
+    outcome, with ``views`` and the first view's ``first_top1``. Each plan is on every view so far, as one
+    request of several views (params ``views``). first_view: (points (N, 3), camera position (3,)) of the
+    row's own view, world frame; params_for(View) -> PlanParams."""
+    import dataclasses
+
+    import numpy as np
+
     from bench.dataset import View
+    from pipeline.views import View as CameraView
 
     first, row = row, {**row, "views": row.get("views", 1)}
+    seen = [first_view]
     while row["views"] < max_views and row["n_grasps"] == 0 and row.get("suggested_viewpoint"):
         T_world_camera, points = stage.view_from(row["suggested_viewpoint"], rng)
-        view = View(stage.instance.name, "view", 0, points, stage.T_world_object, T_world_camera)
-        outcome = plan_view(view, reference, [row["task"]], params_for(view), true_vertices, region)
+        seen.append((points, T_world_camera[:3, 3]))
+        view = View(stage.instance.name, "view", 0, np.vstack([p for p, _ in seen]), stage.T_world_object,
+                    T_world_camera)
+        cameras = tuple(CameraView(tuple(camera), len(p)) for p, camera in seen)
+        params = dataclasses.replace(params_for(view), viewpoint=None, views=cameras)
+        outcome = plan_view(view, reference, [row["task"]], params, true_vertices, region)
         row = {**row, **outcome[row["task"]], "views": row["views"] + 1}
     return {**row, "first_top1": first["top1"]}
 
@@ -131,7 +144,7 @@ def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[f
 
     params = view_params(case.view, gripper=gripper, transfer=method, epsilon=epsilon)
     try:
-        cleaned, recon, g_all, posed = transferred(case.view, case.reference, case.tasks, params)
+        cleaned, recon, g_all, posed, _ = transferred(case.view, case.reference, case.tasks, params)
         refusal = None
     except PipelineError as exc:
         refusal = refused(exc.code)
@@ -195,7 +208,8 @@ def looked_again(case, rows: list[dict], args: argparse.Namespace, n: int) -> li
     rng = np.random.default_rng([0, n])
     vertices = np.asarray(case.obj.mesh.vertices)
     with tempfile.TemporaryDirectory() as folder, Stage(case.obj, case.view.T_world_object, folder) as stage:
-        return [look_again(stage, r, case.reference, params_for, vertices, case.obj.region, rng,
+        first_view = (case.view.points, case.view.viewpoint)
+        return [look_again(stage, r, first_view, case.reference, params_for, vertices, case.obj.region, rng,
                            args.max_views) if again else r for r, again in zip(rows, todo, strict=True)]
 
 

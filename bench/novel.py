@@ -149,7 +149,8 @@ def evaluate(references: dict, counts: dict[str, int], n_views: int, seed: int, 
                 for v, (T_world_camera, points) in enumerate(views):
                     first = evaluate_view(instance, reference, T_world_object, T_world_camera, points,
                                           feasible, gripper)
-                    view_rows = [look_again(stage, {**r, "view": v}, reference, params_for(gripper),
+                    seen = (points, T_world_camera[:3, 3])
+                    view_rows = [look_again(stage, {**r, "view": v}, seen, reference, params_for(gripper),
                                             true_vertices, instance.region, rng, max_views) for r in first]
                     rows += view_rows
                     if progress:

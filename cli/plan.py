@@ -1,4 +1,7 @@
-"""``tigrasp plan``: task-informed grasps on one partial cloud, from a reference mesh and a task definition.
+"""``tigrasp plan``: task-informed grasps on a partial cloud, from a reference mesh and a task definition.
+
+Several views of the object (``--cloud`` and ``--viewpoint`` repeated, in the same order, all in one frame)
+are planned on together, as a request with ``views``: the robot looked again where an answer suggested.
 
 The reference's precomputation is cached on disk ($TIGRASP_CACHE_DIR, default var/cache), keyed by the hash of
 the mesh file and its up axis, so a second run on the same reference skips it.
@@ -19,8 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", required=True, type=Path,
                         help='task JSON {"points", "values", "lengthscale"}, or a dataset record')
     parser.add_argument("--task-name", help="which of a dataset record's tasks to use (e.g. pour)")
-    parser.add_argument("--cloud", required=True, type=Path,
-                        help="partial cloud (.npy .npz .ply .pcd .xyz .json; format read from content)")
+    parser.add_argument("--cloud", required=True, type=Path, action="append",
+                        help="partial cloud (.npy .npz .ply .pcd .xyz .json; format read from content); "
+                             "repeat it for several views of the object in one frame")
     parser.add_argument("--units", choices=("m", "mm"), default="m",
                         help="the reference file's length unit (the cloud is always metres)")
     parser.add_argument("--up", nargs=3, type=float, default=(0.0, 0.0, 1.0), metavar=("X", "Y", "Z"),
@@ -34,8 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--transfer", default="default", help="transfer method: default, fm, icp or cpd")
     parser.add_argument("--support-plane", nargs=4, type=float, metavar=("NX", "NY", "NZ", "D"),
                         help="the table n.x + d = 0 in the cloud's frame, n pointing up")
-    parser.add_argument("--viewpoint", nargs=3, type=float, metavar=("X", "Y", "Z"),
-                        help="camera position in the cloud's frame (default: an .npz's T_world_camera)")
+    parser.add_argument("--viewpoint", nargs=3, type=float, metavar=("X", "Y", "Z"), action="append",
+                        help="camera position in the cloud's frame (default: an .npz's T_world_camera); with "
+                             "several clouds, one per cloud in their order")
     parser.add_argument("--frame-id", default="", help="the cloud's frame name, copied into the result")
     parser.add_argument("--artifacts", type=Path, help="folder for reconstruction.ply, task_values.npy, ...")
     parser.add_argument("--no-cache", action="store_true", help="do not read or write the reference cache")
@@ -140,32 +145,64 @@ def _camera_of(path: Path):
     return pose[:3, 3].tolist()
 
 
+def read_views(paths: list[Path], viewpoints: list | None) -> tuple:
+    """(cloud, viewpoint, views) for PlanParams from the --cloud files and --viewpoint triples: one cloud
+    with its viewpoint (or its .npz camera, or none), or several merged in order with a ``views`` entry each
+    (pipeline.views). Raises ValueError saying what is missing."""
+    import numpy as np
+
+    from pipeline.cloud import Cloud
+    from pipeline.cloud_formats import read_cloud
+
+    if viewpoints and len(viewpoints) != len(paths):
+        raise ValueError(f"{len(paths)} --cloud and {len(viewpoints)} --viewpoint: give one viewpoint per "
+                         "cloud, in the same order (or none, to read each .npz's T_world_camera)")
+    clouds = [read_cloud(path) for path in paths]
+    cameras = viewpoints or [_camera_of(path) for path in paths]
+    if len(paths) == 1:
+        return clouds[0], cameras[0], None
+    missing = [str(path) for path, camera in zip(paths, cameras, strict=True) if camera is None]
+    if missing:
+        raise ValueError(f"several views need each one's camera: give --viewpoint X Y Z for every cloud "
+                         f"(none in {', '.join(missing)})")
+    normals = None
+    if any(c.normals is not None for c in clouds):  # zero normals are estimated when the cloud is cleaned
+        normals = np.vstack([np.zeros_like(c.points) if c.normals is None else c.normals for c in clouds])
+    views = [{"viewpoint": list(camera), "n_points": len(c.points)}
+             for c, camera in zip(clouds, cameras, strict=True)]
+    return Cloud(np.vstack([c.points for c in clouds]), normals), None, views
+
+
 def run(args: argparse.Namespace) -> int:
     import json
     import time
 
     from pipeline.cloud import CloudError, check_view, validate_cloud
-    from pipeline.cloud_formats import read_cloud
     from pipeline.run import PlanError, PlanParams, plan_grasps
     from pipeline.shapes import MeshError
     from pipeline.taskfn import TaskError, task_function
     from pipeline.transfer import TransferError
+    from pipeline.views import ViewsError, check_views
 
     try:
+        task_name, task = read_task(args.task, args.task_name)
+        cloud, viewpoint, views = read_views(args.cloud, args.viewpoint)
         params = PlanParams(k_u=args.k_u, epsilon=args.epsilon, region=args.region,
                             max_grasps=args.max_grasps, gripper=args.gripper,
                             support_plane=args.support_plane, transfer=args.transfer,
-                            viewpoint=args.viewpoint or _camera_of(args.cloud))
-        task_name, task = read_task(args.task, args.task_name)
-        cloud = validate_cloud(read_cloud(args.cloud))  # a bad cloud fails before the reference's preparation
-        check_view(cloud.points, params.plane, params.camera)
+                            viewpoint=viewpoint, views=views)
+        cloud = validate_cloud(cloud)  # a bad cloud fails before the reference's preparation
+        if params.views is None:
+            check_view(cloud.points, params.plane, params.camera)
+        else:
+            check_views(cloud.points, params.plane, params.views)
         t0 = time.perf_counter()
         reference, cached = load_reference(args.reference, args.up, not args.no_cache, args.units)
         t_reference = time.perf_counter() - t0
         values = task_function(reference.vertices, task["points"], task["values"], task.get("lengthscale"))
         result = plan_grasps(reference, values, cloud, params, task=task_name, frame_id=args.frame_id,
                              progress=lambda stage, fraction: print(f"  {fraction:4.0%} {stage}", flush=True))
-    except (PlanError, CloudError, MeshError, TaskError, TransferError) as exc:
+    except (PlanError, CloudError, MeshError, TaskError, TransferError, ViewsError) as exc:
         print(f"error ({exc.code}): {exc}")
         return 2
     except (ValueError, OSError) as exc:
@@ -198,7 +235,8 @@ def print_summary(result: dict, top: int = 5) -> None:
         print(f"no grasp: {stats['reason']}")
         if stats.get("suggested_viewpoint"):
             x, y, z = stats["suggested_viewpoint"]
-            print(f"look again from ({x:.3f}, {y:.3f}, {z:.3f}): --viewpoint {x:.3f} {y:.3f} {z:.3f}")
+            print(f"look again from ({x:.3f}, {y:.3f}, {z:.3f}), then plan on both views: add --cloud NEW "
+                  f"--viewpoint {x:.3f} {y:.3f} {z:.3f}")
     for g in result["grasps"][:top]:
         p, a = g["position"], g["approach"]
         print(f"  #{g['rank']} score {g['score']:.3f} width {1000 * g['width']:.1f} mm at "

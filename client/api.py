@@ -188,8 +188,9 @@ class TigraspClient:
         """Submit a partial cloud (N, 3) or (N, 6: xyz + normals), metres, uploaded as ``.npy``.
 
         Exactly one of object_id / category. ``params``: k_u, epsilon, region, max_grasps, gripper,
-        support_plane [nx, ny, nz, d], viewpoint [x, y, z]. With ``wait`` (<= 60 s) the answer is the finished
-        job when it ends in time. Returns the job (queued, or finished)."""
+        support_plane [nx, ny, nz, d], viewpoint [x, y, z], or views [{"viewpoint", "n_points"}, ...] for a
+        cloud of several views in order. With ``wait`` (<= 60 s) the answer is the finished job when it ends
+        in time. Returns the job (queued, or finished)."""
         request: dict[str, Any] = {"object_id": object_id, "category": category, "task": task,
                                    "frame_id": frame_id, "params": params or {}}
         headers = {"Idempotency-Key": idempotency_key or uuid.uuid4().hex}

@@ -207,7 +207,7 @@ def orient_normals(points: np.ndarray, normals: np.ndarray,
     return normals
 
 
-def _thin(points: np.ndarray, target: int, plane: np.ndarray | None,
+def thin_in_scene(points: np.ndarray, target: int, plane: np.ndarray | None,
           viewpoint: np.ndarray | None) -> np.ndarray:
     """Indices of about ``target`` of the points (N, 3), one per voxel of a grid laid out in the scene's
     frame (so the choice does not depend on the robot's frame)."""
@@ -267,10 +267,10 @@ def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | 
     # Outliers are judged on a cloud thinned to a few times the working size: the same statistic, far less
     # neighbour search on dense sensor clouds.
     if len(points) > 4 * target_points:
-        points, normals = _take(points, normals, _thin(points, 4 * target_points, plane, viewpoint))
+        points, normals = _take(points, normals, thin_in_scene(points, 4 * target_points, plane, viewpoint))
     points, normals = _take(points, normals, np.flatnonzero(remove_outliers(points)))
     if len(points) > target_points:
-        points, normals = _take(points, normals, _thin(points, target_points, plane, viewpoint))
+        points, normals = _take(points, normals, thin_in_scene(points, target_points, plane, viewpoint))
     if normals is None:
         return Cloud(points, estimate_normals(points, viewpoint=viewpoint))
     length = np.linalg.norm(normals, axis=1)

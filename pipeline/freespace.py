@@ -10,10 +10,14 @@ Arrays: points (N, 3) metres in the cloud frame; viewpoint (3,) the camera posit
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial import cKDTree
+
+if TYPE_CHECKING:
+    from pipeline.baselines import Frame
 
 
 @dataclass(frozen=True)
@@ -65,6 +69,38 @@ class FreeSpace:
         return out
 
 
+    @property
+    def cameras(self) -> np.ndarray:
+        """The camera positions (1, 3)."""
+        return self.viewpoint[None]
+
+    def to_frame(self, frame: Frame) -> FreeSpace:
+        """The same view in a frame rigidly moved from this one (baselines.Frame: x' = R x + t): depths and
+        image coordinates do not change, the camera and its axes move."""
+        camera = frame.to_canonical(self.viewpoint[None])[0]
+        return replace(self, viewpoint=camera, axes=self.axes @ frame.R.T)
+
+
+@dataclass(frozen=True)
+class SeenSpace:
+    """What several depth views of one scene saw empty: the union of their free space (FreeSpace each, in
+    one frame). A point is free when one of the views saw through it."""
+
+    views: tuple[FreeSpace, ...]
+
+    @property
+    def cameras(self) -> np.ndarray:
+        """The camera positions (V, 3), in the order of the views."""
+        return np.stack([v.viewpoint for v in self.views])
+
+    def clearance(self, X: np.ndarray) -> np.ndarray:
+        """The largest FreeSpace.clearance over the views (q,): > 0 where some view saw X (q, 3) empty."""
+        return np.max([v.clearance(X) for v in self.views], axis=0)
+
+    def to_frame(self, frame: Frame) -> SeenSpace:
+        return SeenSpace(tuple(v.to_frame(frame) for v in self.views))
+
+
 def _project(X: np.ndarray, c: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Depth t (q,) along the optical axis and image-plane coordinates (q, 2) at unit depth."""
     d = (X - c) @ axes.T
@@ -113,7 +149,7 @@ REVOLUTION_FIT = 0.011
 NORMAL_TOLERANCE = 0.0005  # metres: centres this close to the best normal-line distance tie
 
 
-def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace, margin: float,
+def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace | SeenSpace, margin: float,
                   normals: np.ndarray | None = None, steps: int = 25, n_search: int = 250) -> Symmetry:
     """The vertical axis whose 180-degree turn of the observed points (N, 3) puts the fewest of them in
     seen-free space (more than ``margin`` metres in front of the surface, or off the silhouette).
@@ -160,7 +196,7 @@ def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace, margin: f
 
 
 def _symmetry_at(centre_2d: np.ndarray, points: np.ndarray, coords: np.ndarray, plane: np.ndarray,
-                 up: np.ndarray, free: FreeSpace, margin: float) -> Symmetry:
+                 up: np.ndarray, free: FreeSpace | SeenSpace, margin: float) -> Symmetry:
     """The Symmetry about the vertical axis through plane coordinates centre_2d (2,), with the fraction of
     all the points (N, 3; coords (N, 2) in the plane) that its turn puts in seen-free space."""
     centre = centre_2d @ plane + (points.mean(axis=0) @ up) * up
@@ -209,8 +245,8 @@ def _line_distance(centres: np.ndarray, through: np.ndarray, directions: np.ndar
     return np.abs(rel[..., 0] * directions[None, :, 1] - rel[..., 1] * directions[None, :, 0])
 
 
-def _violations(points: np.ndarray, coords: np.ndarray, grid: np.ndarray, plane: np.ndarray, free: FreeSpace,
-                margin: float) -> np.ndarray:
+def _violations(points: np.ndarray, coords: np.ndarray, grid: np.ndarray, plane: np.ndarray,
+                free: FreeSpace | SeenSpace, margin: float) -> np.ndarray:
     """For each candidate centre (g, 2) in plane coordinates, how many turned points land in seen-free
     space."""
     shift = 2.0 * (grid[:, None, :] - coords[None, :, :])  # (g, N, 2) horizontal displacement per point

@@ -14,7 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from pipeline.baselines import Frame, body_axis
-from pipeline.freespace import FreeSpace
+from pipeline.freespace import FreeSpace, SeenSpace
 from pipeline.locomo import GraspSet
 from pipeline.nextview import arc_middle_turn, suggest_viewpoint, turned
 
@@ -57,7 +57,8 @@ class NoGrasp:
 
 
 def posed_part(posed: np.ndarray | None, values: np.ndarray, observed: np.ndarray,
-               camera: np.ndarray | None = None, up: np.ndarray | None = None) -> Surface | None:
+               camera: np.ndarray | None = None, up: np.ndarray | None = None,
+               free: SeenSpace | None = None) -> Surface | None:
     """The reference's stored vertices as the transfer posed them (posed (S, 3) cloud frame), with their task
     values (S,) and which lie within SEEN_RADIUS of the observed points (N, 3); None without a pose.
 
@@ -65,7 +66,8 @@ def posed_part(posed: np.ndarray | None, values: np.ndarray, observed: np.ndarra
     an observed point nor in space the camera saw empty) is turned about the object's vertical axis to the
     middle of the arc of places that keep it so (nextview.arc_middle_turn); the view does not say where on
     that arc it is. The turn is about the body's axis (vertical_axis_point), so a turned handle stays at the
-    body's side."""
+    body's side. free: what several views saw empty (the camera is then the latest), instead of the
+    camera's view of the observed points."""
     if posed is None:
         return None
     tree = cKDTree(observed)
@@ -75,7 +77,7 @@ def posed_part(posed: np.ndarray | None, values: np.ndarray, observed: np.ndarra
 
     part = _task_part(values)
     if camera is not None and up is not None and part.any():
-        free = FreeSpace.from_view(observed, np.asarray(camera, float))
+        free = FreeSpace.from_view(observed, np.asarray(camera, float)) if free is None else free
         up = np.asarray(up, float) / np.linalg.norm(up)
 
         def out_of_sight(points: np.ndarray) -> bool:

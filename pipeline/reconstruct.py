@@ -24,7 +24,7 @@ from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
 from pipeline.cloud import Cloud, CloudError, scene_frame, voxel_downsample, voxel_for_count
-from pipeline.freespace import FreeSpace, Symmetry, find_symmetry, table_axes
+from pipeline.freespace import FreeSpace, SeenSpace, Symmetry, find_symmetry, table_axes
 from pipeline.gpis import GPIS, available_workers
 from pipeline.isosurface import keep_components_near, sparse_marching_cubes
 from pipeline.meshmap import vertex_normals
@@ -83,7 +83,7 @@ class TrainingSet:
     kind: np.ndarray
     surface: np.ndarray  # (s, 3) observed + mirrored surface points
     symmetry: Symmetry | None
-    free: FreeSpace | None  # the view's seen-free space, if a viewpoint was given
+    free: FreeSpace | SeenSpace | None  # the views' seen-free space, if a viewpoint was given
     margin: float  # metres in front of the observed surface that count as clearly free
 
 
@@ -91,11 +91,13 @@ OBSERVED, MIRRORED, SHELL, FREE, BOX = range(5)
 
 
 def reconstruct(cloud: Cloud, support_plane: np.ndarray | None = None, viewpoint: np.ndarray | None = None,
-                params: GPISParams | None = None) -> Reconstruction:
+                params: GPISParams | None = None, free: SeenSpace | None = None) -> Reconstruction:
     """Closed mesh of the object in a cleaned cloud (``pipeline.cloud.clean_cloud``), with GP variance.
 
     support_plane: (4,) [nx, ny, nz, d], n up, n.x + d = 0 on the table; gives 'up' and closes the bottom.
     viewpoint: (3,) camera position; gives seen-free space and enables the symmetric completion.
+    free: for a cloud merged from several views (pipeline.views), their seen-free space in the cloud's
+    frame; viewpoint is then the latest camera, which only sets the frame the grids are laid out in.
     Deterministic for a given input; with a support plane, the same scene in any frame of the robot's gives
     the same surface (it is built in ``scene_frame``).
     """
@@ -112,9 +114,10 @@ def reconstruct(cloud: Cloud, support_plane: np.ndarray | None = None, viewpoint
     if frame is not None:
         points, normals = frame.to_canonical(points), normals @ frame.R.T
         plane, view = np.array([0.0, 0.0, 1.0, 0.0]), None if view is None else frame.to_canonical(view)
+        free = None if free is None else free.to_frame(frame)
     workers = available_workers()  # BLAS's own thread count, read before it is held to one
     with threadpool_limits(limits=1, user_api="blas"):  # threaded BLAS stalls on a busy machine
-        result = _reconstruct(points, normals, plane, view, params or GPISParams(), workers)
+        result = _reconstruct(points, normals, plane, view, params or GPISParams(), workers, free)
     if frame is not None:
         result.vertices, result.normals = frame.from_canonical(result.vertices), result.normals @ frame.R
         centre = result.diagnostics["symmetry_centre"]
@@ -124,10 +127,10 @@ def reconstruct(cloud: Cloud, support_plane: np.ndarray | None = None, viewpoint
 
 
 def _reconstruct(points: np.ndarray, normals: np.ndarray, plane: np.ndarray | None, view: np.ndarray | None,
-                 params: GPISParams, workers: int) -> Reconstruction:
+                 params: GPISParams, workers: int, free: SeenSpace | None = None) -> Reconstruction:
     timings: dict[str, float] = {}
     start = time.perf_counter()
-    training = build_training_set(points, normals, plane, view, params)
+    training = build_training_set(points, normals, plane, view, params, free)
     timings["labels"] = time.perf_counter() - start
 
     # Normalise: centre on the surface's box, unit half-extent, so the noise levels do not depend on size.
@@ -209,10 +212,13 @@ def _unit_plane(support_plane: np.ndarray | None) -> np.ndarray | None:
 # ----------------------------------------------------------------------------------------------------------
 
 def build_training_set(points: np.ndarray, normals: np.ndarray, plane: np.ndarray | None,
-                       viewpoint: np.ndarray | None, params: GPISParams) -> TrainingSet:
-    """Labelled training points from the observed points (N, 3) with outward normals (N, 3)."""
+                       viewpoint: np.ndarray | None, params: GPISParams,
+                       free: SeenSpace | None = None) -> TrainingSet:
+    """Labelled training points from the observed points (N, 3) with outward normals (N, 3); the seen-free
+    space is the viewpoint's, or ``free`` (several views) when given."""
     spacing = float(np.median(cKDTree(points).query(points, k=2)[0][:, 1]))
-    free = None if viewpoint is None else FreeSpace.from_view(points, viewpoint)
+    if free is None and viewpoint is not None:
+        free = FreeSpace.from_view(points, viewpoint)
     margin = max(3.0 * spacing, 0.003)  # what counts as clearly in front of the surface
 
     surface, surface_normals = _subsample(points, normals, params.n_surface)
@@ -237,8 +243,7 @@ def build_training_set(points: np.ndarray, normals: np.ndarray, plane: np.ndarra
     margin_box = params.box_margin * float((hi - lo).max())
     tree = cKDTree(surface)
     if free is not None:
-        exterior = _free_points(points, viewpoint, free, lo - margin_box, hi + margin_box, margin, plane,
-                                params)
+        exterior = _free_points(points, free, lo - margin_box, hi + margin_box, margin, plane, params)
         parts.append((exterior, tree.query(exterior)[0], params.noise_free, FREE))
     box = _box_points(surface, margin_box, plane)
     parts.append((box, tree.query(box)[0], params.noise_free, BOX))
@@ -257,7 +262,8 @@ def _subsample(points: np.ndarray, normals: np.ndarray, n: int) -> tuple[np.ndar
     return points[keep], normals[keep]
 
 
-def _mirror(points: np.ndarray, normals: np.ndarray, symmetry: Symmetry, free: FreeSpace, margin: float,
+def _mirror(points: np.ndarray, normals: np.ndarray, symmetry: Symmetry, free: FreeSpace | SeenSpace,
+            margin: float,
             spacing: float, params: GPISParams) -> tuple[np.ndarray, np.ndarray]:
     """Turned copies of the observed points, without those that land in seen-free space (appendages such as a
     handle, which has no twin) or on an observed point facing the same way (where the turn maps the seen side
@@ -271,16 +277,17 @@ def _mirror(points: np.ndarray, normals: np.ndarray, symmetry: Symmetry, free: F
     return _subsample(turned[keep], turned_normals[keep], params.n_mirrored)
 
 
-def _free_points(points: np.ndarray, viewpoint: np.ndarray, free: FreeSpace, lo: np.ndarray, hi: np.ndarray,
+def _free_points(points: np.ndarray, free: FreeSpace | SeenSpace, lo: np.ndarray, hi: np.ndarray,
                  margin: float, plane: np.ndarray | None, params: GPISParams) -> np.ndarray:
-    """Up to ``n_free`` exterior points the camera saw to be empty: a lattice over the box and points along
-    the rays in front of the observed surface, kept only when clearly free and above the table."""
+    """Up to ``n_free`` exterior points the cameras saw to be empty: a lattice over the box and points along
+    the rays from the observed surface to each camera, kept only when clearly free and above the table."""
     axes = [np.linspace(a, b, 9) for a, b in zip(lo, hi, strict=True)]
     lattice = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    rays = viewpoint - points
+    starts = np.tile(points, (len(free.cameras), 1))
+    rays = np.vstack([camera - points for camera in free.cameras])
     rays /= np.linalg.norm(rays, axis=1, keepdims=True)
     extent = float((hi - lo).max())
-    along = np.vstack([points + s * extent * rays for s in (0.08, 0.2)])
+    along = np.vstack([starts + s * extent * rays for s in (0.08, 0.2)])
     candidates = np.vstack([lattice, along])
     keep = free.clearance(candidates) > margin
     if plane is not None:

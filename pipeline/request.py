@@ -47,11 +47,12 @@ class Request:
 
 
 def prepare_request(target, observed_points: np.ndarray, support_plane=None, up=None,
-                    viewpoint=None, max_observed: int = 600) -> Request:
+                    viewpoint=None, max_observed: int = 600, free=None) -> Request:
     """Put the target (Reconstruction-like: vertices (M, 3), faces) and the observed points (N, 3, cloud
     frame) upright. Gravity comes from support_plane [nx, ny, nz, d] (n up, the table at height -d), else from
     ``up`` (the base is then the lowest observed point), else the cloud frame's +z (REP 103 robot base
-    frames)."""
+    frames). The seen-free space is the viewpoint's, or ``free`` (freespace.SeenSpace of several views,
+    cloud frame; viewpoint then the latest camera) when given."""
     from pipeline.cloud import voxel_downsample, voxel_for_count
 
     vertices = np.asarray(target.vertices, float)
@@ -72,16 +73,17 @@ def prepare_request(target, observed_points: np.ndarray, support_plane=None, up=
         base = float((observed @ up).min())
     heading = None if viewpoint is None else observed.mean(axis=0) - np.asarray(viewpoint, float)
     frame = bl.Frame.upright(vertices, up, base, heading)
-    free = None
-    if viewpoint is not None:
+    space = free
+    if space is None and viewpoint is not None:
         from pipeline.freespace import FreeSpace
 
         space = FreeSpace.from_view(observed, np.asarray(viewpoint, float))
-
-        def free(X: np.ndarray) -> np.ndarray:
+    clearance = None
+    if space is not None:
+        def clearance(X: np.ndarray) -> np.ndarray:
             return space.clearance(frame.from_canonical(X))
 
     observed = frame.to_canonical(observed)
     if len(observed) > max_observed:  # on a grid along the frame's axes, which turn with the scene
         observed = observed[voxel_downsample(observed, voxel_for_count(observed, max_observed))]
-    return Request(frame, frame.to_canonical(vertices), faces, observed, free)
+    return Request(frame, frame.to_canonical(vertices), faces, observed, clearance)

@@ -19,12 +19,14 @@ from scipy.spatial.transform import Rotation
 
 from pipeline.cloud import Cloud, clean_cloud
 from pipeline.errors import PipelineError
+from pipeline.freespace import SeenSpace
 from pipeline.grippers import GRIPPERS, Gripper
 from pipeline.locomo import GraspSet, LocomoParams, plan
 from pipeline.nograsp import Surface, explain, posed_part
 from pipeline.reconstruct import Reconstruction, reconstruct
 from pipeline.region import REGION_MODES, graspable_region, normalised_variance, utility
 from pipeline.transfer import METHODS, ReferenceModel, prepare_reference, transfer
+from pipeline.views import View, ViewsError, observe_views, parse_views
 
 Progress = Callable[[str, float], None]
 
@@ -50,8 +52,10 @@ def _vector(value, n: int, name: str) -> tuple[float, ...] | None:
 @dataclass
 class PlanParams:
     """Request parameters (API.md). support_plane: [nx, ny, nz, d] with n.x + d = 0 on the table, n up, in the
-    cloud's frame; viewpoint: the camera position in that frame. transfer: the transfer method (beyond the
-    API's list: the baselines of the paper's Table I are selectable)."""
+    cloud's frame; viewpoint: the camera position in that frame. views (beyond API.md): a cloud of several
+    views, [{"viewpoint": [x, y, z], "n_points": K}, ...] in the order of its points (pipeline.views), in
+    place of viewpoint. transfer: the transfer method (beyond the API's list: the baselines of the paper's
+    Table I are selectable)."""
 
     k_u: float = 0.8
     epsilon: float = 0.5
@@ -61,10 +65,19 @@ class PlanParams:
     support_plane: tuple[float, float, float, float] | None = None
     viewpoint: tuple[float, float, float] | None = None
     transfer: str = "default"
+    views: tuple[View, ...] | None = None
 
     def __post_init__(self) -> None:
         self.support_plane = _vector(self.support_plane, 4, "support_plane")
         self.viewpoint = _vector(self.viewpoint, 3, "viewpoint")
+        if self.views is not None:
+            if self.viewpoint is not None:
+                raise PlanError("give viewpoint (one view) or views (several), not both: each view in views "
+                                "has its own viewpoint", "invalid_views")
+            try:
+                self.views = parse_views(self.views)
+            except ViewsError as exc:
+                raise PlanError(str(exc), exc.code, exc.details) from exc
         if self.support_plane is not None and math.hypot(*self.support_plane[:3]) < 1e-9:
             raise PlanError("support_plane's normal [nx, ny, nz] must not be zero", "invalid_support_plane")
         for name, lo, hi, closed in (("k_u", 0.0, 1.0, True), ("epsilon", 0.0, 1.0, False)):
@@ -111,13 +124,17 @@ class PlanParams:
 
     @property
     def camera(self) -> np.ndarray | None:
-        """viewpoint as an array (3,), or None."""
+        """The camera position (3,): viewpoint, or the last of the views (where the robot looks from now),
+        or None."""
+        if self.views is not None:
+            return np.asarray(self.views[-1].viewpoint, float)
         return None if self.viewpoint is None else np.asarray(self.viewpoint, float)
 
     def to_dict(self) -> dict:
         out = asdict(self)
         for key in ("support_plane", "viewpoint"):
             out[key] = None if out[key] is None else list(out[key])
+        out["views"] = None if self.views is None else [v.to_dict() for v in self.views]
         return out
 
 
@@ -270,13 +287,13 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
                         "invalid_task_values")
     gripper = GRIPPERS[params.gripper]
 
-    cleaned, recon = observe(cloud, params, stage)
+    cleaned, recon, seen_free = observe(cloud, params, stage)
     if reference.model is None:
         stage("prepare_reference", 0.45)
     model = reference.prepared()
     stage("transfer", 0.55)
     moved = transfer(model, task_values, recon, cleaned.points, params.plane, params.transfer,
-                     viewpoint=params.camera)
+                     viewpoint=params.camera, free=seen_free)
     stage("region", 0.8)
     g = moved.values
     u, seen, region = task_region(recon, cleaned.points, g, params)
@@ -289,6 +306,7 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
     report("done", 1.0)
 
     stats = {"n_points": int(len(cloud.points)), "n_points_cleaned": int(len(cleaned.points)),
+             "n_views": 1 if params.views is None else len(params.views),
              "n_reconstruction_vertices": int(len(recon.vertices)),
              "graspable_fraction": area_fraction(recon.vertices, recon.faces, region),
              "observed_fraction": area_fraction(recon.vertices, recon.faces, seen),
@@ -298,7 +316,8 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
     stats.update(part_hidden=False, suggested_viewpoint=None)
     if len(grasps) == 0:
         answer = explain(grasps, params, Surface(recon.vertices, g, seen), u, region,
-                         posed_part(moved.posed, task_values, cleaned.points, params.camera, params.up))
+                         posed_part(moved.posed, task_values, cleaned.points, params.camera, params.up,
+                                    seen_free))
         stats.update(reason_code=grasps.reason_code, reason=answer.reason, part_hidden=answer.part_hidden,
                      suggested_viewpoint=answer.suggested_viewpoint,
                      part_unseen_fraction=answer.part_unseen_fraction)
@@ -306,14 +325,21 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
                   timings, cleaned.points, recon, g, u, region, params.to_dict())
 
 
-def observe(cloud: Cloud, params: PlanParams, stage: Progress | None = None) -> tuple[Cloud, Reconstruction]:
-    """The task-independent stages: the cleaned cloud and its GPIS reconstruction. stage(name, fraction) is
-    called as each starts."""
+def observe(cloud: Cloud, params: PlanParams,
+            stage: Progress | None = None) -> tuple[Cloud, Reconstruction, SeenSpace | None]:
+    """The task-independent stages: the cleaned cloud, its GPIS reconstruction and, for a cloud of several
+    views, what they saw empty (None for one view: each stage rebuilds that from the viewpoint).
+    stage(name, fraction) is called as each starts."""
     mark = stage or (lambda name, fraction: None)
     mark("clean", 0.0)
-    cleaned = clean_cloud(cloud, viewpoint=params.camera, support_plane=params.plane)
+    seen_free = None
+    if params.views is None:
+        cleaned = clean_cloud(cloud, viewpoint=params.camera, support_plane=params.plane)
+    else:
+        cleaned, seen_free = observe_views(cloud, params.views, params.plane)
     mark("reconstruct", 0.05)
-    return cleaned, reconstruct(cleaned, support_plane=params.plane, viewpoint=params.camera)
+    recon = reconstruct(cleaned, support_plane=params.plane, viewpoint=params.camera, free=seen_free)
+    return cleaned, recon, seen_free
 
 
 def task_region(recon: Reconstruction, observed: np.ndarray, g: np.ndarray,

@@ -202,13 +202,14 @@ def prepare_reference(vertices: np.ndarray, faces: np.ndarray, up=(0, 0, 1), n_s
 
 def transfer(reference: ReferenceModel, values: np.ndarray, target, observed_points: np.ndarray,
              support_plane=None, method: str = "default", *, viewpoint=None, up=None,
-             scale: bool = True, cache: dict | None = None) -> TransferResult:
+             scale: bool = True, cache: dict | None = None, free=None) -> TransferResult:
     """Carry ``values`` (S,) on the reference's stored vertices to the target's vertices; (S, T) carries T
     task functions at once with one alignment.
 
     target: Reconstruction-like (vertices (M, 3), faces (F, 3)) in the cloud frame; observed_points (N, 3):
     the observed cloud in that frame; support_plane (4,) or None; viewpoint (3,): the camera, which makes
-    seen-free space usable to choose between poses; up: gravity when there is no support plane; scale:
+    seen-free space usable to choose between poses (free: a freespace.SeenSpace of several views, in the
+    cloud frame, instead); up: gravity when there is no support plane; scale:
     estimate the reference-to-target scale (class transfer; set False for the object itself). Returns values
     (M,) or (M, T) in [0, 1]. cache: a dict kept by the caller for one target and observation: the upright
     request, the alignments (per reference and scale mode) and the target's spectrum are computed once and
@@ -224,7 +225,7 @@ def transfer(reference: ReferenceModel, values: np.ndarray, target, observed_poi
     t0, c0 = time.perf_counter(), time.process_time()
     cache = {} if cache is None else cache
     if "request" not in cache:
-        cache["request"] = prepare_request(target, observed_points, support_plane, up, viewpoint)
+        cache["request"] = prepare_request(target, observed_points, support_plane, up, viewpoint, free=free)
     run = {"default": transfer_default, "fm": transfer_fm, "icp": transfer_icp, "cpd": transfer_cpd}[method]
     request = cache["request"]
     g, diagnostics = run(reference, values, request, scale, cache)

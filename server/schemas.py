@@ -132,6 +132,12 @@ class CloudIn(Strict):
     normals: list[list[float]] | None = None
 
 
+class ViewIn(Strict):
+    viewpoint: Vec3 = Field(description="this view's camera position [x, y, z] in the cloud's frame")
+    n_points: Annotated[int, Field(ge=1, le=200_000)] = Field(
+        description="how many of the cloud's points, following the previous view's, this camera gave")
+
+
 class PlanParamsIn(BaseModel):
     """The documented parameters; any other field is passed on to PlanParams.from_dict, which checks it."""
 
@@ -145,6 +151,9 @@ class PlanParamsIn(BaseModel):
     support_plane: Annotated[list[Finite], Field(min_length=4, max_length=4)] | None = Field(
         None, description="[nx, ny, nz, d], n.x + d = 0, n up")
     viewpoint: Vec3 | None = Field(None, description="camera position [x, y, z]")
+    views: Annotated[list[ViewIn], Field(min_length=1, max_length=10)] | None = Field(
+        None, description="instead of viewpoint, for a cloud of several views (the robot looked again): each "
+        "view's camera and point count, in the order of the cloud's points")
 
 
 class GraspRequestFields(Strict):

@@ -1,13 +1,13 @@
 """One simulated trial: place a test object at random on the table, take one depth view, plan task-informed
 grasps with the class reference (pipeline.run.plan_grasps) for each task, and execute the best grasp whose
 approach is free, then score it. When the answer is no grasp because the task's part is out of sight, the
-robot looks again from the viewpoint the answer suggests (stats.suggested_viewpoint) and plans on that view,
-up to max_views views per task.
+robot looks again from the viewpoint the answer suggests (stats.suggested_viewpoint) and plans on the views so
+far together (params ``views``), up to max_views views per task.
 
 Per task: right part (both planned contacts within 1 cm of the task's true part, dataset README), protocol
 success (sim.protocol), whether the top-ranked reachable grasp was the one used, how many grasps were skipped
 because the approach ran into the object or under the table, and whether the hand can grasp the true part at
-all in this placement, in the simulation (part_reachable).
+all in this placement, in the simulation (part_reachable, or the executed grasp held it).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from bench.dataset import DatasetObject, part_grasps, part_success
 from pipeline.cloud import Cloud, CloudError
 from pipeline.grippers import GRIPPERS
 from pipeline.run import PlanParams, plan_grasps
+from pipeline.views import View
 from sim.camera import capture, look_at, sample_viewpoint
 from sim.gripper import grip_force
 from sim.protocol import check_approach, execute, grasp_pose
@@ -64,14 +65,19 @@ def run_trial(obj: DatasetObject, reference: PreparedReference, tasks: list[str]
         for task in tasks:
             row = {"views": 1, **_plan_and_execute(client, body, T_world_object, obj, reference, task, points,
                                                    params)}
+            seen = [(points, T_world_camera[:3, 3])]
             while row["views"] < max_views and row["n_grasps"] == 0 and row["suggested_viewpoint"]:
                 eye = np.asarray(row["suggested_viewpoint"])  # the camera moves there, aimed at the object
-                again = dataclasses.replace(params, viewpoint=tuple(eye))
-                more = capture(client, body.body, look_at(eye, centre), rng)
+                seen.append((capture(client, body.body, look_at(eye, centre), rng), eye))
+                views = tuple(View(tuple(camera), len(p)) for p, camera in seen)  # one request, every view
+                again = dataclasses.replace(params, viewpoint=None, views=views)
+                merged = np.vstack([p for p, _ in seen])
                 row = {"views": row["views"] + 1, "first_reason_code": row.get("first_reason_code",
                                                                                 row["reason_code"]),
-                       **_plan_and_execute(client, body, T_world_object, obj, reference, task, more, again)}
-            feasible = part_reachable(client, body.body, obj, T_world_object, task, gripper)
+                       **_plan_and_execute(client, body, T_world_object, obj, reference, task, merged,
+                                           again)}
+            held = row["success"] and row["right_part"]  # a grasp that worked shows the part can be grasped
+            feasible = held or part_reachable(client, body.body, obj, T_world_object, task, gripper)
             rows.append({**base, "task": task, "feasible": feasible, **row})
         return rows
     finally:

@@ -125,7 +125,7 @@ def test_result_names_its_effective_params(planned, view):
     params = result.to_dict()["params"]
     assert params == {"k_u": 0.8, "epsilon": 0.5, "region": "uncertainty", "max_grasps": 10,
                       "gripper": "pg70", "support_plane": [0.0, 0.0, 1.0, 0.0],
-                      "viewpoint": view.viewpoint.tolist(), "transfer": "default"}
+                      "viewpoint": view.viewpoint.tolist(), "transfer": "default", "views": None}
     assert PlanParams.from_dict(params).to_dict() == params  # the job can be replayed from its Result
 
 
@@ -169,6 +169,11 @@ def test_no_grasp_is_a_result_with_a_reason(reference, view):
     ({"support_plane": [0, 0, 1]}, "invalid_support_plane"),
     ({"viewpoint": ["a", 0, 0]}, "invalid_viewpoint"),
     ({"k_u": 0.5, "ku": 0.5}, "unknown_param"),
+    ({"viewpoint": [0.4, 0, 0.5], "views": [{"viewpoint": [0.4, 0, 0.5], "n_points": 100}]}, "invalid_views"),
+    ({"views": []}, "invalid_views"),
+    ({"views": [{"viewpoint": [0.4, 0], "n_points": 100}]}, "invalid_views"),
+    ({"views": [{"viewpoint": [0.4, 0, 0.5], "n_points": 0}]}, "invalid_views"),
+    ({"views": [{"viewpoint": [0.4, 0, 0.5], "n_points": 100, "camera": "left"}]}, "invalid_views"),
 ])
 def test_bad_params_raise_with_a_code(params, code):
     with pytest.raises(PlanError) as err:
@@ -202,6 +207,24 @@ def test_cli_caches_the_reference(tmp_path, monkeypatch):
     task = tmp_path / "task.json"
     task.write_text(json.dumps({"points": [[0, 0, 0.04]], "values": [1], "lengthscale": 0.02}))
     assert read_task(task, None)[0] == "task"
+
+
+def test_cli_reads_several_views_with_their_cameras(dataset):
+    """tigrasp plan --cloud A --cloud B: the clouds merged in order, each view's camera from --viewpoint or
+    from its .npz's T_world_camera; a --viewpoint count that does not match the clouds is refused."""
+    from cli.plan import read_views
+
+    views = dataset["ycb_025_mug"].views()[:2]
+    paths = [dataset["ycb_025_mug"].root / v["file"] for v in dataset["ycb_025_mug"].record["views"][:2]]
+    cloud, viewpoint, described = read_views(paths, None)
+    assert viewpoint is None and len(cloud.points) == sum(len(v.points) for v in views)
+    assert np.allclose(cloud.points[:len(views[0].points)], views[0].points)
+    assert described == [{"viewpoint": v.viewpoint.tolist(), "n_points": len(v.points)} for v in views]
+    assert PlanParams(views=described).camera.tolist() == views[1].viewpoint.tolist()
+    one, camera, none = read_views(paths[:1], [[0.4, 0.0, 0.5]])
+    assert camera == [0.4, 0.0, 0.5] and none is None and len(one.points) == len(views[0].points)
+    with pytest.raises(ValueError, match="2 --cloud and 1 --viewpoint"):
+        read_views(paths, [[0.4, 0.0, 0.5]])
 
 
 def test_observation_support_prefers_seen_surface():
@@ -280,6 +303,38 @@ def test_looking_again_from_the_suggestion_finds_the_handle(dataset, hidden_hand
     assert again.grasps and again.stats["part_hidden"] is False and again.stats["suggested_viewpoint"] is None
     contacts = view.to_object(np.array(again.grasps[0]["contacts"]))
     assert part_success(contacts[None], np.asarray(pitcher.mesh.vertices), pitcher.region("drink"))[0]
+    # both views in one request, as the robot has them: each view's points after the other's, with its camera
+    views = [{"viewpoint": view.viewpoint.tolist(), "n_points": len(view.points)},
+             {"viewpoint": eye.tolist(), "n_points": len(points)}]
+    both = plan_grasps(reference, values, Cloud(np.vstack([view.points, points])),
+                       PlanParams.from_dict({**params.to_dict(), "viewpoint": None, "views": views}))
+    assert both.grasps and both.stats["n_views"] == 2 and both.params["views"] == views
+    contacts = view.to_object(np.array(both.grasps[0]["contacts"]))
+    assert part_success(contacts[None], np.asarray(pitcher.mesh.vertices), pitcher.region("drink"))[0]
+    seen_twice = both.stats["observed_fraction"]
+    assert seen_twice > max(result.stats["observed_fraction"], again.stats["observed_fraction"])
+
+
+def test_views_must_describe_the_cloud(view):
+    """A views parameter whose counts do not add up to the cloud, or a view whose camera sits in its own
+    points, is refused with the view named; a view's points are checked against its own camera only."""
+    from pipeline.cloud import CloudError
+    from pipeline.views import ViewsError, check_views, parse_views
+
+    points, table = view.points, [0, 0, 1, 0]
+    half, rest = len(points) // 2, len(points) - len(points) // 2
+    camera = view.viewpoint.tolist()
+
+    def views(second_camera: list[float], second_count: int):
+        return parse_views([{"viewpoint": camera, "n_points": half},
+                            {"viewpoint": second_camera, "n_points": second_count}])
+
+    with pytest.raises(ViewsError, match=f"add up to {len(points) - 1}, but the cloud has {len(points)}"):
+        check_views(points, table, views(camera, rest - 1))
+    check_views(points, table, views(camera, rest))
+    with pytest.raises(CloudError, match="^view 1: the viewpoint") as err:
+        check_views(points, table, views(points[half:].mean(axis=0).tolist(), rest))
+    assert err.value.code == "invalid_viewpoint" and err.value.details["view"] == 1
 
 
 def test_plan_prints_where_to_look_again(capsys):
@@ -290,7 +345,8 @@ def test_plan_prints_where_to_look_again(capsys):
     print_summary({"task": "drink", "stats": stats, "grasps": [], "timings": {"total": 1.0}})
     out = capsys.readouterr().out
     assert "no grasp: the handle may be hidden" in out
-    assert "look again from (0.400, -0.250, 0.398): --viewpoint 0.400 -0.250 0.398" in out
+    assert "look again from (0.400, -0.250, 0.398), then plan on both views: add --cloud NEW --viewpoint " \
+           "0.400 -0.250 0.398" in out
     print_summary({"task": "drink", "stats": {**stats, "suggested_viewpoint": None}, "grasps": [],
                    "timings": {}})
     assert "look again" not in capsys.readouterr().out

@@ -273,15 +273,20 @@ class ReviewPanel:
             self._draw_grasp()
 
     def _draw_cameras(self) -> None:
-        """The request's camera, and where the answer suggests to look from when the part was hidden."""
+        """The request's camera (each view's, for a cloud of several), and where the answer suggests to look
+        from when the part was hidden."""
         assert self.job is not None and self.job.result is not None
         centre = 0.5 * (self.vertices.min(axis=0) + self.vertices.max(axis=0))
-        cameras = (("viewpoint", self.job.result.params, "camera", (120, 120, 120)),
-                   ("suggested_viewpoint", self.job.result.stats, "look from here: the part was hidden",
-                    (20, 160, 60)))
-        for key, source, label, color in cameras:
-            if source.get(key):
-                show_camera(self.session.client.scene, f"/job/data/{key}", source[key], centre, label, color)
+        params, stats = self.job.result.params, self.job.result.stats
+        views = params.get("views") or []
+        cameras = [("viewpoint", params.get("viewpoint"), "camera", (120, 120, 120))]
+        cameras += [(f"views/{k}", view["viewpoint"], f"camera of view {k}", (120, 120, 120))
+                    for k, view in enumerate(views)]
+        cameras.append(("suggested_viewpoint", stats.get("suggested_viewpoint"),
+                        "look from here: the part was hidden", (20, 160, 60)))
+        for key, position, label, color in cameras:
+            if position:
+                show_camera(self.session.client.scene, f"/job/data/{key}", position, centre, label, color)
 
     def _draw_grasp(self) -> None:
         assert self.job is not None and self.job.result is not None

@@ -164,13 +164,18 @@ def _plan_params(fields: GraspRequestFields) -> dict[str, Any]:
 
 
 def _check_view(cloud: Any, params: dict[str, Any]) -> None:
-    """The cloud against its support plane and viewpoint (a flipped plane, a camera inside the cloud, a cloud
-    in millimetres): 422 now rather than a failed job later."""
+    """The cloud against its support plane and viewpoint, or each view's points against its own camera (a
+    flipped plane, a camera inside the cloud, a cloud in millimetres, point counts that do not add up): 422
+    now rather than a failed job later."""
     from pipeline.cloud import CloudError, check_view
+    from pipeline.views import ViewsError, check_views, parse_views
 
     try:
-        check_view(cloud.points, params.get("support_plane"), params.get("viewpoint"))
-    except CloudError as exc:
+        if params.get("views"):
+            check_views(cloud.points, params.get("support_plane"), parse_views(params["views"]))
+        else:
+            check_view(cloud.points, params.get("support_plane"), params.get("viewpoint"))
+    except (CloudError, ViewsError) as exc:
         raise from_pipeline(exc) from exc
 
 

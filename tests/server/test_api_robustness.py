@@ -70,6 +70,34 @@ def test_geometry_that_cannot_work_is_refused_at_request_time(world):
     assert snapshot(world.db) == before
 
 
+def test_a_cloud_of_two_views_is_planned_as_one(world):
+    """Two views in one request (params ``views``): counts that do not add up, views next to a viewpoint and
+    a camera in its own view's points are refused at request time, naming the view; the cylinder's two
+    sides, each with its own camera, are planned together."""
+    back = world.cloud * [-1.0, -1.0, 1.0]  # the side a camera at -x sees
+    request = {"object_id": world.object.id, "task": "pour",
+               "cloud": {"points": np.vstack([world.cloud, back]).tolist()}}
+    views = [{"viewpoint": CAMERA, "n_points": len(world.cloud)},
+             {"viewpoint": [-0.4, 0.0, 0.1], "n_points": len(back)}]
+
+    def params(**extra: object) -> dict:
+        return {**request, "params": {"support_plane": [0, 0, 1, 0], **extra}}
+
+    before = snapshot(world.db)
+    short = [views[0], {**views[1], "n_points": len(back) - 1}]
+    assert "add up to" in _error(_grasp(world, json=params(views=short)), 422, "invalid_views")["message"]
+    _error(_grasp(world, json=params(viewpoint=CAMERA, views=views)), 422, "invalid_views")
+    inside = [views[0], {**views[1], "viewpoint": back[0].tolist()}]
+    error = _error(_grasp(world, json=params(views=inside)), 422, "invalid_viewpoint")
+    assert error["message"].startswith("view 1: ") and error["details"]["view"] == 1
+    assert snapshot(world.db) == before
+    response = _grasp(world, json=params(views=views), params={"wait": 60})
+    assert response.status_code == 200, response.text
+    job = response.json()
+    assert job["status"] == "succeeded", job["error"]
+    assert job["result"]["stats"]["n_views"] == 2 and job["result"]["params"]["views"] == views
+
+
 def test_unusual_but_valid_clouds_are_accepted(world):
     """A CSV with a header and a BOM, an organised H x W x 3 array, duplicated points, and the table plane in
     the cloud: each is queued."""
