@@ -208,7 +208,7 @@ def orient_normals(points: np.ndarray, normals: np.ndarray,
 
 
 def thin_in_scene(points: np.ndarray, target: int, plane: np.ndarray | None,
-          viewpoint: np.ndarray | None) -> np.ndarray:
+                  viewpoint: np.ndarray | None) -> np.ndarray:
     """Indices of about ``target`` of the points (N, 3), one per voxel of a grid laid out in the scene's
     frame (so the choice does not depend on the robot's frame)."""
     frame = scene_frame(points, plane, None if viewpoint is None else np.asarray(viewpoint, float))

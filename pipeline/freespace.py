@@ -68,7 +68,6 @@ class FreeSpace:
         out[t <= 0] = -np.inf
         return out
 
-
     @property
     def cameras(self) -> np.ndarray:
         """The camera positions (1, 3)."""

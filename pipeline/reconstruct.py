@@ -263,8 +263,7 @@ def _subsample(points: np.ndarray, normals: np.ndarray, n: int) -> tuple[np.ndar
 
 
 def _mirror(points: np.ndarray, normals: np.ndarray, symmetry: Symmetry, free: FreeSpace | SeenSpace,
-            margin: float,
-            spacing: float, params: GPISParams) -> tuple[np.ndarray, np.ndarray]:
+            margin: float, spacing: float, params: GPISParams) -> tuple[np.ndarray, np.ndarray]:
     """Turned copies of the observed points, without those that land in seen-free space (appendages such as a
     handle, which has no twin) or on an observed point facing the same way (where the turn maps the seen side
     onto itself). A twin facing the other way is kept: that is the far side of a thin wall, as in a cup."""
