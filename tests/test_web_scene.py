@@ -17,6 +17,7 @@ from web.review import (
     NO_JOBS,
     NO_REGION,
     WHAT_IF,
+    job_cameras,
     job_label,
     labelled_job_id,
     region_rule,
@@ -161,6 +162,17 @@ def test_review_greys_out_what_the_job_left_out() -> None:
     inside, caption = shown_region({"utility.npy": u}, {}, JOB_REGION, what_if=0.1)
     assert inside.tolist() == [False, False, True, True] and "predates" in caption
     assert region_rule({"region": "observed", "epsilon": 0.3}) == "g > 0.30 on observed points"
+
+
+def test_a_job_of_several_views_shows_each_camera() -> None:
+    one = job_cameras({"viewpoint": [0.4, 0.0, 0.5]}, {"suggested_viewpoint": None})
+    assert [(key, position) for key, position, *_ in one] == [("viewpoint", [0.4, 0.0, 0.5])]
+    views = {"viewpoint": None, "views": [{"viewpoint": [0.4, 0.0, 0.5], "n_points": 900},
+                                          {"viewpoint": [-0.3, 0.2, 0.4], "n_points": 700}]}
+    both = job_cameras(views, {"suggested_viewpoint": [0.0, 0.4, 0.5]})
+    assert [(key, position, label) for key, position, label, _ in both] == [
+        ("views/0", [0.4, 0.0, 0.5], "camera of view 0"), ("views/1", [-0.3, 0.2, 0.4], "camera of view 1"),
+        ("suggested_viewpoint", [0.0, 0.4, 0.5], "look from here: the part was hidden")]
 
 
 def test_objects_grouped_by_category() -> None:

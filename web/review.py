@@ -70,6 +70,19 @@ def region_rule(params: dict) -> str:
     return f"g > {eps:.2f}" + (" on observed points" if mode == "observed" else "")
 
 
+def job_cameras(params: dict, stats: dict) -> list[tuple[str, list[float], str, tuple[int, int, int]]]:
+    """(scene name, position, label, colour) of each camera to draw for a job: the request's camera, or each
+    view's for a cloud of several views, and where the answer suggests to look from when the part was
+    hidden. params, stats: the Result's."""
+    grey, green = (120, 120, 120), (20, 160, 60)
+    cameras = [("viewpoint", params.get("viewpoint"), "camera", grey)]
+    cameras += [(f"views/{k}", view["viewpoint"], f"camera of view {k}", grey)
+                for k, view in enumerate(params.get("views") or [])]
+    cameras.append(("suggested_viewpoint", stats.get("suggested_viewpoint"),
+                    "look from here: the part was hidden", green))
+    return [camera for camera in cameras if camera[1]]
+
+
 def shown_region(
     fields: dict[str, np.ndarray], params: dict, choice: str, what_if: float
 ) -> tuple[np.ndarray | None, str]:
@@ -273,20 +286,11 @@ class ReviewPanel:
             self._draw_grasp()
 
     def _draw_cameras(self) -> None:
-        """The request's camera (each view's, for a cloud of several), and where the answer suggests to look
-        from when the part was hidden."""
+        """The request's cameras and where the answer suggests to look from (job_cameras)."""
         assert self.job is not None and self.job.result is not None
         centre = 0.5 * (self.vertices.min(axis=0) + self.vertices.max(axis=0))
-        params, stats = self.job.result.params, self.job.result.stats
-        views = params.get("views") or []
-        cameras = [("viewpoint", params.get("viewpoint"), "camera", (120, 120, 120))]
-        cameras += [(f"views/{k}", view["viewpoint"], f"camera of view {k}", (120, 120, 120))
-                    for k, view in enumerate(views)]
-        cameras.append(("suggested_viewpoint", stats.get("suggested_viewpoint"),
-                        "look from here: the part was hidden", (20, 160, 60)))
-        for key, position, label, color in cameras:
-            if position:
-                show_camera(self.session.client.scene, f"/job/data/{key}", position, centre, label, color)
+        for key, position, label, color in job_cameras(self.job.result.params, self.job.result.stats):
+            show_camera(self.session.client.scene, f"/job/data/{key}", position, centre, label, color)
 
     def _draw_grasp(self) -> None:
         assert self.job is not None and self.job.result is not None
