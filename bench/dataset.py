@@ -43,6 +43,21 @@ class View:
     points: np.ndarray
     T_world_object: np.ndarray
     T_world_camera: np.ndarray | None
+    cameras: tuple | None = None  # several views merged (merged_with): pipeline.views.View per view, in order
+
+    def merged_with(self, other: View) -> View:
+        """This view and another of the same object (taken in another placement) as one cloud of two views,
+        in this view's world frame: the other's points and camera moved by T_world_object T_world_object'^-1
+        (as a robot's two views of one object that did not move). The merged view's camera is the other's."""
+        from pipeline.views import View as CameraView
+
+        T = self.T_world_object @ np.linalg.inv(other.T_world_object)
+        moved = other.points @ T[:3, :3].T + T[:3, 3]
+        camera = T @ other.T_world_camera
+        cameras = (CameraView(tuple(self.viewpoint.tolist()), len(self.points)),
+                   CameraView(tuple(camera[:3, 3].tolist()), len(moved)))
+        return View(self.object, f"{self.name}+{other.name}", self.index, np.vstack([self.points, moved]),
+                    self.T_world_object, camera, cameras)
 
     @property
     def viewpoint(self) -> np.ndarray | None:

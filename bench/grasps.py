@@ -36,6 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="views per request at the headline K_u: after a no-grasp answer with a "
                              "suggested viewpoint, render the object from there and plan again (default 1: "
                              "the dataset's views alone)")
+    parser.add_argument("--pair-views", action="store_true",
+                        help="plan each test view together with the object's next view (the paper's dual "
+                             "views), moved into its frame, as one request of two views")
 
 
 def transferred(view, reference, tasks: list[str], params) -> tuple:
@@ -213,15 +216,34 @@ def looked_again(case, rows: list[dict], args: argparse.Namespace, n: int) -> li
                            args.max_views) if again else r for r, again in zip(rows, todo, strict=True)]
 
 
+def paired(cases: list) -> list:
+    """Each case with its view merged with the next view of the same object (the first after the last):
+    bench.dataset.View.merged_with, one request of two views."""
+    import dataclasses
+
+    out = []
+    for case in cases:
+        same = [c for c in cases if c.obj.name == case.obj.name]
+        other = same[(same.index(case) + 1) % len(same)]
+        out.append(dataclasses.replace(case, view=case.view.merged_with(other.view)) if other is not case
+                   else case)
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     import time
 
     from bench.cases import PAPER_PART_SUCCESS, test_cases
     from bench.dataset import load_dataset
 
+    if args.pair_views and args.max_views > 1:
+        print("--pair-views plans two views already: give it without --max-views")
+        return 2
     sweep = sorted({round(float(k), 3) for k in args.k_u_sweep.split(",")} | {round(args.k_u, 3)})
     start = time.perf_counter()
     cases = test_cases(load_dataset(args.dataset), args.limit)
+    if args.pair_views:
+        cases = paired(cases)
     rows: list[dict] = []
     for n, case in enumerate(cases, 1):
         case_rows = evaluate_case(case, args.gripper, args.transfer, args.epsilon, sweep)
@@ -237,7 +259,8 @@ def run(args: argparse.Namespace) -> int:
     classes = sorted({r["class"] for r in headline})
     report = {
         "dataset": str(args.dataset), "gripper": args.gripper, "transfer": args.transfer, "k_u": args.k_u,
-        "epsilon": args.epsilon, "max_views": args.max_views, "seconds": time.perf_counter() - start,
+        "epsilon": args.epsilon, "max_views": args.max_views, "pair_views": args.pair_views,
+        "seconds": time.perf_counter() - start,
         "overall": summarise(headline),
         "per_class": {c: {**summarise([r for r in headline if r["class"] == c]),
                           "paper_top1": PAPER_PART_SUCCESS.get(c)} for c in classes},
@@ -255,9 +278,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def to_markdown(report: dict) -> str:
-    views = report.get("max_views", 1)
+    views = "two views merged" if report.get("pair_views") else f"up to {report.get('max_views', 1)} view(s)"
     lines = [f"# Grasp part success (class transfer, {report['gripper']}, transfer {report['transfer']}, "
-             f"K_u = {report['k_u']}, epsilon = {report['epsilon']}, up to {views} view(s) per request)", "",
+             f"K_u = {report['k_u']}, epsilon = {report['epsilon']}, {views} per request)", "",
              "| class | requests | top-1 % | top-5 % | no grasp % | top-1 given a grasp % | feasible | "
              "top-1 % (feasible) | no grasp % (feasible) | top-1 % (first view) | second views % | "
              "paper top-1 % |",

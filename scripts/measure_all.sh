@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Every figure of the README's "Measured" section, one command after the other (about 50 minutes on a 2-core
+# Every figure of the README's "Measured" section, one command after the other (about 55 minutes on a 2-core
 # machine; the timing benchmarks first, while the machine is quiet). Each writes JSON plus a Markdown table into
 # OUT (default results/all) and its console output into OUT/NAME.log.
 #
@@ -33,6 +33,8 @@ for gripper in pg70 wsg50; do
         measure "eval_novel_${gripper}_views$views" $tigrasp eval novel --dataset $DATASET --gripper $gripper \
             --max-views $views --out "$OUT/eval_novel_${gripper}_views$views.json"
     done
+    measure "eval_grasps_${gripper}_pairs" $tigrasp eval grasps --dataset $DATASET --gripper $gripper \
+        "${sweep[@]}" --pair-views --out "$OUT/eval_grasps_${gripper}_pairs.json"
 done
 for views in 1 2; do
     measure "eval_novel_low_wsg50_views$views" $tigrasp eval novel --dataset $DATASET --gripper wsg50 \

@@ -60,3 +60,27 @@ def test_looking_again_at_a_hidden_handle_grasps_it(cases):
     [drink] = [r for r in again if r["task"] == "drink" and r["k_u"] == 0.8]
     assert drink["views"] == 2 and drink["top1"] and not drink["first_top1"]
     assert [r for r in again if r["k_u"] == 0.0] == [r for r in rows if r["k_u"] == 0.0]
+
+
+def test_paired_views_are_two_views_of_one_placement(cases):
+    """--pair-views: each test view merged with the object's next one, moved into its frame: the other view's
+    points land on the true mesh as the first view placed it, each camera keeps its own count, and the
+    request's camera is the second's."""
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    from bench.cases import view_params
+    from bench.grasps import paired
+
+    pitcher = [c for c in cases.values() if c.obj.name == "ycb_019_pitcher_base"]
+    merged = paired(pitcher)
+    first, second = pitcher[0].view, pitcher[1].view
+    view = merged[0].view
+    assert view.name == "view0+view1" and len(view.points) == len(first.points) + len(second.points)
+    assert [c.n_points for c in view.cameras] == [len(first.points), len(second.points)]
+    on_mesh, _ = cKDTree(np.asarray(pitcher[0].obj.mesh.vertices)).query(view.to_object(view.points))
+    assert np.median(on_mesh) < 0.003
+    assert not np.allclose(view.points[len(first.points):], second.points)  # moved: another placement
+    params = view_params(view)
+    assert params.viewpoint is None and np.allclose(params.camera, view.cameras[1].viewpoint)
+    assert merged[2].view.name == "view2+view0"
