@@ -345,3 +345,29 @@ def test_command_line_writes_the_mesh(tmp_path, capsys):
     mesh = trimesh.load(out, process=False)
     assert len(mesh.vertices) > 500
     assert main(["reconstruct", "--cloud", str(tmp_path / "missing.npy"), "--out", str(out)]) == 2
+
+
+@pytest.mark.skipif(not (DEFAULT_DATASET / "index.json").exists(), reason="dataset not present")
+def test_command_line_reconstructs_two_views_together(tmp_path, capsys):
+    """--cloud A --cloud B: two views of the mug in one frame (view 1 moved into view 0's placement), each
+    with the camera in its file, give one mesh on the true surface."""
+    import trimesh
+
+    from bench.dataset import by_name, load_dataset
+    from cli import main
+
+    mug = by_name(load_dataset(DEFAULT_DATASET))["ycb_025_mug"]
+    first, second = mug.views()[:2]
+    both = first.merged_with(second)
+    files = []
+    for k, (points, camera) in enumerate(((first.points, first.T_world_camera),
+                                          (both.points[len(first.points):], both.T_world_camera))):
+        files.append(tmp_path / f"view{k}.npz")
+        np.savez(files[-1], points=points, T_world_camera=camera)
+    out = tmp_path / "both.ply"
+    clouds = ["--cloud", str(files[0]), "--cloud", str(files[1])]
+    assert main(["reconstruct", *clouds, "--support-plane", "0", "0", "1", "0", "--out", str(out)]) == 0
+    assert "read from 2 view(s)" in capsys.readouterr().out
+    mesh = trimesh.load(out, process=False)
+    distance, _ = cKDTree(first.to_world(np.asarray(mug.mesh.vertices))).query(mesh.vertices)
+    assert np.median(distance) < 0.003
