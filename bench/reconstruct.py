@@ -6,7 +6,9 @@ plane and the camera position from ``T_world_camera``. The true mesh is brought 
 wall time of clean_cloud + reconstruct (what a request pays); ``reconstruct_seconds`` the GPIS part alone;
 ``cpu_seconds`` the CPU time of both (all threads), which a machine shared with other work inflates less than
 the wall time; the summary records the load average at the end. A view the pipeline refuses (too few
-points, say) is listed under ``failed`` with its error code.
+points, say) is listed under ``failed`` with its error code. With ``--pair-views`` each view is reconstructed
+together with the object's next view, moved into its frame (bench.dataset.View.merged_with), as one request
+of two views.
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=output_file, required=True,
                         help="JSON file to write; a Markdown table goes next to it (same name, .md)")
     parser.add_argument("--objects", nargs="*", default=None, help="only these object names")
+    parser.add_argument("--pair-views", action="store_true",
+                        help="reconstruct each view together with the object's next view (two views)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -30,7 +34,8 @@ def run(args: argparse.Namespace) -> int:
 
     objects = pick_objects(load_dataset(args.dataset or DEFAULT_DATASET), args.objects)
     check_objects(objects, groundtruth=False)
-    report = bench_reconstruct(objects, progress=lambda line: print(line, flush=True))
+    report = bench_reconstruct(objects, progress=lambda line: print(line, flush=True),
+                               pair_views=args.pair_views)
     markdown = write_report(args.out, report, to_markdown(report))
     s = report["summary"]
     print(f"median Chamfer {s['median_chamfer_mm']:.2f} mm (p90 {s['p90_chamfer_mm']:.2f}), "
@@ -40,29 +45,31 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def bench_reconstruct(objects: list, progress=None) -> dict:
-    """Reconstruct every view of ``objects`` (DatasetObject list); return {"summary", "classes", "cases",
-    "failed"}. DatasetError when no view could be reconstructed (none, or the pipeline refused them all)."""
+def bench_reconstruct(objects: list, progress=None, pair_views: bool = False) -> dict:
+    """Reconstruct every view of ``objects`` (DatasetObject list), or each with the next one (pair_views);
+    return {"summary", "classes", "cases", "failed"}. DatasetError when no view could be reconstructed (none,
+    or the pipeline refused them all)."""
     import os
     import resource
     import time
 
     import numpy as np
 
+    from bench.cases import view_params
     from bench.dataset import DatasetError, chamfer_mm
-    from pipeline.cloud import Cloud, clean_cloud
+    from pipeline.cloud import Cloud
     from pipeline.errors import PipelineError
-    from pipeline.reconstruct import reconstruct
+    from pipeline.run import observe
 
     cases, failed = [], []
     for obj in objects:
-        for view in obj.views():
+        views = obj.views()
+        if pair_views and len(views) > 1:
+            views = [view.merged_with(views[(k + 1) % len(views)]) for k, view in enumerate(views)]
+        for view in views:
             start, cpu_start = time.perf_counter(), time.process_time()
             try:
-                cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint,
-                                    support_plane=view.support_plane)
-                t_rec = time.perf_counter()
-                result = reconstruct(cloud, support_plane=view.support_plane, viewpoint=view.viewpoint)
+                _, result, _ = observe(Cloud(view.points), view_params(view))
             except PipelineError as exc:
                 failed.append(refusal(view, exc, **{"class": obj.category}))
                 if progress:
@@ -75,7 +82,8 @@ def bench_reconstruct(objects: list, progress=None) -> dict:
             case = {"object": obj.name, "class": obj.category, "view": view.name,
                     "n_points": len(view.points),
                     "n_vertices": len(result.vertices), "chamfer_mm": round(chamfer, 3),
-                    "seconds": round(end - start, 4), "reconstruct_seconds": round(end - t_rec, 4),
+                    "seconds": round(end - start, 4),
+                    "reconstruct_seconds": round(result.diagnostics["seconds"]["total"], 4),
                     "cpu_seconds": round(cpu_end - cpu_start, 4),
                     "stages": {k: round(v, 4) for k, v in result.diagnostics["seconds"].items()},
                     "symmetric_completion": result.diagnostics["symmetry_centre"] is not None}

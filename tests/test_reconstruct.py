@@ -371,3 +371,19 @@ def test_command_line_reconstructs_two_views_together(tmp_path, capsys):
     mesh = trimesh.load(out, process=False)
     distance, _ = cKDTree(first.to_world(np.asarray(mug.mesh.vertices))).query(mesh.vertices)
     assert np.median(distance) < 0.003
+
+
+@pytest.mark.skipif(not (DEFAULT_DATASET / "index.json").exists(), reason="dataset not present")
+def test_a_second_view_brings_the_surface_closer():
+    """bench reconstruct --pair-views on the lemon: each pair of views, reconstructed together, is closer to
+    the true mesh (Chamfer) than either view alone."""
+    from bench.dataset import by_name, load_dataset
+    from bench.reconstruct import bench_reconstruct
+
+    lemon = [by_name(load_dataset(DEFAULT_DATASET))["ycb_014_lemon"]]
+    alone = {c["view"]: c["chamfer_mm"] for c in bench_reconstruct(lemon)["cases"]}
+    pairs = {c["view"]: c["chamfer_mm"] for c in bench_reconstruct(lemon, pair_views=True)["cases"]}
+    assert sorted(pairs) == ["view0+view1", "view1+view2", "view2+view0"]
+    for name, chamfer in pairs.items():
+        first, second = name.split("+")
+        assert chamfer < min(alone[first], alone[second]), (name, chamfer, alone)
