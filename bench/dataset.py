@@ -80,6 +80,14 @@ class View:
         return points @ T[:3, :3].T + T[:3, 3]
 
 
+def paired_views(views: list[View]) -> list[View]:
+    """Each view merged with the next one of the list (the last with the first; View.merged_with): the
+    same number of requests, two views each. A single view stays as it is."""
+    if len(views) < 2:
+        return list(views)
+    return [view.merged_with(views[(k + 1) % len(views)]) for k, view in enumerate(views)]
+
+
 @dataclass
 class DatasetObject:
     root: Path

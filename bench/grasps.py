@@ -218,15 +218,16 @@ def looked_again(case, rows: list[dict], args: argparse.Namespace, n: int) -> li
 
 def paired(cases: list) -> list:
     """Each case with its view merged with the next view of the same object (the first after the last):
-    bench.dataset.View.merged_with, one request of two views."""
+    bench.dataset.paired_views, one request of two views."""
     import dataclasses
 
+    from bench.dataset import paired_views
+
     out = []
-    for case in cases:
-        same = [c for c in cases if c.obj.name == case.obj.name]
-        other = same[(same.index(case) + 1) % len(same)]
-        out.append(dataclasses.replace(case, view=case.view.merged_with(other.view)) if other is not case
-                   else case)
+    for name in dict.fromkeys(case.obj.name for case in cases):
+        same = [case for case in cases if case.obj.name == name]
+        out += [dataclasses.replace(case, view=view)
+                for case, view in zip(same, paired_views([c.view for c in same]), strict=True)]
     return out
 
 

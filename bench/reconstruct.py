@@ -56,17 +56,14 @@ def bench_reconstruct(objects: list, progress=None, pair_views: bool = False) ->
     import numpy as np
 
     from bench.cases import view_params
-    from bench.dataset import DatasetError, chamfer_mm
+    from bench.dataset import DatasetError, chamfer_mm, paired_views
     from pipeline.cloud import Cloud
     from pipeline.errors import PipelineError
     from pipeline.run import observe
 
     cases, failed = [], []
     for obj in objects:
-        views = obj.views()
-        if pair_views and len(views) > 1:
-            views = [view.merged_with(views[(k + 1) % len(views)]) for k, view in enumerate(views)]
-        for view in views:
+        for view in paired_views(obj.views()) if pair_views else obj.views():
             start, cpu_start = time.perf_counter(), time.process_time()
             try:
                 _, result, _ = observe(Cloud(view.points), view_params(view))

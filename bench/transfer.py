@@ -37,6 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         ", ".join(METHODS))
     parser.add_argument("--modes", default=",".join(MODES), help="self, class or both")
     parser.add_argument("--objects", nargs="*", default=None, help="only these test objects")
+    parser.add_argument("--pair-views", action="store_true",
+                        help="each view together with the object's next view, moved into its frame (two "
+                             "views per request; the cuts stay single)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -57,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     check_scored(objects, args.objects)
     with threadpool_limits(limits=1):  # as a worker does: BLAS threads oversubscribe busy cores badly
         report = evaluate(objects, methods, modes, args.objects,
-                          progress=lambda line: print(line, flush=True))
+                          progress=lambda line: print(line, flush=True), pair_views=args.pair_views)
     markdown = write_report(args.out, report, to_markdown(report))
     print(to_markdown(report))
     print(f"wrote {args.out} and {markdown}")
@@ -77,10 +80,11 @@ def check_scored(objects: list, only: list[str] | None = None) -> None:
 
 
 def evaluate(objects: list, methods: list[str], modes: list[str], only: list[str] | None = None,
-             progress=None) -> dict:
-    """Run the study on DatasetObjects; returns {"summary", "table1", "cases", "views", "failed"}."""
+             progress=None, pair_views: bool = False) -> dict:
+    """Run the study on DatasetObjects; returns {"summary", "table1", "cases", "views", "failed"}. pair_views:
+    each view is planned together with the object's next one (bench.dataset.View.merged_with)."""
     from bench.cases import test_objects
-    from bench.dataset import by_name
+    from bench.dataset import by_name, paired_views
     from pipeline.errors import PipelineError
     from pipeline.shapes import load_mesh
     from pipeline.transfer import prepare_reference
@@ -96,7 +100,7 @@ def evaluate(objects: list, methods: list[str], modes: list[str], only: list[str
 
     cases, views, failed = [], [], []
     for obj in test_objects(objects, only):
-        for view in obj.views() + obj.cuts():
+        for view in (paired_views(obj.views()) if pair_views else obj.views()) + obj.cuts():
             try:
                 entry, view_cases = evaluate_view(obj, view, named[obj.reference], model, methods, modes,
                                                   progress)
@@ -118,16 +122,16 @@ def evaluate_view(obj, view, reference, model, methods: list[str], modes: list[s
     Returns (the view's entry: Chamfer mm and seconds, the cases: one per mode, method and task)."""
     import numpy as np
 
+    from bench.cases import view_params
     from bench.dataset import chamfer_mm, function_mae
-    from pipeline.cloud import Cloud, clean_cloud
-    from pipeline.reconstruct import reconstruct
+    from pipeline.cloud import Cloud
+    from pipeline.run import observe
     from pipeline.transfer import transfer
 
     true_vertices = np.asarray(obj.mesh.vertices)
     is_cut = view.T_world_camera is None
     start = time.perf_counter()
-    cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint, support_plane=view.support_plane)
-    recon = reconstruct(cloud, view.support_plane, view.viewpoint)
+    cloud, recon, seen_free = observe(Cloud(view.points), view_params(view))
     seconds_recon = time.perf_counter() - start
     observed_object = view.to_object(view.points)
     recon_object = view.to_object(recon.vertices)
@@ -145,7 +149,8 @@ def evaluate_view(obj, view, reference, model, methods: list[str], modes: list[s
         values = np.stack([ref.function(t) for t in tasks], axis=1)
         for method in methods:
             result = transfer(model(ref.name), values, recon, cloud.points, view.support_plane, method,
-                              viewpoint=view.viewpoint, up=up, scale=mode == "class", cache=cache)
+                              viewpoint=view.viewpoint, up=up, scale=mode == "class", cache=cache,
+                              free=seen_free)
             for i, task in enumerate(tasks):
                 mae, mae_full = function_mae(observed_object, recon_object, result.values[:, i],
                                              true_vertices, obj.function(task))

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Every figure of the README's "Measured" section, one command after the other (about 55 minutes on a 2-core
+# Every figure of the README's "Measured" section, one command after the other (about 60 minutes on a 2-core
 # machine; the timing benchmarks first, while the machine is quiet). Each writes JSON plus a Markdown table into
 # OUT (default results/all) and its console output into OUT/NAME.log.
 #
@@ -26,6 +26,8 @@ measure bench_service $tigrasp bench service --out "$OUT/bench_service.json"
 measure bench_reconstruct_pairs $tigrasp bench reconstruct --dataset $DATASET --pair-views \
     --out "$OUT/bench_reconstruct_pairs.json"
 measure eval_transfer $tigrasp eval transfer --dataset $DATASET --out "$OUT/eval_transfer.json"
+measure eval_transfer_pairs $tigrasp eval transfer --dataset $DATASET --pair-views \
+    --out "$OUT/eval_transfer_pairs.json"
 for gripper in pg70 wsg50; do
     sweep=()
     [ $gripper = wsg50 ] && sweep=(--k-u-sweep 0.8)  # the K_u sweep is the paper's, with its hand
