@@ -58,6 +58,13 @@ def pick_objects(objects: list, names: list[str] | None, what: str = "objects") 
     return [o for o in objects if o.name in set(names)]
 
 
+def add_pair_views(parser: argparse.ArgumentParser) -> None:
+    """--pair-views: each view together with the object's next one (bench.dataset.paired_views)."""
+    parser.add_argument("--pair-views", action="store_true",
+                        help="each view together with the object's next view, moved into its frame, as one "
+                             "request of two views (the paper's dual views)")
+
+
 def view_count(value: str) -> int:
     """argparse type of --views and --max-views: an integer in [1, 20]."""
     try:

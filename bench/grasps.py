@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import argparse
 
-from bench.arguments import dataset_folder, gripper_names, output_file, view_count
+from bench.arguments import add_pair_views, dataset_folder, gripper_names, output_file, view_count
 from bench.dataset import DEFAULT_DATASET
 from bench.report import pct, write_report
 from bench.transfer import METHODS
@@ -36,9 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="views per request at the headline K_u: after a no-grasp answer with a "
                              "suggested viewpoint, render the object from there and plan again (default 1: "
                              "the dataset's views alone)")
-    parser.add_argument("--pair-views", action="store_true",
-                        help="plan each test view together with the object's next view (the paper's dual "
-                             "views), moved into its frame, as one request of two views")
+    add_pair_views(parser)
 
 
 def transferred(view, reference, tasks: list[str], params) -> tuple:

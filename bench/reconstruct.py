@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import argparse
 
-from bench.arguments import dataset_folder, output_file, pick_objects
+from bench.arguments import add_pair_views, dataset_folder, output_file, pick_objects
 from bench.report import refusal, write_report
 
 
@@ -25,8 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=output_file, required=True,
                         help="JSON file to write; a Markdown table goes next to it (same name, .md)")
     parser.add_argument("--objects", nargs="*", default=None, help="only these object names")
-    parser.add_argument("--pair-views", action="store_true",
-                        help="reconstruct each view together with the object's next view (two views)")
+    add_pair_views(parser)
 
 
 def run(args: argparse.Namespace) -> int:

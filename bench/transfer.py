@@ -17,7 +17,7 @@ import argparse
 import time
 from typing import TYPE_CHECKING
 
-from bench.arguments import dataset_folder, output_file, pick_objects
+from bench.arguments import add_pair_views, dataset_folder, output_file, pick_objects
 from bench.report import pct, refusal, write_report
 
 if TYPE_CHECKING:
@@ -37,9 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         ", ".join(METHODS))
     parser.add_argument("--modes", default=",".join(MODES), help="self, class or both")
     parser.add_argument("--objects", nargs="*", default=None, help="only these test objects")
-    parser.add_argument("--pair-views", action="store_true",
-                        help="each view together with the object's next view, moved into its frame (two "
-                             "views per request; the cuts stay single)")
+    add_pair_views(parser)
 
 
 def run(args: argparse.Namespace) -> int:
