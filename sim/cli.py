@@ -141,6 +141,8 @@ def report_classes(rows: list[dict]) -> list[str]:
 
 def to_markdown(report: dict) -> str:
     """The per-class table, the paper's figures beside ours."""
+    from sim.trial import FEASIBLE_CANDIDATES
+
     lines = [f"# Simulation (PyBullet, {report['gripper']}, {report['trials']} trial(s) per object, "
              f"seed {report['seed']}, up to {report.get('max_views', 1)} view(s) per request)", "",
              "| class | requests | right part % | paper | held (lift+rotate+shake) % | "
@@ -161,7 +163,8 @@ def to_markdown(report: dict) -> str:
     lines += ["", f"{report['seconds']:.0f} s. Right part: both planned contacts within 1 cm of the task's "
               "true part. Held in right part is the paper's overall success. A request with no executed "
               "grasp fails every measure. First view: held in the right part without looking again. "
-              "Feasible: one of the 20 best grasps on the true part of the true mesh in that placement "
+              f"Feasible: one of the {FEASIBLE_CANDIDATES} best grasps on the true part of the true mesh in "
+              "that placement "
               "has an approach free of the table and of the simulated body, or the executed grasp held "
               "the part.", ""]
     return "\n".join(lines)
