@@ -8,6 +8,7 @@ import json
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import trimesh
@@ -15,6 +16,9 @@ from scipy.spatial import cKDTree
 
 from bench.errors import DatasetError
 from pipeline.meshmap import sample_surface
+
+if TYPE_CHECKING:
+    from pipeline.locomo import GraspSet
 
 DEFAULT_DATASET = Path(__file__).resolve().parent.parent / "data" / "dataset"
 RECORD_KEYS = ("class", "role", "mesh")  # besides "object", what every record must name
@@ -43,7 +47,7 @@ class View:
     points: np.ndarray
     T_world_object: np.ndarray
     T_world_camera: np.ndarray | None
-    cameras: tuple | None = None  # several views merged (merged_with): pipeline.views.View per view, in order
+    cameras: tuple | None = None  # several views merged (merged_with): a pipeline.views.View per view
 
     def merged_with(self, other: View) -> View:
         """This view and another of the same object (taken in another placement) as one cloud of two views,
@@ -352,7 +356,7 @@ def part_graspable(obj: DatasetObject, T_world_object: np.ndarray, task: str, gr
 
 
 def part_grasps(obj: DatasetObject, T_world_object: np.ndarray, task: str, gripper: str,
-                support_plane: np.ndarray | None = (0.0, 0.0, 1.0, 0.0), max_grasps: int = 20):
+                support_plane: np.ndarray | None = (0.0, 0.0, 1.0, 0.0), max_grasps: int = 20) -> GraspSet:
     """The planner's best grasps (pipeline.locomo.GraspSet, world frame) with both contacts in the task's true
     part of the true mesh placed by T_world_object (4, 4), free of that mesh and of the support plane."""
     from pipeline.grippers import GRIPPERS

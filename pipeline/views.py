@@ -39,7 +39,7 @@ class View:
         return {"viewpoint": list(self.viewpoint), "n_points": self.n_points}
 
 
-def parse_views(value) -> tuple[View, ...]:
+def parse_views(value: object) -> tuple[View, ...]:
     """The ``views`` request parameter: a list of 1 to MAX_VIEWS objects {"viewpoint": [x, y, z],
     "n_points": K} (or View), in the order of the cloud's points. Raises ViewsError naming what to fix."""
     if not isinstance(value, list | tuple) or not 1 <= len(value) <= MAX_VIEWS:
