@@ -130,6 +130,31 @@ def test_free_space_in_front_off_silhouette_and_unknown_behind(seen_half):
     assert clearance[2] == np.inf
 
 
+def test_two_views_see_the_union_of_their_free_space_in_any_frame(seen_half):
+    """SeenSpace: a point behind the ball for one camera and in front of it for the other is free; a point
+    inside the ball is free for neither. Moved to another frame (to_frame), every clearance stays the same."""
+    from pipeline.baselines import Frame
+    from pipeline.freespace import SeenSpace
+
+    opposite = CAMERA * [-1.0, -1.0, 1.0]  # the other side of the ball, as high
+    views = SeenSpace((FreeSpace.from_view(seen_half, CAMERA),
+                       FreeSpace.from_view(_seen_from(_sphere(3000, seed=2), opposite), opposite)))
+    towards = (CAMERA - CENTRE) / np.linalg.norm(CAMERA - CENTRE)
+    behind_first = CENTRE - (RADIUS + 0.02) * towards  # hidden from the first camera, seen by the second
+    inside = CENTRE + 0.3 * RADIUS * towards
+    first_alone = views.views[0].clearance(np.array([behind_first, inside]))
+    both = views.clearance(np.array([behind_first, inside]))
+    assert first_alone[0] < 0 < both[0] and both[1] < 0
+    assert views.cameras.tolist() == [CAMERA.tolist(), opposite.tolist()]
+    turn = Rotation.from_euler("zx", [137, 20], degrees=True).as_matrix()
+    frame = Frame(turn, np.array([0.3, -0.2, 0.75]))
+    X = CENTRE + np.random.default_rng(3).normal(0, RADIUS, (500, 3))
+    moved = views.to_frame(frame).clearance(frame.to_canonical(X))
+    here = views.clearance(X)
+    assert np.array_equal(np.isfinite(moved), np.isfinite(here))
+    np.testing.assert_allclose(moved[np.isfinite(here)], here[np.isfinite(here)], atol=1e-12)
+
+
 def test_symmetry_axis_of_a_seen_ball(seen_half):
     free = FreeSpace.from_view(seen_half, CAMERA)
     symmetry = find_symmetry(seen_half, np.array([0.0, 0.0, 1.0]), free, margin=0.002)
