@@ -47,13 +47,13 @@ class View:
     points: np.ndarray
     T_world_object: np.ndarray
     T_world_camera: np.ndarray | None
-    cameras: tuple | None = None  # several views merged (merged_with): a pipeline.views.View per view
+    cameras: tuple | None = None  # several views merged (merged_with): a pipeline.views.CameraView per view
 
     def merged_with(self, other: View) -> View:
         """This view and another of the same object (taken in another placement) as one cloud of two views,
         in this view's world frame: the other's points and camera moved by T_world_object T_world_object'^-1
         (as a robot's two views of one object that did not move). The merged view's camera is the other's."""
-        from pipeline.views import View as CameraView
+        from pipeline.views import CameraView
 
         T = self.T_world_object @ np.linalg.inv(other.T_world_object)
         moved = other.points @ T[:3, :3].T + T[:3, 3]

@@ -109,23 +109,20 @@ def look_again(stage, row: dict, first_view: tuple, reference, params_for, true_
     outcome, with ``views`` and the first view's ``first_top1``. Each plan is on every view so far, as one
     request of several views (params ``views``). first_view: (points (N, 3), camera position (3,)) of the
     row's own view, world frame; params_for(View) -> PlanParams."""
-    import dataclasses
-
     import numpy as np
 
     from bench.dataset import View
-    from pipeline.views import View as CameraView
+    from pipeline.views import CameraView
 
     first, row = row, {**row, "views": row.get("views", 1)}
     seen = [first_view]
     while row["views"] < max_views and row["n_grasps"] == 0 and row.get("suggested_viewpoint"):
         T_world_camera, points = stage.view_from(row["suggested_viewpoint"], rng)
         seen.append((points, T_world_camera[:3, 3]))
-        view = View(stage.instance.name, "view", 0, np.vstack([p for p, _ in seen]), stage.T_world_object,
-                    T_world_camera)
         cameras = tuple(CameraView(tuple(camera), len(p)) for p, camera in seen)
-        params = dataclasses.replace(params_for(view), viewpoint=None, views=cameras)
-        outcome = plan_view(view, reference, [row["task"]], params, true_vertices, region)
+        view = View(stage.instance.name, "view", 0, np.vstack([p for p, _ in seen]), stage.T_world_object,
+                    T_world_camera, cameras)
+        outcome = plan_view(view, reference, [row["task"]], params_for(view), true_vertices, region)
         row = {**row, **outcome[row["task"]], "views": row["views"] + 1}
     return {**row, "first_top1": first["top1"]}
 

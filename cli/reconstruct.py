@@ -26,33 +26,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import time
 
-    import numpy as np
     import trimesh
 
     from cli.plan import read_views
-    from pipeline.cloud import CloudError, clean_cloud
-    from pipeline.reconstruct import reconstruct
-    from pipeline.views import ViewsError, observe_views, parse_views
+    from pipeline.cloud import CloudError
+    from pipeline.run import PlanError, PlanParams, observe
+    from pipeline.views import ViewsError
 
     missing = [str(path) for path in args.cloud if not path.is_file()]
     if missing:
         print(f"error (not_found): no file {', '.join(missing)}")
         return 2
-    plane = None if args.support_plane is None else np.array(args.support_plane)
     try:
         raw, viewpoint, views = read_views(args.cloud, args.viewpoint)
+        params = PlanParams(support_plane=args.support_plane, viewpoint=viewpoint, views=views)
         start = time.perf_counter()
-        free = None
-        if views is None:
-            viewpoint = None if viewpoint is None else np.asarray(viewpoint, float)
-            cloud = clean_cloud(raw, target_points=args.points, viewpoint=viewpoint, support_plane=plane)
-        else:
-            described = parse_views(views)
-            cloud, free = observe_views(raw, described, plane, target_points=args.points)
-            viewpoint = np.asarray(described[-1].viewpoint)
-        result = reconstruct(cloud, support_plane=plane, viewpoint=viewpoint, free=free)
+        cloud, result, _ = observe(raw, params, target_points=args.points)
         seconds = time.perf_counter() - start
-    except (CloudError, ViewsError) as exc:
+    except (CloudError, PlanError, ViewsError) as exc:
         print(f"error ({exc.code}): {exc}")
         return 2
     except ValueError as exc:

@@ -87,9 +87,8 @@ def check_view(points: np.ndarray, support_plane: np.ndarray | None = None,
                          f"{MAX_CLOUD_SIZE:g} m: send metres (a cloud in millimetres? divide it by 1000)",
                          "implausible_size",
                          {"size_m": size, "max_m": MAX_CLOUD_SIZE})
-    plane = None if support_plane is None else np.asarray(support_plane, float)
+    plane = unit_plane(support_plane)
     if plane is not None:
-        plane = plane / np.linalg.norm(plane[:3])
         above_support(points, plane)
     if viewpoint is None:
         return
@@ -111,6 +110,14 @@ def check_view(points: np.ndarray, support_plane: np.ndarray | None = None,
         raise CloudError(f"the viewpoint {camera.tolist()} is surrounded by the cloud ({100 * behind:.0f} % "
                          "of the points lie behind it): give the camera's position in the cloud's frame",
                          "invalid_viewpoint", {"viewpoint": camera.tolist()})
+
+
+def unit_plane(support_plane) -> np.ndarray | None:
+    """support_plane [nx, ny, nz, d] scaled to a unit normal (4,), or None."""
+    if support_plane is None:
+        return None
+    plane = np.asarray(support_plane, float)
+    return plane / np.linalg.norm(plane[:3])
 
 
 def above_support(points: np.ndarray, plane: np.ndarray) -> np.ndarray:
@@ -257,10 +264,8 @@ def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | 
     """
     points = validate_cloud(cloud).points
     normals = cloud.normals
-    plane = None
-    if support_plane is not None:
-        plane = np.asarray(support_plane, float)
-        plane = plane / np.linalg.norm(plane[:3])
+    plane = unit_plane(support_plane)
+    if plane is not None:
         above = above_support(points, plane)
         points = points[above]
         normals = None if normals is None else normals[above]

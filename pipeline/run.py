@@ -26,7 +26,7 @@ from pipeline.nograsp import Surface, explain, posed_part
 from pipeline.reconstruct import Reconstruction, reconstruct
 from pipeline.region import REGION_MODES, graspable_region, normalised_variance, utility
 from pipeline.transfer import METHODS, ReferenceModel, prepare_reference, transfer
-from pipeline.views import View, ViewsError, observe_views, parse_views
+from pipeline.views import CameraView, ViewsError, observe_views, parse_views
 
 Progress = Callable[[str, float], None]
 
@@ -65,7 +65,7 @@ class PlanParams:
     support_plane: tuple[float, float, float, float] | None = None
     viewpoint: tuple[float, float, float] | None = None
     transfer: str = "default"
-    views: tuple[View, ...] | None = None
+    views: tuple[CameraView, ...] | None = None
 
     def __post_init__(self) -> None:
         self.support_plane = _vector(self.support_plane, 4, "support_plane")
@@ -325,18 +325,18 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
                   timings, cleaned.points, recon, g, u, region, params.to_dict())
 
 
-def observe(cloud: Cloud, params: PlanParams,
-            stage: Progress | None = None) -> tuple[Cloud, Reconstruction, SeenSpace | None]:
-    """The task-independent stages: the cleaned cloud, its GPIS reconstruction and, for a cloud of several
-    views, what they saw empty (None for one view: each stage rebuilds that from the viewpoint).
-    stage(name, fraction) is called as each starts."""
+def observe(cloud: Cloud, params: PlanParams, stage: Progress | None = None,
+            target_points: int = 600) -> tuple[Cloud, Reconstruction, SeenSpace | None]:
+    """The task-independent stages: the cleaned cloud (about ``target_points``), its GPIS reconstruction and,
+    for a cloud of several views, what they saw empty (None for one view: each stage rebuilds that from the
+    viewpoint). stage(name, fraction) is called as each starts."""
     mark = stage or (lambda name, fraction: None)
     mark("clean", 0.0)
     seen_free = None
     if params.views is None:
-        cleaned = clean_cloud(cloud, viewpoint=params.camera, support_plane=params.plane)
+        cleaned = clean_cloud(cloud, target_points, params.camera, params.plane)
     else:
-        cleaned, seen_free = observe_views(cloud, params.views, params.plane)
+        cleaned, seen_free = observe_views(cloud, params.views, params.plane, target_points)
     mark("reconstruct", 0.05)
     recon = reconstruct(cleaned, support_plane=params.plane, viewpoint=params.camera, free=seen_free)
     return cleaned, recon, seen_free

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.cloud import Cloud, CloudError, check_view, clean_cloud, thin_in_scene
+from pipeline.cloud import Cloud, CloudError, check_view, clean_cloud, thin_in_scene, unit_plane
 from pipeline.errors import PipelineError
 from pipeline.freespace import FreeSpace, SeenSpace
 
@@ -29,7 +29,7 @@ class ViewsError(PipelineError):
 
 
 @dataclass(frozen=True)
-class View:
+class CameraView:
     """One camera's share of the cloud: its position (x, y, z) and how many consecutive points it gave."""
 
     viewpoint: tuple[float, float, float]
@@ -39,15 +39,16 @@ class View:
         return {"viewpoint": list(self.viewpoint), "n_points": self.n_points}
 
 
-def parse_views(value: object) -> tuple[View, ...]:
+def parse_views(value: object) -> tuple[CameraView, ...]:
     """The ``views`` request parameter: a list of 1 to MAX_VIEWS objects {"viewpoint": [x, y, z],
-    "n_points": K} (or View), in the order of the cloud's points. Raises ViewsError naming what to fix."""
+    "n_points": K} (or CameraView), in the order of the cloud's points. Raises ViewsError naming what to
+    fix."""
     if not isinstance(value, list | tuple) or not 1 <= len(value) <= MAX_VIEWS:
         raise ViewsError(f"views must be a list of 1 to {MAX_VIEWS} objects {{\"viewpoint\": [x, y, z], "
                          f"\"n_points\": K}}, got {value!r}")
     views = []
     for k, item in enumerate(value):
-        if isinstance(item, View):
+        if isinstance(item, CameraView):
             item = item.to_dict()
         if not isinstance(item, dict) or set(item) != {"viewpoint", "n_points"}:
             raise ViewsError(f"views[{k}] must have exactly the keys viewpoint and n_points, got {item!r}",
@@ -63,11 +64,11 @@ def parse_views(value: object) -> tuple[View, ...]:
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ViewsError(f"views[{k}].n_points must be a positive integer, got {n!r}",
                              details={"view": k})
-        views.append(View(viewpoint, n))
+        views.append(CameraView(viewpoint, n))
     return tuple(views)
 
 
-def split(points: np.ndarray, views: tuple[View, ...]) -> list[np.ndarray]:
+def split(points: np.ndarray, views: tuple[CameraView, ...]) -> list[np.ndarray]:
     """Index arrays into points (N, 3), one per view, in order; ViewsError when the counts do not add up."""
     total = sum(v.n_points for v in views)
     if total != len(points):
@@ -82,7 +83,7 @@ def _per_view(k: int, exc: CloudError) -> CloudError:
     return CloudError(f"view {k}: {exc}", exc.code, {**exc.details, "view": k})
 
 
-def check_views(points: np.ndarray, support_plane: np.ndarray | None, views: tuple[View, ...]) -> None:
+def check_views(points: np.ndarray, support_plane: np.ndarray | None, views: tuple[CameraView, ...]) -> None:
     """cloud.check_view for each view's points and camera; the error names the view."""
     for k, (index, view) in enumerate(zip(split(points, views), views, strict=True)):
         try:
@@ -91,7 +92,7 @@ def check_views(points: np.ndarray, support_plane: np.ndarray | None, views: tup
             raise _per_view(k, exc) from exc
 
 
-def observe_views(cloud: Cloud, views: tuple[View, ...], support_plane: np.ndarray | None,
+def observe_views(cloud: Cloud, views: tuple[CameraView, ...], support_plane: np.ndarray | None,
                   target_points: int = 600) -> tuple[Cloud, SeenSpace]:
     """The merged working cloud (about ``target_points``, normals facing the camera that saw each point) and
     what the views saw empty, from a cloud of several views."""
@@ -108,8 +109,7 @@ def observe_views(cloud: Cloud, views: tuple[View, ...], support_plane: np.ndarr
     points = np.vstack([part.points for part in parts])
     normals = np.vstack([part.normals for part in parts])
     if len(points) > target_points:  # where the views overlap, one point per voxel
-        plane = None if support_plane is None else np.asarray(support_plane, float)
-        plane = None if plane is None else plane / np.linalg.norm(plane[:3])
-        keep = thin_in_scene(points, target_points, plane, np.asarray(views[-1].viewpoint))
+        camera = np.asarray(views[-1].viewpoint)
+        keep = thin_in_scene(points, target_points, unit_plane(support_plane), camera)
         points, normals = points[keep], normals[keep]
     return Cloud(points, normals), seen
