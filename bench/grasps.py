@@ -33,16 +33,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--k-u-sweep", default=DEFAULT_SWEEP, help="comma-separated K_u values for Fig. 5")
     parser.add_argument("--limit", type=int, help="only the first N test views (a quick look)")
     parser.add_argument("--max-views", type=view_count, default=1,
-                        help="views per request at the headline K_u: after a no-grasp answer with a "
-                             "suggested viewpoint, render the object from there and plan again (default 1: "
-                             "the dataset's views alone)")
+                        help="views per request at the headline K_u: after an answer with a suggested "
+                             "viewpoint (no grasp, or grasps on a pose the view left open), render the "
+                             "object from there and plan again (default 1: the dataset's views alone)")
     add_pair_views(parser)
 
 
 def transferred(view, reference, tasks: list[str], params) -> tuple:
     """The task-independent stages of a request for a View and a bench.cases.PreparedReference: (cleaned
-    cloud, reconstruction, g (M, T) the tasks' functions transferred in one alignment, the reference's stored
-    vertices as posed (S, 3) or None, what several views saw empty or None: pipeline.run.observe)."""
+    cloud, reconstruction, g (M, T) the tasks' functions transferred in one alignment, the TransferResult
+    (its ``posed``: the reference's stored vertices as posed (S, 3) or None), what several views saw empty
+    or None: pipeline.run.observe)."""
     import numpy as np
 
     from pipeline.cloud import Cloud
@@ -53,15 +54,27 @@ def transferred(view, reference, tasks: list[str], params) -> tuple:
     values = np.stack([reference.task_values[t] for t in tasks], axis=1)
     moved = transfer(reference.reference.prepared(), values, recon, cleaned.points, params.plane,
                      params.transfer, viewpoint=params.camera, free=seen_free)
-    return cleaned, recon, moved.values.reshape(len(recon.vertices), -1), moved.posed, seen_free
+    return cleaned, recon, moved.values.reshape(len(recon.vertices), -1), moved, seen_free
 
 
-def grasp_outcome(view, cleaned, recon, g, params, true_vertices, truth, posed=None) -> dict:
+def task_doubt(moved, task_values, cleaned, params):
+    """pipeline.ambiguity.pose_doubt for one task's top grasp contacts (2, 3), as plan_grasps asks it."""
+    from functools import partial
+
+    from pipeline.ambiguity import pose_doubt
+
+    return partial(pose_doubt, posed=moved.posed, values=task_values,
+                   spread_deg=moved.diagnostics.get("yaw_spread_deg", 0.0), observed=cleaned.points,
+                   camera=params.camera, up=params.up)
+
+
+def grasp_outcome(view, cleaned, recon, g, params, true_vertices, truth, posed=None, doubt=None) -> dict:
     """Region, grasps and part success for one task: g (M,) on the reconstruction; true_vertices (V, 3) and
     truth (V,) bool, the true part, in the object frame; posed: the posed reference's part for the task
-    (pipeline.nograsp.posed_part) or None. Returns the row fields n_grasps, top1, top5, reason_code (None
-    when a grasp is found), planner_seconds and, as a request's answer gives them, part_hidden and
-    suggested_viewpoint."""
+    (pipeline.nograsp.posed_part) or None; doubt: task_doubt's callable or None. Returns the row fields
+    n_grasps, top1, top5, reason_code (None when a grasp is found), planner_seconds and, as a request's
+    answer gives them, part_hidden, pose_ambiguous and suggested_viewpoint (with grasps: where to look to
+    settle an ambiguous pose)."""
     from bench.dataset import part_success
     from pipeline.nograsp import Surface, explain
     from pipeline.run import region_grasps, task_region
@@ -72,18 +85,28 @@ def grasp_outcome(view, cleaned, recon, g, params, true_vertices, truth, posed=N
     ok = part_success(contacts, true_vertices, truth)
     answer = None if len(grasps) else explain(grasps, params, Surface(recon.vertices, g, seen), u, region,
                                               posed)
+    settled = doubt(grasps.contacts[0]) if len(grasps) and doubt else None
     return {"n_grasps": len(grasps), "top1": bool(ok[0]) if len(ok) else False,
             "top5": float(ok[:5].mean()) if len(ok) else 0.0, "reason_code": grasps.reason_code,
             "planner_seconds": grasps.diagnostics.get("seconds"),
             "part_hidden": bool(answer and answer.part_hidden),
-            "suggested_viewpoint": answer.suggested_viewpoint if answer else None,
+            "pose_ambiguous": bool(settled and settled.ambiguous),
+            "suggested_viewpoint": (answer.suggested_viewpoint if answer
+                                    else settled.suggested_viewpoint if settled else None),
             "part_unseen_fraction": answer.part_unseen_fraction if answer else None}
+
+
+def wants_view(row: dict) -> bool:
+    """Whether an answer asks to look again: a suggested viewpoint, given with no grasp when the part was out
+    of sight and with grasps when their part hangs on a pose the view left open (pose_ambiguous)."""
+    return bool(row.get("suggested_viewpoint"))
 
 
 def refused(code: str) -> dict:
     """The row fields of a request the pipeline refused (an error answer: no grasp, its code as reason)."""
     return {"n_grasps": 0, "top1": False, "top5": 0.0, "reason_code": code, "planner_seconds": None,
-            "part_hidden": False, "suggested_viewpoint": None, "part_unseen_fraction": None}
+            "part_hidden": False, "pose_ambiguous": False, "suggested_viewpoint": None,
+            "part_unseen_fraction": None}
 
 
 def plan_view(view, reference, tasks: list[str], params, true_vertices, region) -> dict[str, dict]:
@@ -93,18 +116,20 @@ def plan_view(view, reference, tasks: list[str], params, true_vertices, region) 
     from pipeline.nograsp import posed_part
 
     try:
-        cleaned, recon, g_all, posed, seen_free = transferred(view, reference, tasks, params)
+        cleaned, recon, g_all, moved, seen_free = transferred(view, reference, tasks, params)
     except PipelineError as exc:
         return {task: refused(exc.code) for task in tasks}
     return {task: grasp_outcome(view, cleaned, recon, g_all[:, t], params, true_vertices, region(task),
-                                posed_part(posed, reference.task_values[task], cleaned.points, params.camera,
-                                           params.up, seen_free))
+                                posed_part(moved.posed, reference.task_values[task], cleaned.points,
+                                           params.camera, params.up, seen_free),
+                                task_doubt(moved, reference.task_values[task], cleaned, params))
             for t, task in enumerate(tasks)}
 
 
 def look_again(stage, row: dict, first_view: tuple, reference, params_for, true_vertices, region, rng,
                max_views: int) -> dict:
-    """A row answered with no grasp and a suggested viewpoint, planned again once a view is rendered from
+    """A row answered with a suggested viewpoint (no grasp, or grasps on an ambiguous pose: wants_view),
+    planned again once a view is rendered from
     there (bench.staged.Stage, the camera aimed at the object), up to max_views views: the last plan's
     outcome, with ``views`` and the first view's ``first_top1``. Each plan is on every view so far, as one
     request of several views (params ``views``). first_view: (points (N, 3), camera position (3,)) of the
@@ -116,7 +141,7 @@ def look_again(stage, row: dict, first_view: tuple, reference, params_for, true_
 
     first, row = row, {**row, "views": row.get("views", 1)}
     seen = [first_view]
-    while row["views"] < max_views and row["n_grasps"] == 0 and row.get("suggested_viewpoint"):
+    while row["views"] < max_views and wants_view(row):
         T_world_camera, points = stage.view_from(row["suggested_viewpoint"], rng)
         seen.append((points, T_world_camera[:3, 3]))
         cameras = tuple(CameraView(tuple(camera), len(p)) for p, camera in seen)
@@ -142,7 +167,7 @@ def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[f
 
     params = view_params(case.view, gripper=gripper, transfer=method, epsilon=epsilon)
     try:
-        cleaned, recon, g_all, posed, _ = transferred(case.view, case.reference, case.tasks, params)
+        cleaned, recon, g_all, moved, _ = transferred(case.view, case.reference, case.tasks, params)
         refusal = None
     except PipelineError as exc:
         refusal = refused(exc.code)
@@ -151,12 +176,14 @@ def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[f
     for t, task in enumerate(case.tasks):
         truth = case.obj.region(task)
         can = part_graspable(case.obj, case.view.T_world_object, task, gripper, case.view.support_plane)
-        part = None if refusal else posed_part(posed, case.reference.task_values[task], cleaned.points,
-                                               params.camera, params.up)
+        part, doubt = (None, None) if refusal else (
+            posed_part(moved.posed, case.reference.task_values[task], cleaned.points, params.camera,
+                       params.up),
+            task_doubt(moved, case.reference.task_values[task], cleaned, params))
         for k_u in sweep:
             p = dataclasses.replace(params, k_u=k_u)
             outcome = refusal or grasp_outcome(case.view, cleaned, recon, g_all[:, t], p, vertices, truth,
-                                               part)
+                                               part, doubt)
             rows.append({"object": case.obj.name, "class": case.obj.category, "view": case.view.name,
                          "task": task, "k_u": k_u, "feasible": can, **outcome})
     return rows
@@ -185,7 +212,7 @@ def summarise(rows: list[dict]) -> dict:
 
 
 def looked_again(case, rows: list[dict], args: argparse.Namespace, n: int) -> list[dict]:
-    """The case's rows, those at the headline K_u answered with no grasp and a suggested viewpoint planned
+    """The case's rows, those at the headline K_u answered with a suggested viewpoint (wants_view) planned
     again on the dataset object rendered from there (bench.staged; camera noise from a stream per case)."""
     import dataclasses
     import tempfile
@@ -199,8 +226,7 @@ def looked_again(case, rows: list[dict], args: argparse.Namespace, n: int) -> li
         return dataclasses.replace(view_params(view, gripper=args.gripper, transfer=args.transfer,
                                                epsilon=args.epsilon), k_u=args.k_u)
 
-    todo = [r["k_u"] == round(args.k_u, 3) and r["n_grasps"] == 0 and r.get("suggested_viewpoint")
-            for r in rows]
+    todo = [r["k_u"] == round(args.k_u, 3) and wants_view(r) for r in rows]
     if not any(todo):
         return rows
     rng = np.random.default_rng([0, n])

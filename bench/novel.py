@@ -68,8 +68,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--elevation", type=elevation_range, default=(20.0, 60.0),
                         help="camera elevation range, degrees above the table (default 20,60: the dataset's)")
     parser.add_argument("--max-views", type=view_count, default=1,
-                        help="views per request: after a no-grasp answer with a suggested viewpoint, look "
-                             "again from there (default 1: each rendered view on its own)")
+                        help="views per request: after an answer with a suggested viewpoint (no grasp, or "
+                             "grasps on a pose the view left open), look again from there (default 1: each "
+                             "rendered view on its own)")
 
 
 def evaluate_view(instance, reference, T_world_object, T_world_camera, points, feasible: dict[str, bool],
@@ -120,9 +121,9 @@ def evaluate(references: dict, counts: dict[str, int], n_views: int, seed: int, 
              progress=None, elevation: tuple[float, float] = (20.0, 60.0),
              max_views: int = 1) -> tuple[list[dict], list[dict]]:
     """Build, place, render (cameras ``elevation`` degrees above the table) and plan every instance; with
-    max_views > 1 a request answered with no grasp and a suggested viewpoint looks again from there (the
-    first views are the same either way). references: class -> PreparedReference. Returns (rows, objects):
-    a row per view and task, and each object's drawn parameters and placement."""
+    max_views > 1 a request answered with a suggested viewpoint (bench.grasps.wants_view) looks again from
+    there (the first views are the same either way). references: class -> PreparedReference. Returns
+    (rows, objects): a row per view and task, and each object's drawn parameters and placement."""
     import math
     import tempfile
 

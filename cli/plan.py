@@ -233,10 +233,14 @@ def print_summary(result: dict, top: int = 5) -> None:
           f"{stats['graspable_fraction']:.2f}, {stats['n_reconstruction_vertices']} reconstruction vertices")
     if not result["grasps"]:
         print(f"no grasp: {stats['reason']}")
-        if stats.get("suggested_viewpoint"):
-            x, y, z = stats["suggested_viewpoint"]
-            print(f"look again from ({x:.3f}, {y:.3f}, {z:.3f}), then plan on both views: add --cloud NEW "
-                  f"--viewpoint {x:.3f} {y:.3f} {z:.3f}")
+    elif stats.get("pose_ambiguous"):
+        print(f"the view leaves the object's turn open (±{stats['pose_spread_deg']:.0f} degrees about its "
+              f"axis): the best grasp stays on the task's part for {100 * stats['pose_support']:.0f} % of "
+              f"those turns")
+    if stats.get("suggested_viewpoint"):
+        x, y, z = stats["suggested_viewpoint"]
+        print(f"look again from ({x:.3f}, {y:.3f}, {z:.3f}), then plan on both views: add --cloud NEW "
+              f"--viewpoint {x:.3f} {y:.3f} {z:.3f}")
     for g in result["grasps"][:top]:
         p, a = g["position"], g["approach"]
         print(f"  #{g['rank']} score {g['score']:.3f} width {1000 * g['width']:.1f} mm at "

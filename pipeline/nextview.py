@@ -25,7 +25,8 @@ MIN_TURN = 30.0
 # side. Head on, a handle is seen edge-on, its loop and the body behind it hidden; at an angle both its side
 # face and the body show (the alignment needs the body, the grasp closes on the side faces).
 OBLIQUE = 35.0
-ARC_STEP = 10.0  # degrees between the turns arc_middle_turn tries
+ARC_STEP = 10.0  # degrees between the turns turn_arc tries
+FULL_TURN = (-180.0, 180.0)
 
 
 def suggest_viewpoint(vertices: np.ndarray, g: np.ndarray, part: np.ndarray, seen: np.ndarray,
@@ -64,11 +65,20 @@ def arc_middle_turn(points: np.ndarray, centre: np.ndarray, up: np.ndarray,
     handle behind the body may be anywhere its view would still hide it (holds: out of sight), a pose
     anywhere the view is still explained as well. The middle is the best guess, not wherever the search's
     start left it. 0 when it does not hold at 0, or holds at every turn (nothing to tell the turns apart)."""
+    arc = turn_arc(points, centre, up, holds)
+    return 0.0 if arc is None or arc == FULL_TURN else 0.5 * (arc[0] + arc[1])
+
+
+def turn_arc(points: np.ndarray, centre: np.ndarray, up: np.ndarray,
+             holds: Callable[[np.ndarray], bool]) -> tuple[float, float] | None:
+    """The arc of turns (lowest, highest) in degrees, through 0 and in steps of ARC_STEP, about the vertical
+    line through centre (3,) (up (3,), unit) for which ``holds`` stays true of the turned points (K, 3);
+    None when it does not hold at 0, FULL_TURN when it holds at every turn."""
     def holds_at(degrees: float) -> bool:
         return holds(centre + turned(points - centre, up, degrees))
 
     if not holds_at(0.0):
-        return 0.0
+        return None
     steps = int(180 / ARC_STEP)
     ends = []
     for sign in (1.0, -1.0):
@@ -76,7 +86,7 @@ def arc_middle_turn(points: np.ndarray, centre: np.ndarray, up: np.ndarray,
         while k < steps and holds_at(sign * (k + 1) * ARC_STEP):
             k += 1
         ends.append(k)
-    return 0.0 if ends == [steps, steps] else 0.5 * (ends[0] - ends[1]) * ARC_STEP
+    return FULL_TURN if ends == [steps, steps] else (-ends[1] * ARC_STEP, ends[0] * ARC_STEP)
 
 
 def turned(vectors: np.ndarray, up: np.ndarray, degrees: float) -> np.ndarray:

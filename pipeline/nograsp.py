@@ -75,7 +75,7 @@ def posed_part(posed: np.ndarray | None, values: np.ndarray, observed: np.ndarra
     def seen_at(vertices: np.ndarray) -> np.ndarray:
         return tree.query(vertices, distance_upper_bound=SEEN_RADIUS)[0] <= SEEN_RADIUS
 
-    part = _task_part(values)
+    part = task_part(values)
     if camera is not None and up is not None and part.any():
         free = FreeSpace.from_view(observed, np.asarray(camera, float)) if free is None else free
         up = np.asarray(up, float) / np.linalg.norm(up)
@@ -98,7 +98,7 @@ def vertical_axis_point(points: np.ndarray, up: np.ndarray) -> np.ndarray:
     return frame.from_canonical(np.r_[body_axis(frame.to_canonical(points)), 0.0][None])[0]
 
 
-def _task_part(values: np.ndarray) -> np.ndarray:
+def task_part(values: np.ndarray) -> np.ndarray:
     """(S,) bool: the reference's part for the task, where its value (S,) is at least half its highest."""
     return values >= 0.5 * values.max() if values.max() > 0 else np.zeros(len(values), bool)
 
@@ -110,7 +110,7 @@ def explain(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarray,
     part, where = _reconstruction_part(grasps, params, recon, u, region), recon
     unseen = None
     if reference is not None:
-        posed = _task_part(reference.values)
+        posed = task_part(reference.values)
         weight = np.where(posed, reference.values, 0.0)
         unseen = float(weight[~reference.seen].sum() / weight.sum()) if weight.sum() > 0 else None
         if part is not None or (unseen is not None and unseen > HIDDEN_SHARE):

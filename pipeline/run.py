@@ -17,6 +17,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from pipeline.ambiguity import pose_doubt
 from pipeline.cloud import Cloud, clean_cloud
 from pipeline.errors import PipelineError
 from pipeline.freespace import SeenSpace
@@ -313,7 +314,10 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
              "n_region_vertices": int(region.sum()), "max_utility": float(u.max()) if len(u) else 0.0,
              "region_observed_fraction": float(seen[region].mean()) if region.any() else 0.0,
              "n_grasps": len(grasps), "transfer_method": moved.method, "planner": grasps.diagnostics}
-    stats.update(part_hidden=False, suggested_viewpoint=None)
+    doubt = pose_doubt(grasps.contacts[0] if len(grasps) else None, moved.posed, task_values,
+                       moved.diagnostics.get("yaw_spread_deg", 0.0), cleaned.points, params.camera, params.up)
+    stats.update(part_hidden=False, suggested_viewpoint=doubt.suggested_viewpoint,
+                 pose_spread_deg=doubt.spread_deg, pose_support=doubt.support, pose_ambiguous=doubt.ambiguous)
     if len(grasps) == 0:
         answer = explain(grasps, params, Surface(recon.vertices, g, seen), u, region,
                          posed_part(moved.posed, task_values, cleaned.points, params.camera, params.up,

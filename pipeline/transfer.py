@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 from pipeline import baselines as bl
 from pipeline import fmap
 from pipeline.meshmap import closest_points, sample_surface, vertex_normals
-from pipeline.nextview import arc_middle_turn
+from pipeline.nextview import FULL_TURN, turn_arc
 from pipeline.request import Request, TransferError, prepare_request
 from pipeline.shapes import MeshError, working_mesh
 
@@ -331,10 +331,10 @@ def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Req
     alignment = candidates[-1]
     if scale and candidates[1].score > ANISOTROPY_MARGIN * candidates[0].score:
         alignment = candidates[0]  # the second scale must earn its place: ambiguous views keep one scale
-    alignment, turn = centred_yaw(alignment, reference, request)
+    alignment, turn, spread = centred_yaw(alignment, reference, request)
     diagnostics = _alignment_diagnostics(alignment, reference)
     diagnostics["alignment_scores"] = [c.score for c in candidates]
-    diagnostics["yaw_turn_deg"] = turn
+    diagnostics.update(yaw_turn_deg=turn, yaw_spread_deg=spread)
     pose = alignment.pose
     stored = diagnostics["posed"]
     if scale:
@@ -358,12 +358,14 @@ def transfer_default(reference: ReferenceModel, values: np.ndarray, request: Req
 
 def centred_yaw(alignment: bl.Alignment, reference: ReferenceModel, request: Request) -> tuple:
     """The alignment turned about the posed reference's body axis (baselines.body_axis) to the middle of the
-    arc of turns that explain the request as well (score within YAW_TOLERANCE of the alignment's), and the
-    turn in degrees. A seen handle or an oval body allows no turn; a handle behind the body allows the arc
+    arc of turns that explain the request as well (score within YAW_TOLERANCE of the alignment's), the turn
+    in degrees, and the half-width of that arc in degrees (180 when every turn does; 0 when none but the
+    alignment's own). A seen handle or an oval body allows no turn; a handle behind the body allows the arc
     where it stays out of sight, and the multi-start search stops anywhere on it. A reference that looks the
-    same from every side (ReferenceModel.yaw_axis is None) is left as it is: its arc is the score's noise."""
+    same from every side (ReferenceModel.yaw_axis is None) is left as it is, with no arc: its arc is the
+    score's noise, and no turn changes where its parts are."""
     if reference.yaw_axis is None:
-        return alignment, 0.0
+        return alignment, 0.0, 0.0
     pose, params = alignment.pose, bl.AlignParams()
     rec_tree = request.vertex_tree
 
@@ -373,13 +375,15 @@ def centred_yaw(alignment: bl.Alignment, reference: ReferenceModel, request: Req
     posed = pose.to_request(reference.yaw_samples)
     axis = pose.to_request(np.r_[reference.yaw_axis, 0.0][None])[0]
     limit = YAW_TOLERANCE * score(posed)
-    turn = arc_middle_turn(posed, axis, np.array([0.0, 0.0, 1.0]), lambda p: score(p) <= limit)
+    arc = turn_arc(posed, axis, np.array([0.0, 0.0, 1.0]), lambda p: score(p) <= limit) or (0.0, 0.0)
+    spread = 0.5 * (arc[1] - arc[0])
+    turn = 0.0 if arc == FULL_TURN else 0.5 * (arc[0] + arc[1])
     if turn == 0.0:
-        return alignment, 0.0
+        return alignment, 0.0, spread
     turned = pose.turned(axis[:2], turn)
     total, terms = bl.score_pose(turned, request.observed, reference.samples, rec_tree,
                                  request.free_clearance, params)
-    return replace(alignment, pose=turned, score=total, terms=terms), turn
+    return replace(alignment, pose=turned, score=total, terms=terms), turn, spread
 
 
 def unmatched_weight(distance: np.ndarray, request: Request) -> np.ndarray:

@@ -42,7 +42,7 @@ def handle_error(view: View, reference, true_handle: np.ndarray) -> tuple[float,
     vertices = np.asarray(reference.obj.mesh.vertices)
     along = (vertices - frame["origin"]) @ np.asarray(frame["handle"])
     handle = along > np.quantile(along, 0.9)  # the reference's handle: its outermost tenth along it
-    _, _, _, posed, _ = transferred(view, reference, ["drink"], view_params(view))
+    posed = transferred(view, reference, ["drink"], view_params(view))[3].posed
     posed_handle = posed[handle].mean(axis=0) - posed.mean(axis=0)
     camera = view.viewpoint - view.T_world_object[:3, 3]
     return (wrapped(azimuth(true_handle) - azimuth(camera)),

@@ -1,8 +1,10 @@
 """One simulated trial: place a test object at random on the table, take one depth view, plan task-informed
 grasps with the class reference (pipeline.run.plan_grasps) for each task, and execute the best grasp whose
-approach is free, then score it. When the answer is no grasp because the task's part is out of sight, the
-robot looks again from the viewpoint the answer suggests (stats.suggested_viewpoint) and plans on the views so
-far together (params ``views``), up to max_views views per task.
+approach is free, then score it. When the answer suggests a viewpoint (stats.suggested_viewpoint: no grasp
+because the task's part is out of sight, or grasps whose part hangs on a pose the view left open,
+stats.pose_ambiguous), the robot looks again from there instead of executing, and plans on the views so far
+together (params ``views``), up to max_views views per task; the last view's grasps are executed whatever
+its answer.
 
 Per task: right part (both planned contacts within 1 cm of the task's true part, dataset README), protocol
 success (sim.protocol), whether the top-ranked reachable grasp was the one used, how many grasps were skipped
@@ -64,9 +66,9 @@ def run_trial(obj: DatasetObject, reference: PreparedReference, tasks: list[str]
         rows = []
         for task in tasks:
             row = {"views": 1, **_plan_and_execute(client, body, T_world_object, obj, reference, task, points,
-                                                   params)}
+                                                   params, may_look_again=max_views > 1)}
             seen = [(points, T_world_camera[:3, 3])]
-            while row["views"] < max_views and row["n_grasps"] == 0 and row["suggested_viewpoint"]:
+            while row["views"] < max_views and row["suggested_viewpoint"]:
                 eye = np.asarray(row["suggested_viewpoint"])  # the camera moves there, aimed at the object
                 seen.append((capture(client, body.body, look_at(eye, centre), rng), eye))
                 # one request of every view so far
@@ -76,7 +78,7 @@ def run_trial(obj: DatasetObject, reference: PreparedReference, tasks: list[str]
                 row = {"views": row["views"] + 1, "first_reason_code": row.get("first_reason_code",
                                                                                 row["reason_code"]),
                        **_plan_and_execute(client, body, T_world_object, obj, reference, task, merged,
-                                           again)}
+                                           again, may_look_again=row["views"] + 1 < max_views)}
             held = row["success"] and row["right_part"]  # a grasp that worked shows the part can be grasped
             feasible = held or part_reachable(client, body.body, obj, T_world_object, task, gripper)
             rows.append({**base, "task": task, "feasible": feasible, **row})
@@ -99,8 +101,10 @@ def part_reachable(client: int, body: int, obj: DatasetObject, T_world_object: n
 
 def _plan_and_execute(client: int, body: SimObject, T_world_object: np.ndarray, obj: DatasetObject,
                       reference: PreparedReference, task: str, points: np.ndarray,
-                      params: PlanParams) -> dict:
-    """Plan for one task on the captured cloud (N, 3), try grasps best first, execute the first free one."""
+                      params: PlanParams, may_look_again: bool = False) -> dict:
+    """Plan for one task on the captured cloud (N, 3), try grasps best first, execute the first free one.
+    may_look_again: an answer with grasps and a suggested viewpoint is not executed (the robot looks again
+    first)."""
     row: dict = {"n_grasps": 0, "reason_code": None, "executed_rank": None, "first_reachable_rank": None,
                  "top_reachable_used": False, "n_approach_collisions": 0, "n_unreachable": 0,
                  "right_part": False, "top1_right_part": False, "success": False, "stage": None,
@@ -115,7 +119,8 @@ def _plan_and_execute(client: int, body: SimObject, T_world_object: np.ndarray, 
     row["plan_seconds"] = time.perf_counter() - start
     grasps = result.grasps
     row["n_grasps"] = len(grasps)
-    if not grasps:
+    row["pose_ambiguous"] = bool(result.stats.get("pose_ambiguous"))
+    if not grasps or (may_look_again and result.stats.get("suggested_viewpoint")):
         row.update(reason_code=result.stats.get("reason_code"), reason=result.stats.get("reason"),
                    suggested_viewpoint=result.stats.get("suggested_viewpoint"),
                    part_unseen_fraction=result.stats.get("part_unseen_fraction"))

@@ -70,6 +70,9 @@ def test_result_follows_the_api(planned):
     for key in ("n_points", "n_reconstruction_vertices", "graspable_fraction"):
         assert key in d["stats"]
     assert 0.0 < d["stats"]["graspable_fraction"] < 1.0
+    # the bottle's pose is settled by the view: nothing asks to look again
+    assert d["stats"]["pose_spread_deg"] < 30 and d["stats"]["pose_ambiguous"] is False
+    assert d["stats"]["suggested_viewpoint"] is None
 
 
 def test_grasp_poses_are_consistent(planned):
@@ -313,6 +316,33 @@ def test_looking_again_from_the_suggestion_finds_the_handle(dataset, hidden_hand
     assert part_success(contacts[None], np.asarray(pitcher.mesh.vertices), pitcher.region("drink"))[0]
     seen_twice = both.stats["observed_fraction"]
     assert seen_twice > max(result.stats["observed_fraction"], again.stats["observed_fraction"])
+
+
+def test_grasps_on_a_pose_the_view_left_open_ask_to_look_again(dataset):
+    """The pitcher's view 1 hides its handle: turns of the posed mug over more than 90 degrees either way
+    explain it as well. `handover` (the body opposite the handle) finds grasps, but the best one stays on the
+    part for few of those turns, so the answer asks to look again, from the side where the handle may be
+    (away from the present camera), and `stack` (the rim, all round) does not ask."""
+    from pipeline.ambiguity import MIN_SUPPORT
+
+    mug, pitcher = dataset["ycb_025_mug"], dataset["ycb_019_pitcher_base"]
+    reference = Reference(np.asarray(mug.mesh.vertices), np.asarray(mug.mesh.faces), tuple(mug.up))
+    view = pitcher.views()[1]
+    params = PlanParams(support_plane=[0, 0, 1, 0], viewpoint=view.viewpoint.tolist(), gripper="wsg50")
+    stats = {}
+    for task in ("handover", "stack"):
+        t = mug.tasks[task]
+        values = task_function(reference.vertices, t.points, t.values, t.lengthscale)
+        result = plan_grasps(reference, values, Cloud(view.points), params)
+        assert result.grasps and result.stats["pose_spread_deg"] > 90
+        stats[task] = result.stats
+    assert stats["handover"]["pose_ambiguous"] is True and stats["handover"]["pose_support"] < MIN_SUPPORT
+    suggested = np.array(stats["handover"]["suggested_viewpoint"])
+    centre = view.to_world(np.asarray(pitcher.mesh.vertices)).mean(0)
+    turn = abs((_azimuth(suggested, centre) - _azimuth(view.viewpoint, centre) + 180) % 360 - 180)
+    assert turn > 90
+    assert stats["stack"]["pose_ambiguous"] is False and stats["stack"]["pose_support"] == 1.0
+    assert stats["stack"]["suggested_viewpoint"] is None
 
 
 def test_views_must_describe_the_cloud(view):
