@@ -20,6 +20,7 @@ from web.review import (
     job_cameras,
     job_label,
     labelled_job_id,
+    pose_warning,
     region_rule,
     shown_region,
     timings_markdown,
@@ -173,6 +174,13 @@ def test_a_job_of_several_views_shows_each_camera() -> None:
     assert [(key, position, label) for key, position, label, _ in both] == [
         ("views/0", [0.4, 0.0, 0.5], "camera of view 0"), ("views/1", [-0.3, 0.2, 0.4], "camera of view 1"),
         ("suggested_viewpoint", [0.0, 0.4, 0.5], "look from here: the part was hidden")]
+    guessed = {"suggested_viewpoint": [0.0, 0.4, 0.5], "pose_ambiguous": True, "pose_spread_deg": 140.0,
+               "pose_support": 0.07}
+    assert job_cameras(views, guessed)[-1][2] == "look from here: the pose is a guess"
+    assert pose_warning(guessed) == (
+        ". **The pose is a guess:** the view leaves the object's turn open by ±140°, and the best grasp stays "
+        "on the task's part for 7 % of those turns")
+    assert pose_warning({"pose_ambiguous": False, "pose_spread_deg": 10.0, "pose_support": None}) == ""
 
 
 def test_objects_grouped_by_category() -> None:

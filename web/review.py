@@ -72,15 +72,25 @@ def region_rule(params: dict) -> str:
 
 def job_cameras(params: dict, stats: dict) -> list[tuple[str, list[float], str, tuple[int, int, int]]]:
     """(scene name, position, label, colour) of each camera to draw for a job: the request's camera, or each
-    view's for a cloud of several views, and where the answer suggests to look from when the part was
-    hidden. params, stats: the Result's."""
+    view's for a cloud of several views, and where the answer suggests to look from: the part was hidden,
+    or the grasps rest on a pose the view left open. params, stats: the Result's."""
     grey, green = (120, 120, 120), (20, 160, 60)
     cameras = [("viewpoint", params.get("viewpoint"), "camera", grey)]
     cameras += [(f"views/{k}", view["viewpoint"], f"camera of view {k}", grey)
                 for k, view in enumerate(params.get("views") or [])]
-    cameras.append(("suggested_viewpoint", stats.get("suggested_viewpoint"),
-                    "look from here: the part was hidden", green))
+    why = "the pose is a guess" if stats.get("pose_ambiguous") else "the part was hidden"
+    cameras.append(("suggested_viewpoint", stats.get("suggested_viewpoint"), f"look from here: {why}", green))
     return [camera for camera in cameras if camera[1]]
+
+
+def pose_warning(stats: dict) -> str:
+    """A sentence for a reviewer when the grasps rest on a pose the view left open (stats.pose_ambiguous),
+    else empty."""
+    if not stats.get("pose_ambiguous"):
+        return ""
+    return (f". **The pose is a guess:** the view leaves the object's turn open by "
+            f"±{stats['pose_spread_deg']:.0f}°, and the best grasp stays on the task's part for "
+            f"{100 * stats['pose_support']:.0f} % of those turns")
 
 
 def shown_region(
@@ -247,7 +257,7 @@ class ReviewPanel:
                 f"**succeeded**: task *{result.task}*, {len(result.grasps)} grasps{reason}, "
                 f"{stats.get('n_points', len(self.observed))} points observed, frame `{result.frame_id}`, "
                 f"gripper {result.gripper.get('name', '?')}; region *{params.get('region', 'uncertainty')}*: "
-                f"{region_rule(params)}"
+                f"{region_rule(params)}{pose_warning(stats)}"
             )
             with self.quiet:  # a what-if starts from the job's own epsilon
                 self.epsilon.value = float(params.get("epsilon", DEFAULT_EPSILON))
