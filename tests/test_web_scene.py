@@ -178,8 +178,8 @@ def test_a_job_of_several_views_shows_each_camera() -> None:
                "pose_support": 0.07}
     assert job_cameras(views, guessed)[-1][2] == "look from here: the pose is a guess"
     assert pose_warning(guessed) == (
-        ". **The pose is a guess:** the view leaves the object's turn open by ±140°, and the best grasp stays "
-        "on the task's part for 7 % of those turns")
+        ". **The pose is a guess:** the view leaves the object's turn open by ±140°, and the best grasp "
+        "stays on the task's part for 7 % of those turns")
     assert pose_warning({"pose_ambiguous": False, "pose_spread_deg": 10.0, "pose_support": None}) == ""
 
 
