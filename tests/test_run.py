@@ -380,3 +380,18 @@ def test_plan_prints_where_to_look_again(capsys):
     print_summary({"task": "drink", "stats": {**stats, "suggested_viewpoint": None}, "grasps": [],
                    "timings": {}})
     assert "look again" not in capsys.readouterr().out
+
+
+def test_plan_prints_why_a_guessed_pose_asks_to_look_again(capsys):
+    from cli.plan import print_summary
+
+    grasp = {"rank": 0, "score": 0.9, "width": 0.05, "position": [0.0, 0.0, 0.1],
+             "approach": [1.0, 0.0, 0.0], "task_value": 0.8}
+    stats = {"n_grasps": 1, "graspable_fraction": 0.2, "n_reconstruction_vertices": 900,
+             "pose_ambiguous": True, "pose_spread_deg": 140.0, "pose_support": 0.07,
+             "suggested_viewpoint": [0.4, -0.25, 0.398]}
+    print_summary({"task": "handover", "stats": stats, "grasps": [grasp], "timings": {"total": 1.0}})
+    out = capsys.readouterr().out
+    assert "the view leaves the object's turn open (±140 degrees about its axis): the best grasp stays on the " \
+           "task's part for 7 % of those turns" in out
+    assert "look again from (0.400, -0.250, 0.398)" in out and "#0 score 0.900" in out
