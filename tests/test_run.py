@@ -392,6 +392,6 @@ def test_plan_prints_why_a_guessed_pose_asks_to_look_again(capsys):
              "suggested_viewpoint": [0.4, -0.25, 0.398]}
     print_summary({"task": "handover", "stats": stats, "grasps": [grasp], "timings": {"total": 1.0}})
     out = capsys.readouterr().out
-    assert "the view leaves the object's turn open (±140 degrees about its axis): the best grasp stays on the " \
-           "task's part for 7 % of those turns" in out
+    assert "the view leaves the object's turn open (±140 degrees about its axis): the best grasp stays " \
+           "on the task's part for 7 % of those turns" in out
     assert "look again from (0.400, -0.250, 0.398)" in out and "#0 score 0.900" in out
