@@ -300,12 +300,7 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
     u, seen, region = task_region(recon, cleaned.points, g, params)
     stage("grasps", 0.85)
     grasps = region_grasps(recon, cleaned.points, g, u, region, params)
-    end = time.perf_counter()
-    marks = list(timings.items()) + [("end", end)]
-    timings = {name: t_next - t for (name, t), (_, t_next) in zip(marks, marks[1:], strict=False)}
-    timings["total"] = end - start
-    report("done", 1.0)
-
+    stage("answer", 0.95)
     stats = {"n_points": int(len(cloud.points)), "n_points_cleaned": int(len(cleaned.points)),
              "n_views": 1 if params.views is None else len(params.views),
              "n_reconstruction_vertices": int(len(recon.vertices)),
@@ -325,6 +320,11 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
         stats.update(reason_code=grasps.reason_code, reason=answer.reason, part_hidden=answer.part_hidden,
                      suggested_viewpoint=answer.suggested_viewpoint,
                      part_unseen_fraction=answer.part_unseen_fraction)
+    end = time.perf_counter()
+    marks = list(timings.items()) + [("end", end)]
+    timings = {name: t_next - t for (name, t), (_, t_next) in zip(marks, marks[1:], strict=False)}
+    timings["total"] = end - start
+    report("done", 1.0)
     return Result(task, frame_id, gripper, grasp_dicts(grasps, g, normalised_variance(recon.variance)), stats,
                   timings, cleaned.points, recon, g, u, region, params.to_dict())
 

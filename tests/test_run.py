@@ -116,7 +116,7 @@ def test_a_robot_frame_gets_the_same_grasps(reference, pour, view, planned):
 
 def test_timings_and_progress(planned):
     result, stages = planned
-    for stage in ("clean", "reconstruct", "transfer", "region", "grasps"):
+    for stage in ("clean", "reconstruct", "transfer", "region", "grasps", "answer"):
         assert result.timings[stage] >= 0.0
     assert result.timings["total"] >= sum(v for k, v in result.timings.items() if k != "total") - 1e-6
     fractions = [f for _, f in stages]
