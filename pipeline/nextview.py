@@ -65,7 +65,11 @@ def arc_middle_turn(points: np.ndarray, centre: np.ndarray, up: np.ndarray,
     handle behind the body may be anywhere its view would still hide it (holds: out of sight), a pose
     anywhere the view is still explained as well. The middle is the best guess, not wherever the search's
     start left it. 0 when it does not hold at 0, or holds at every turn (nothing to tell the turns apart)."""
-    arc = turn_arc(points, centre, up, holds)
+    return arc_middle(turn_arc(points, centre, up, holds))
+
+
+def arc_middle(arc: tuple[float, float] | None) -> float:
+    """The middle (degrees) of a turn_arc: 0 for none, or for the full turn (nothing to tell turns apart)."""
     return 0.0 if arc is None or arc == FULL_TURN else 0.5 * (arc[0] + arc[1])
 
 

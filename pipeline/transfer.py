@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 from pipeline import baselines as bl
 from pipeline import fmap
 from pipeline.meshmap import closest_points, sample_surface, vertex_normals
-from pipeline.nextview import FULL_TURN, turn_arc
+from pipeline.nextview import arc_middle, turn_arc
 from pipeline.request import Request, TransferError, prepare_request
 from pipeline.shapes import MeshError, working_mesh
 
@@ -375,9 +375,9 @@ def centred_yaw(alignment: bl.Alignment, reference: ReferenceModel, request: Req
     posed = pose.to_request(reference.yaw_samples)
     axis = pose.to_request(np.r_[reference.yaw_axis, 0.0][None])[0]
     limit = YAW_TOLERANCE * score(posed)
-    arc = turn_arc(posed, axis, np.array([0.0, 0.0, 1.0]), lambda p: score(p) <= limit) or (0.0, 0.0)
-    spread = 0.5 * (arc[1] - arc[0])
-    turn = 0.0 if arc == FULL_TURN else 0.5 * (arc[0] + arc[1])
+    arc = turn_arc(posed, axis, np.array([0.0, 0.0, 1.0]), lambda p: score(p) <= limit)
+    spread = 0.0 if arc is None else 0.5 * (arc[1] - arc[0])
+    turn = arc_middle(arc)
     if turn == 0.0:
         return alignment, 0.0, spread
     turned = pose.turned(axis[:2], turn)

@@ -7,7 +7,16 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline.nextview import ARC_STEP, ELEVATION_RANGE, OBLIQUE, arc_middle_turn, suggest_viewpoint, turned
+from pipeline.nextview import (
+    ARC_STEP,
+    ELEVATION_RANGE,
+    FULL_TURN,
+    OBLIQUE,
+    arc_middle_turn,
+    suggest_viewpoint,
+    turn_arc,
+    turned,
+)
 
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -120,6 +129,10 @@ def test_a_hidden_part_is_put_in_the_middle_of_where_it_could_hide(cylinder):
     assert arc_middle_turn(part, centre, UP, hidden_between(110, 250)) == pytest.approx(40, abs=ARC_STEP)
     assert arc_middle_turn(part, centre, UP, hidden_between(150, 250)) == 0.0  # in sight where it is
     assert arc_middle_turn(part, centre, UP, lambda points: True) == 0.0
+    lowest, highest = turn_arc(part, centre, UP, hidden_between(110, 250))  # 30 back, 110 on, in steps
+    assert lowest == pytest.approx(-30, abs=ARC_STEP) and highest == pytest.approx(110, abs=ARC_STEP)
+    assert turn_arc(part, centre, UP, lambda points: True) == FULL_TURN
+    assert turn_arc(part, centre, UP, hidden_between(150, 250)) is None
     moved = centre + turned(part - centre, UP, 40.0)
     assert _azimuth(moved.mean(0)) % 360 == pytest.approx(180, abs=1) and np.allclose(moved[:, 2], part[:, 2])
 
