@@ -14,6 +14,7 @@ given over all requests and over the feasible ones, so that the method and the h
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 
 from bench.arguments import add_pair_views, dataset_folder, gripper_names, output_file, view_count
 from bench.dataset import DEFAULT_DATASET
@@ -57,8 +58,9 @@ def transferred(view, reference, tasks: list[str], params) -> tuple:
     return cleaned, recon, moved.values.reshape(len(recon.vertices), -1), moved, seen_free
 
 
-def task_doubt(moved, task_values, cleaned, params):
-    """pipeline.ambiguity.pose_doubt for one task's top grasp contacts (2, 3), as plan_grasps asks it."""
+def task_doubt(moved, task_values, cleaned, params) -> Callable:
+    """pipeline.ambiguity.pose_doubt for one task's top grasp contacts (2, 3), as plan_grasps asks it:
+    moved the TransferResult, task_values (S,) on the reference's stored vertices, cleaned the cloud."""
     from functools import partial
 
     from pipeline.ambiguity import pose_doubt
@@ -129,11 +131,10 @@ def plan_view(view, reference, tasks: list[str], params, true_vertices, region) 
 def look_again(stage, row: dict, first_view: tuple, reference, params_for, true_vertices, region, rng,
                max_views: int) -> dict:
     """A row answered with a suggested viewpoint (no grasp, or grasps on an ambiguous pose: wants_view),
-    planned again once a view is rendered from
-    there (bench.staged.Stage, the camera aimed at the object), up to max_views views: the last plan's
-    outcome, with ``views`` and the first view's ``first_top1``. Each plan is on every view so far, as one
-    request of several views (params ``views``). first_view: (points (N, 3), camera position (3,)) of the
-    row's own view, world frame; params_for(View) -> PlanParams."""
+    planned again once a view is rendered from there (bench.staged.Stage, the camera aimed at the object),
+    up to max_views views: the last plan's outcome, with ``views`` and the first view's ``first_top1``. Each
+    plan is on every view so far, as one request of several views (params ``views``). first_view: (points
+    (N, 3), camera position (3,)) of the row's own view, world frame; params_for(View) -> PlanParams."""
     import numpy as np
 
     from bench.dataset import View
