@@ -1,7 +1,7 @@
 """A procedural object alone on an invisible table, seen by the simulated depth camera (sim.camera).
 
 ``place`` draws its pose, ``Stage`` keeps a PyBullet world with just the object drawn while views are taken
-(first the random ones, later any a no-grasp answer suggests), ``place_and_render`` does both for n views.
+(first the random ones, later any an answer suggests), ``place_and_render`` does both for n views.
 Arrays: T_world_object, T_world_camera (4, 4); points (N, 3) metres, world frame.
 """
 

@@ -81,7 +81,7 @@ def test_a_tiny_run_writes_a_consistent_report(tmp_path):
     assert "| overall |" in out.with_suffix(".md").read_text()
 
 
-def test_a_second_view_is_taken_only_after_no_grasp(tmp_path):
+def test_a_second_view_is_taken_only_when_the_answer_suggests_one(tmp_path):
     out = tmp_path / "novel.json"
     assert main(["eval", "novel", "--out", str(out), "--objects-per-class", "0,1,0,0", "--views", "1",
                  "--max-views", "2"]) == 0
@@ -90,8 +90,9 @@ def test_a_second_view_is_taken_only_after_no_grasp(tmp_path):
     assert len(rows) == 4 and summary["max_views"] == 2
     again = [r for r in rows if r["views"] == 2]
     assert again  # mug00's `store` answer suggests another view
-    assert not any(r["first_top1"] for r in again)  # only a request answered with no grasp looks again
+    assert not any(r["first_top1"] for r in again)  # here: answered with no grasp
     assert all(r["views"] == 1 and r["first_top1"] == r["top1"] for r in rows if r not in again)
+    assert all(r["suggested_viewpoint"] is None for r in rows if r not in again)  # nothing asked, no look
     assert summary["second_views"] == pytest.approx(100 * len(again) / len(rows))
     assert summary["top1_first_view"] == pytest.approx(100 * np.mean([r["first_top1"] for r in rows]))
     assert summary["top1_first_view"] <= summary["top1"]
