@@ -33,8 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="placements and views depend only on this")
     parser.add_argument("--max-views", type=view_count, default=2,
                         help="views per request: after an answer with a suggested viewpoint (no grasp "
-                             "because the part is out of sight, or grasps on a pose the view left open), look "
-                             "again from there instead of grasping (1: the first view only)")
+                             "because the part is out of sight, or grasps on a pose the view left open), "
+                             "look again from there instead of grasping (1: the first view only)")
 
 
 def summarise(rows: list[dict]) -> dict:
