@@ -14,7 +14,6 @@ given over all requests and over the feasible ones, so that the method and the h
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
 
 from bench.arguments import add_pair_views, dataset_folder, gripper_names, output_file, view_count
 from bench.dataset import DEFAULT_DATASET
@@ -58,44 +57,29 @@ def transferred(view, reference, tasks: list[str], params) -> tuple:
     return cleaned, recon, moved.values.reshape(len(recon.vertices), -1), moved, seen_free
 
 
-def task_doubt(moved, task_values, cleaned, params) -> Callable:
-    """pipeline.ambiguity.pose_doubt for one task's top grasp contacts (2, 3), as plan_grasps asks it:
-    moved the TransferResult, task_values (S,) on the reference's stored vertices, cleaned the cloud."""
-    from functools import partial
-
-    from pipeline.ambiguity import pose_doubt
-
-    return partial(pose_doubt, posed=moved.posed, values=task_values,
-                   spread_deg=moved.diagnostics.get("yaw_spread_deg", 0.0), observed=cleaned.points,
-                   camera=params.camera, up=params.up)
-
-
-def grasp_outcome(view, cleaned, recon, g, params, true_vertices, truth, posed=None, doubt=None) -> dict:
+def grasp_outcome(view, cleaned, recon, g, params, true_vertices, truth, moved, task_values,
+                  posed=None) -> dict:
     """Region, grasps and part success for one task: g (M,) on the reconstruction; true_vertices (V, 3) and
-    truth (V,) bool, the true part, in the object frame; posed: the posed reference's part for the task
-    (pipeline.nograsp.posed_part) or None; doubt: task_doubt's callable or None. Returns the row fields
-    n_grasps, top1, top5, reason_code (None when a grasp is found), planner_seconds and, as a request's
-    answer gives them, part_hidden, pose_ambiguous and suggested_viewpoint (with grasps: where to look to
-    settle an ambiguous pose)."""
+    truth (V,) bool, the true part, in the object frame; moved: the TransferResult, task_values (S,) the task
+    on the reference's stored vertices; posed: the posed reference's part for the task
+    (pipeline.nograsp.posed_part) or None. Returns the row fields n_grasps, top1, top5, reason_code (None
+    when a grasp is found), planner_seconds and, as a request's answer gives them (pipeline.run.next_steps),
+    part_hidden, pose_ambiguous, suggested_viewpoint and part_unseen_fraction."""
     from bench.dataset import part_success
-    from pipeline.nograsp import Surface, explain
-    from pipeline.run import region_grasps, task_region
+    from pipeline.nograsp import Surface
+    from pipeline.run import next_steps, region_grasps, task_region
 
     u, seen, region = task_region(recon, cleaned.points, g, params)
     grasps = region_grasps(recon, cleaned.points, g, u, region, params)
     contacts = view.to_object(grasps.contacts.reshape(-1, 3)).reshape(-1, 2, 3)
     ok = part_success(contacts, true_vertices, truth)
-    answer = None if len(grasps) else explain(grasps, params, Surface(recon.vertices, g, seen), u, region,
-                                              posed)
-    settled = doubt(grasps.contacts[0]) if len(grasps) and doubt else None
+    steps = next_steps(grasps, params, Surface(recon.vertices, g, seen), u, region, moved, task_values,
+                       cleaned.points, lambda: posed)
     return {"n_grasps": len(grasps), "top1": bool(ok[0]) if len(ok) else False,
             "top5": float(ok[:5].mean()) if len(ok) else 0.0, "reason_code": grasps.reason_code,
-            "planner_seconds": grasps.diagnostics.get("seconds"),
-            "part_hidden": bool(answer and answer.part_hidden),
-            "pose_ambiguous": bool(settled and settled.ambiguous),
-            "suggested_viewpoint": (answer.suggested_viewpoint if answer
-                                    else settled.suggested_viewpoint if settled else None),
-            "part_unseen_fraction": answer.part_unseen_fraction if answer else None}
+            "planner_seconds": grasps.diagnostics.get("seconds"), "part_hidden": steps["part_hidden"],
+            "pose_ambiguous": steps["pose_ambiguous"], "suggested_viewpoint": steps["suggested_viewpoint"],
+            "part_unseen_fraction": steps.get("part_unseen_fraction")}
 
 
 def wants_view(row: dict) -> bool:
@@ -121,10 +105,10 @@ def plan_view(view, reference, tasks: list[str], params, true_vertices, region) 
         cleaned, recon, g_all, moved, seen_free = transferred(view, reference, tasks, params)
     except PipelineError as exc:
         return {task: refused(exc.code) for task in tasks}
-    return {task: grasp_outcome(view, cleaned, recon, g_all[:, t], params, true_vertices, region(task),
+    return {task: grasp_outcome(view, cleaned, recon, g_all[:, t], params, true_vertices, region(task), moved,
+                                reference.task_values[task],
                                 posed_part(moved.posed, reference.task_values[task], cleaned.points,
-                                           params.camera, params.up, seen_free),
-                                task_doubt(moved, reference.task_values[task], cleaned, params))
+                                           params.camera, params.up, seen_free))
             for t, task in enumerate(tasks)}
 
 
@@ -135,19 +119,17 @@ def look_again(stage, row: dict, first_view: tuple, reference, params_for, true_
     up to max_views views: the last plan's outcome, with ``views`` and the first view's ``first_top1``. Each
     plan is on every view so far, as one request of several views (params ``views``). first_view: (points
     (N, 3), camera position (3,)) of the row's own view, world frame; params_for(View) -> PlanParams."""
-    import numpy as np
 
     from bench.dataset import View
-    from pipeline.views import CameraView
+    from pipeline.views import stack_views
 
     first, row = row, {**row, "views": row.get("views", 1)}
     seen = [first_view]
     while row["views"] < max_views and wants_view(row):
         T_world_camera, points = stage.view_from(row["suggested_viewpoint"], rng)
         seen.append((points, T_world_camera[:3, 3]))
-        cameras = tuple(CameraView(tuple(camera), len(p)) for p, camera in seen)
-        view = View(stage.instance.name, "view", 0, np.vstack([p for p, _ in seen]), stage.T_world_object,
-                    T_world_camera, cameras)
+        merged, cameras = stack_views(seen)
+        view = View(stage.instance.name, "view", 0, merged, stage.T_world_object, T_world_camera, cameras)
         outcome = plan_view(view, reference, [row["task"]], params_for(view), true_vertices, region)
         row = {**row, **outcome[row["task"]], "views": row["views"] + 1}
     return {**row, "first_top1": first["top1"]}
@@ -177,14 +159,12 @@ def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[f
     for t, task in enumerate(case.tasks):
         truth = case.obj.region(task)
         can = part_graspable(case.obj, case.view.T_world_object, task, gripper, case.view.support_plane)
-        part, doubt = (None, None) if refusal else (
-            posed_part(moved.posed, case.reference.task_values[task], cleaned.points, params.camera,
-                       params.up),
-            task_doubt(moved, case.reference.task_values[task], cleaned, params))
+        values = case.reference.task_values[task]
+        part = None if refusal else posed_part(moved.posed, values, cleaned.points, params.camera, params.up)
         for k_u in sweep:
             p = dataclasses.replace(params, k_u=k_u)
             outcome = refusal or grasp_outcome(case.view, cleaned, recon, g_all[:, t], p, vertices, truth,
-                                               part, doubt)
+                                               moved, values, part)
             rows.append({"object": case.obj.name, "class": case.obj.category, "view": case.view.name,
                          "task": task, "k_u": k_u, "feasible": can, **outcome})
     return rows

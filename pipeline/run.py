@@ -26,7 +26,7 @@ from pipeline.locomo import GraspSet, LocomoParams, plan
 from pipeline.nograsp import Surface, explain, posed_part
 from pipeline.reconstruct import Reconstruction, reconstruct
 from pipeline.region import REGION_MODES, graspable_region, normalised_variance, utility
-from pipeline.transfer import METHODS, ReferenceModel, prepare_reference, transfer
+from pipeline.transfer import METHODS, ReferenceModel, TransferResult, prepare_reference, transfer
 from pipeline.views import CameraView, ViewsError, observe_views, parse_views
 
 Progress = Callable[[str, float], None]
@@ -309,17 +309,10 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
              "n_region_vertices": int(region.sum()), "max_utility": float(u.max()) if len(u) else 0.0,
              "region_observed_fraction": float(seen[region].mean()) if region.any() else 0.0,
              "n_grasps": len(grasps), "transfer_method": moved.method, "planner": grasps.diagnostics}
-    doubt = pose_doubt(grasps.contacts[0] if len(grasps) else None, moved.posed, task_values,
-                       moved.diagnostics.get("yaw_spread_deg", 0.0), cleaned.points, params.camera, params.up)
-    stats.update(part_hidden=False, suggested_viewpoint=doubt.suggested_viewpoint,
-                 pose_spread_deg=doubt.spread_deg, pose_support=doubt.support, pose_ambiguous=doubt.ambiguous)
-    if len(grasps) == 0:
-        answer = explain(grasps, params, Surface(recon.vertices, g, seen), u, region,
-                         posed_part(moved.posed, task_values, cleaned.points, params.camera, params.up,
-                                    seen_free))
-        stats.update(reason_code=grasps.reason_code, reason=answer.reason, part_hidden=answer.part_hidden,
-                     suggested_viewpoint=answer.suggested_viewpoint,
-                     part_unseen_fraction=answer.part_unseen_fraction)
+    stats.update(next_steps(grasps, params, Surface(recon.vertices, g, seen), u, region, moved, task_values,
+                            cleaned.points,
+                            lambda: posed_part(moved.posed, task_values, cleaned.points, params.camera,
+                                               params.up, seen_free)))
     end = time.perf_counter()
     marks = list(timings.items()) + [("end", end)]
     timings = {name: t_next - t for (name, t), (_, t_next) in zip(marks, marks[1:], strict=False)}
@@ -327,6 +320,29 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
     report("done", 1.0)
     return Result(task, frame_id, gripper, grasp_dicts(grasps, g, normalised_variance(recon.variance)), stats,
                   timings, cleaned.points, recon, g, u, region, params.to_dict())
+
+
+def next_steps(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarray, region: np.ndarray,
+               moved: TransferResult, task_values: np.ndarray, observed: np.ndarray,
+               reference_part: Callable[[], Surface | None]) -> dict:
+    """The answer's stats beyond the grasps, which tell a robot what to do next: part_hidden,
+    suggested_viewpoint and the pose check (pose_spread_deg, pose_support, pose_ambiguous:
+    pipeline.ambiguity on the top grasp); without grasps also why (nograsp.explain: reason_code, reason,
+    part_unseen_fraction), whose suggested viewpoint then faces the hidden part. recon: the reconstruction
+    with g and seen; u, region (M,); moved: the transfer; task_values (S,) on the reference's stored
+    vertices; observed (N, 3) the cleaned cloud; reference_part() -> nograsp.posed_part's surface, asked
+    for only when there is no grasp."""
+    doubt = pose_doubt(grasps.contacts[0] if len(grasps) else None, moved.posed, task_values,
+                       moved.diagnostics.get("yaw_spread_deg", 0.0), observed, params.camera, params.up)
+    out = {"part_hidden": False, "suggested_viewpoint": doubt.suggested_viewpoint,
+           "pose_spread_deg": doubt.spread_deg, "pose_support": doubt.support,
+           "pose_ambiguous": doubt.ambiguous}
+    if len(grasps) == 0:
+        answer = explain(grasps, params, recon, u, region, reference_part())
+        out.update(reason_code=grasps.reason_code, reason=answer.reason, part_hidden=answer.part_hidden,
+                   suggested_viewpoint=answer.suggested_viewpoint,
+                   part_unseen_fraction=answer.part_unseen_fraction)
+    return out
 
 
 def observe(cloud: Cloud, params: PlanParams, stage: Progress | None = None,

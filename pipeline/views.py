@@ -79,6 +79,13 @@ def split(points: np.ndarray, views: tuple[CameraView, ...]) -> list[np.ndarray]
     return [np.arange(end - v.n_points, end) for v, end in zip(views, ends, strict=True)]
 
 
+def stack_views(seen: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, tuple[CameraView, ...]]:
+    """One request's cloud and ``views`` from the views taken so far, each (points (N_k, 3), camera
+    position (3,)) in one frame: their points one view after the other, and each view's camera and count."""
+    views = tuple(CameraView(tuple(float(c) for c in camera), len(points)) for points, camera in seen)
+    return np.vstack([points for points, _ in seen]), views
+
+
 def _per_view(k: int, exc: CloudError) -> CloudError:
     return CloudError(f"view {k}: {exc}", exc.code, {**exc.details, "view": k})
 

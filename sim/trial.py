@@ -27,7 +27,7 @@ from bench.dataset import DatasetObject, part_grasps, part_success
 from pipeline.cloud import Cloud, CloudError
 from pipeline.grippers import GRIPPERS
 from pipeline.run import PlanParams, plan_grasps
-from pipeline.views import CameraView
+from pipeline.views import stack_views
 from sim.camera import capture, look_at, sample_viewpoint
 from sim.gripper import grip_force
 from sim.protocol import check_approach, execute, grasp_pose
@@ -71,10 +71,8 @@ def run_trial(obj: DatasetObject, reference: PreparedReference, tasks: list[str]
             while row["views"] < max_views and row["suggested_viewpoint"]:
                 eye = np.asarray(row["suggested_viewpoint"])  # the camera moves there, aimed at the object
                 seen.append((capture(client, body.body, look_at(eye, centre), rng), eye))
-                # one request of every view so far
-                views = tuple(CameraView(tuple(camera), len(p)) for p, camera in seen)
+                merged, views = stack_views(seen)  # one request of every view so far
                 again = dataclasses.replace(params, viewpoint=None, views=views)
-                merged = np.vstack([p for p, _ in seen])
                 row = {"views": row["views"] + 1, "first_reason_code": row.get("first_reason_code",
                                                                                 row["reason_code"]),
                        **_plan_and_execute(client, body, T_world_object, obj, reference, task, merged,
