@@ -165,7 +165,6 @@ def to_markdown(report: dict) -> str:
               "true part. Held in right part is the paper's overall success. A request with no executed "
               "grasp fails every measure. First view: held in the right part without looking again. "
               f"Feasible: one of the {FEASIBLE_CANDIDATES} best grasps on the true part of the true mesh in "
-              "that placement "
-              "has an approach free of the table and of the simulated body, or the executed grasp held "
-              "the part.", ""]
+              "that placement has an approach free of the table and of the simulated body, or the executed "
+              "grasp held the part.", ""]
     return "\n".join(lines)
