@@ -1,40 +1,59 @@
 """Do the grasps depend on the robot's choice of frame? Every test view and shared task of the dataset,
 planned as ``tigrasp eval grasps`` plans them (class transfer, K_u = 0.8, epsilon = 0.5), with the scene first
-moved into a robot frame: turned by YAW degrees about the table's normal and raised by HEIGHT metres (the
-table plane and the camera moved with it). Prints top-1 part success and the no-grasp rate. With --compare
-the requests are also planned in the dataset's own frame, and those whose answer differs are listed.
+moved into a robot frame: turned by YAW degrees about the table's normal and raised by HEIGHT metres, or, with
+--camera-frame, into each view's camera optical frame (z forward, y down: what a depth driver publishes, the
+table tilted in it); the table plane and the camera move with the cloud. Prints top-1 part success and the
+no-grasp rate. With --compare the requests are also planned in the dataset's own frame, and those whose answer
+differs are listed.
 
     .venv/bin/python scripts/frame_check.py --yaw 137 --height 0.75 [--gripper pg70] [--compare]
+    .venv/bin/python scripts/frame_check.py --camera-frame [--gripper pg70] [--compare]
 """
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from bench.cases import test_cases
-from bench.dataset import load_dataset, part_success
+from bench.dataset import View, load_dataset, part_success
 from pipeline.cloud import Cloud
 from pipeline.run import PlanParams, plan_grasps
 
 DATASET = Path(__file__).resolve().parent.parent / "data" / "dataset"
 
 
-def outcomes(cases: list, yaw: float, height: float, gripper: str) -> dict[tuple[str, str, str], str]:
+def turned_and_raised(yaw: float, height: float) -> Callable[[View], np.ndarray]:
+    """The robot frame of every view (4, 4: world -> robot): turned by ``yaw`` degrees about the table's
+    normal, the table ``height`` metres up (no motion at all for 0, 0)."""
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("z", yaw, degrees=True).as_matrix()
+    T[:3, 3] = [0.5, -0.3, height] if yaw or height else [0.0, 0.0, 0.0]
+    return lambda view: T
+
+
+def camera_frame(view: View) -> np.ndarray:
+    """World -> the view's camera optical frame (4, 4)."""
+    return np.linalg.inv(view.T_world_camera)
+
+
+def outcomes(cases: list, robot_frame: Callable[[View], np.ndarray],
+             gripper: str) -> dict[tuple[str, str, str], str]:
     """Per request (object, view, task): "right part", "wrong part" or "no grasp", planned with the scene
-    turned by ``yaw`` degrees about the table's normal and raised by ``height`` metres."""
-    rotation = Rotation.from_euler("z", yaw, degrees=True).as_matrix()
-    shift = np.array([0.5, -0.3, height]) if yaw or height else np.zeros(3)
-    normal = rotation @ [0.0, 0.0, 1.0]
-    plane = [*normal.tolist(), float(-normal @ shift)]
+    moved by robot_frame(view) (4, 4: world -> the frame the robot sends)."""
     answers = {}
     for case in cases:
         view = case.view
-        params = PlanParams(support_plane=plane, viewpoint=(rotation @ view.viewpoint + shift).tolist(),
-                            gripper=gripper, max_grasps=5)
+        T = robot_frame(view)
+        rotation, shift = T[:3, :3], T[:3, 3]
+        normal = rotation @ [0.0, 0.0, 1.0]
+        params = PlanParams(support_plane=[*normal.tolist(), float(-normal @ shift)],
+                            viewpoint=(rotation @ view.viewpoint + shift).tolist(), gripper=gripper,
+                            max_grasps=5)
         cloud = Cloud(view.points @ rotation.T + shift)
         for task in case.tasks:
             result = plan_grasps(case.reference.reference, case.reference.task_values[task], cloud, params)
@@ -48,10 +67,10 @@ def outcomes(cases: list, yaw: float, height: float, gripper: str) -> dict[tuple
     return answers
 
 
-def summary(answers: dict, yaw: float, height: float, gripper: str) -> str:
+def summary(answers: dict, frame: str, gripper: str) -> str:
     shares = {kind: 100 * sum(a == kind for a in answers.values()) / len(answers)
               for kind in ("right part", "no grasp")}
-    return (f"yaw {yaw:g} deg, table +{height:g} m, {gripper}: top-1 {shares['right part']:.1f} %, "
+    return (f"{frame}, {gripper}: top-1 {shares['right part']:.1f} %, "
             f"no grasp {shares['no grasp']:.1f} % ({len(answers)} requests)")
 
 
@@ -61,17 +80,24 @@ def main() -> None:
     parser.add_argument("--dataset", type=Path, default=DATASET)
     parser.add_argument("--yaw", type=float, default=0.0, help="degrees about the table's normal")
     parser.add_argument("--height", type=float, default=0.0, help="metres the table is raised")
+    parser.add_argument("--camera-frame", action="store_true",
+                        help="each view in its camera's optical frame instead (--yaw and --height unused)")
     parser.add_argument("--gripper", default="pg70")
     parser.add_argument("--compare", action="store_true",
                         help="also plan in the dataset's frame and list the requests whose answer differs")
     args = parser.parse_args()
 
     cases = test_cases(load_dataset(args.dataset))
-    moved = outcomes(cases, args.yaw, args.height, args.gripper)
-    print(summary(moved, args.yaw, args.height, args.gripper))
+    if args.camera_frame:
+        frame, robot_frame = "each camera's optical frame", camera_frame
+    else:
+        frame, robot_frame = (f"turned {args.yaw:g} deg, table +{args.height:g} m",
+                              turned_and_raised(args.yaw, args.height))
+    moved = outcomes(cases, robot_frame, args.gripper)
+    print(summary(moved, frame, args.gripper))
     if args.compare:
-        own = outcomes(cases, 0.0, 0.0, args.gripper)
-        print(summary(own, 0.0, 0.0, args.gripper))
+        own = outcomes(cases, turned_and_raised(0.0, 0.0), args.gripper)
+        print(summary(own, "the dataset's frame", args.gripper))
         differing = [key for key in own if own[key] != moved[key]]
         for obj, view, task in differing:
             print(f"  {obj} {view} {task}: {own[(obj, view, task)]} in the dataset's frame, "

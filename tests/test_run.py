@@ -114,6 +114,25 @@ def test_a_robot_frame_gets_the_same_grasps(reference, pour, view, planned):
     np.testing.assert_allclose(approach, [g["approach"] for g in result.grasps], atol=1e-6)
 
 
+def test_a_camera_frame_cloud_gets_the_same_best_grasp(reference, pour, view, planned, dataset):
+    """The view in its camera's optical frame (z forward, y down), as a depth driver publishes it, with the
+    table tilted in that frame: the same best grasp, in the pour band. (Lower ranks may trade places: the
+    tilt changes the rounding, and the reconstruction's adaptive grid amplifies it to a fraction of a mm.)"""
+    result, _ = planned
+    to_camera = np.linalg.inv(view.T_world_camera)
+    rotation, shift = to_camera[:3, :3], to_camera[:3, 3]
+    normal = rotation @ [0.0, 0.0, 1.0]
+    assert abs(normal[2]) < 0.9  # the table is far from the frame's xy plane
+    params = PlanParams(support_plane=[*normal.tolist(), float(-normal @ shift)], viewpoint=[0.0, 0.0, 0.0],
+                        max_grasps=10)
+    moved = plan_grasps(reference, pour, Cloud(view.points @ rotation.T + shift), params)
+    best = (np.array(moved.grasps[0]["contacts"]) - shift) @ rotation
+    np.testing.assert_allclose(best, result.grasps[0]["contacts"], atol=1e-3)
+    bleach = dataset["ycb_021_bleach_cleanser"]
+    assert part_success(view.to_object(best)[None], np.asarray(bleach.mesh.vertices),
+                        bleach.region("pour"))[0]
+
+
 def test_timings_and_progress(planned):
     result, stages = planned
     for stage in ("clean", "reconstruct", "transfer", "region", "grasps", "answer"):
