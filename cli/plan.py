@@ -41,6 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--viewpoint", nargs=3, type=float, metavar=("X", "Y", "Z"), action="append",
                         help="camera position in the cloud's frame (default: an .npz's T_world_camera); with "
                              "several clouds, one per cloud in their order")
+    parser.add_argument("--drop-flying-pixels", action="store_true",
+                        help="remove the cloud's lone points first (a sensor's spikes, mixed edge pixels)")
     parser.add_argument("--frame-id", default="", help="the cloud's frame name, copied into the result")
     parser.add_argument("--artifacts", type=Path, help="folder for reconstruction.ply, task_values.npy, ...")
     parser.add_argument("--no-cache", action="store_true", help="do not read or write the reference cache")
@@ -190,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
         params = PlanParams(k_u=args.k_u, epsilon=args.epsilon, region=args.region,
                             max_grasps=args.max_grasps, gripper=args.gripper,
                             support_plane=args.support_plane, transfer=args.transfer,
-                            viewpoint=viewpoint, views=views)
+                            viewpoint=viewpoint, views=views, drop_flying_pixels=args.drop_flying_pixels)
         cloud = validate_cloud(cloud)  # a bad cloud fails before the reference's preparation
         if params.views is None:
             check_view(cloud.points, params.plane, params.camera)

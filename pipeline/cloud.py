@@ -135,6 +135,21 @@ def above_support(points: np.ndarray, plane: np.ndarray) -> np.ndarray:
     return above
 
 
+def isolated_points(points: np.ndarray, radius_spacings: float = 4.0, min_neighbours: int = 3,
+                    max_sample: int = 20000) -> np.ndarray:
+    """(N,) bool, True where a point of the raw cloud (N, 3) has fewer than ``min_neighbours`` others within
+    ``radius_spacings`` times the cloud's median point spacing: a depth sensor's flying pixels (a wrong depth
+    at a pixel, or one mixing the object's depth edge with what lies behind it) land off the surface, alone.
+    Judged before any thinning, which would keep them: a voxel grid keeps one point per occupied cell, so a
+    few per cent of spikes scattered through the object's inside become a large share of a thinned cloud.
+    The spacing is read at an evenly strided sample of at most ``max_sample`` points."""
+    tree = cKDTree(points)
+    sample = points[:: max(1, len(points) // max_sample)]
+    radius = radius_spacings * float(np.median(tree.query(sample, k=2)[0][:, 1]))
+    distance, _ = tree.query(points, k=min_neighbours + 1, distance_upper_bound=radius)
+    return ~np.isfinite(distance[:, -1])
+
+
 def remove_outliers(points: np.ndarray, k: int = 16, std_ratio: float = 2.5) -> np.ndarray:
     """Statistical outlier mask. points: (N, 3). Returns (N,) bool, True = keep.
 
@@ -255,12 +270,14 @@ def scene_frame(points: np.ndarray, plane: np.ndarray | None, viewpoint: np.ndar
 
 
 def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | None = None,
-                support_plane: np.ndarray | None = None) -> Cloud:
+                support_plane: np.ndarray | None = None, drop_flying_pixels: bool = False) -> Cloud:
     """Validated, outlier-free, downsampled cloud with outward normals.
 
     target_points: working size after voxel downsampling (the GPIS cost grows with it).
     support_plane: (4,) [nx, ny, nz, d], n pointing up; points on or below the table (within 3 mm) are
-    dropped, since they belong to the table, not the object.
+    dropped, since they belong to the table, not the object. drop_flying_pixels: the raw cloud's lone points
+    (isolated_points) go first, for sensors that give spikes or mixed edge pixels; off by default, since a
+    clean view loses 0.1-0.7 % of its points to it too.
     """
     points = validate_cloud(cloud).points
     normals = cloud.normals
@@ -269,6 +286,10 @@ def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | 
         above = above_support(points, plane)
         points = points[above]
         normals = None if normals is None else normals[above]
+    if drop_flying_pixels:
+        alone = isolated_points(points)
+        if len(points) - alone.sum() >= MIN_POINTS:  # a cloud that sparse is left to the statistical test
+            points, normals = _take(points, normals, np.flatnonzero(~alone))
     # Outliers are judged on a cloud thinned to a few times the working size: the same statistic, far less
     # neighbour search on dense sensor clouds.
     if len(points) > 4 * target_points:

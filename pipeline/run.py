@@ -56,7 +56,8 @@ class PlanParams:
     cloud's frame; viewpoint: the camera position in that frame. views (beyond API.md): a cloud of several
     views, [{"viewpoint": [x, y, z], "n_points": K}, ...] in the order of its points (pipeline.views), in
     place of viewpoint. transfer: the transfer method (beyond the API's list: the baselines of the paper's
-    Table I are selectable)."""
+    Table I are selectable). drop_flying_pixels (beyond API.md): remove the raw cloud's lone points first
+    (pipeline.cloud.isolated_points), for depth sensors that give spikes or mixed edge pixels."""
 
     k_u: float = 0.8
     epsilon: float = 0.5
@@ -67,6 +68,7 @@ class PlanParams:
     viewpoint: tuple[float, float, float] | None = None
     transfer: str = "default"
     views: tuple[CameraView, ...] | None = None
+    drop_flying_pixels: bool = False
 
     def __post_init__(self) -> None:
         self.support_plane = _vector(self.support_plane, 4, "support_plane")
@@ -88,6 +90,9 @@ class PlanParams:
                 bracket = "]" if closed else ")"
                 raise PlanError(f"{name} must be a number in [{lo}, {hi}{bracket}, got {value!r}",
                                 f"invalid_{name}", {name: value})
+        if not isinstance(self.drop_flying_pixels, bool):
+            raise PlanError(f"drop_flying_pixels must be true or false, got {self.drop_flying_pixels!r}",
+                            "invalid_drop_flying_pixels", {"drop_flying_pixels": self.drop_flying_pixels})
         if self.region not in REGION_MODES:
             raise PlanError(f"region must be one of {', '.join(REGION_MODES)}, got {self.region!r}",
                             "invalid_region", {"region": self.region})
@@ -354,9 +359,10 @@ def observe(cloud: Cloud, params: PlanParams, stage: Progress | None = None,
     mark("clean", 0.0)
     seen_free = None
     if params.views is None:
-        cleaned = clean_cloud(cloud, target_points, params.camera, params.plane)
+        cleaned = clean_cloud(cloud, target_points, params.camera, params.plane, params.drop_flying_pixels)
     else:
-        cleaned, seen_free = observe_views(cloud, params.views, params.plane, target_points)
+        cleaned, seen_free = observe_views(cloud, params.views, params.plane, target_points,
+                                           params.drop_flying_pixels)
     mark("reconstruct", 0.05)
     recon = reconstruct(cleaned, support_plane=params.plane, viewpoint=params.camera, free=seen_free)
     return cleaned, recon, seen_free

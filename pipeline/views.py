@@ -100,15 +100,16 @@ def check_views(points: np.ndarray, support_plane: np.ndarray | None, views: tup
 
 
 def observe_views(cloud: Cloud, views: tuple[CameraView, ...], support_plane: np.ndarray | None,
-                  target_points: int = 600) -> tuple[Cloud, SeenSpace]:
+                  target_points: int = 600, drop_flying_pixels: bool = False) -> tuple[Cloud, SeenSpace]:
     """The merged working cloud (about ``target_points``, normals facing the camera that saw each point) and
-    what the views saw empty, from a cloud of several views."""
+    what the views saw empty, from a cloud of several views (each cleaned by clean_cloud, drop_flying_pixels
+    as there)."""
     parts = []
     for k, (index, view) in enumerate(zip(split(cloud.points, views), views, strict=True)):
         normals = None if cloud.normals is None else cloud.normals[index]
         try:
             parts.append(clean_cloud(Cloud(cloud.points[index], normals), target_points,
-                                     np.asarray(view.viewpoint), support_plane))
+                                     np.asarray(view.viewpoint), support_plane, drop_flying_pixels))
         except CloudError as exc:
             raise _per_view(k, exc) from exc
     seen = SeenSpace(tuple(FreeSpace.from_view(part.points, np.asarray(view.viewpoint))

@@ -13,7 +13,7 @@ else):
 Prints top-1 part success and the no-grasp rate, and the requests that missed with the planner's reason.
 
     .venv/bin/python scripts/sensor_check.py --noise-mm 1.5 [--flying 0.03] [--edge-flying 0.5] \
-        [--gripper wsg50]
+        [--gripper wsg50] [--drop-flying-pixels]
 """
 
 from __future__ import annotations
@@ -66,6 +66,8 @@ def main() -> None:
     parser.add_argument("--noise-mm", type=float, default=0.0, help="more Gaussian depth noise (mm)")
     parser.add_argument("--flying", type=float, default=0.0, help="share of all points made spikes")
     parser.add_argument("--edge-flying", type=float, default=0.0, help="share of silhouette pixels mixed")
+    parser.add_argument("--drop-flying-pixels", action="store_true",
+                        help="plan with the request parameter drop_flying_pixels")
     parser.add_argument("--gripper", default="pg70")
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
@@ -75,8 +77,9 @@ def main() -> None:
     for case in test_cases(load_dataset(args.dataset)):
         view = spoiled(case.view, 1e-3 * args.noise_mm, args.flying, args.edge_flying, rng)
         spoilt.append(float(np.mean(np.linalg.norm(view.points - case.view.points, axis=1) > 0.005)))
-        outcomes = plan_view(view, case.reference, case.tasks, view_params(view, gripper=args.gripper),
-                             np.asarray(case.obj.mesh.vertices), case.obj.region)
+        params = view_params(view, gripper=args.gripper, drop_flying_pixels=args.drop_flying_pixels)
+        outcomes = plan_view(view, case.reference, case.tasks, params, np.asarray(case.obj.mesh.vertices),
+                             case.obj.region)
         for task, outcome in outcomes.items():
             rows.append(outcome)
             if not outcome["top1"]:
@@ -86,7 +89,8 @@ def main() -> None:
                 print(f"  {case.obj.name} {case.view.name} {task}: {answer}{asks}", flush=True)
     top1 = 100 * np.mean([r["top1"] for r in rows])
     none = 100 * np.mean([r["n_grasps"] == 0 for r in rows])
-    print(f"+{args.noise_mm:g} mm noise, flying {args.flying:g}, edge flying {args.edge_flying:g} "
+    dropping = ", lone points dropped" if args.drop_flying_pixels else ""
+    print(f"+{args.noise_mm:g} mm noise, flying {args.flying:g}, edge flying {args.edge_flying:g}{dropping} "
           f"({100 * np.mean(spoilt):.1f} % of the points moved more than 5 mm), {args.gripper}: "
           f"top-1 {top1:.1f} %, no grasp {none:.1f} % ({len(rows)} requests)")
 

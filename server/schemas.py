@@ -154,6 +154,8 @@ class PlanParamsIn(BaseModel):
     views: Annotated[list[ViewIn], Field(min_length=1, max_length=10)] | None = Field(
         None, description="instead of viewpoint, for a cloud of several views (the robot looked again): each "
         "view's camera and point count, in the order of the cloud's points")
+    drop_flying_pixels: bool | None = Field(
+        None, description="remove the cloud's lone points first (a depth sensor's spikes, mixed edge pixels)")
 
 
 class GraspRequestFields(Strict):

@@ -335,3 +335,31 @@ def test_clean_orients_given_normals_towards_the_camera_and_fills_zeros(sample):
     cleaned = clean_cloud(Cloud(points[seen], given), target_points=1000, viewpoint=camera)
     truth = normals[seen][cKDTree(points[seen]).query(cleaned.points)[1]]
     assert (np.einsum("ij,ij->i", cleaned.normals, truth) > 0.8).all()
+
+
+def test_flying_pixels_are_dropped_before_the_thinning_keeps_them():
+    """A real view with a depth sensor's spikes: 3 % of its pixels 5-50 mm too deep along their rays. The
+    voxel thinning keeps one point per occupied cell, so spikes scattered through the inside become a large
+    share of the cleaned cloud; asked to, the cleaning drops the raw cloud's lone points first: nearly all the
+    spikes and nearly no real point."""
+    from bench.dataset import by_name, load_dataset
+    from pipeline.cloud import isolated_points
+
+    view = by_name(load_dataset())["ycb_021_bleach_cleanser"].views()[0]
+    rng = np.random.default_rng(0)
+    ray = view.points - view.viewpoint
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+    spikes = rng.random(len(ray)) < 0.03
+    points = view.points + ray * np.where(spikes, rng.uniform(0.005, 0.05, len(ray)), 0.0)[:, None]
+    alone = isolated_points(points)
+    assert alone[spikes].mean() > 0.85 and alone[~spikes].mean() < 0.01
+    assert isolated_points(view.points).mean() < 0.01  # a clean view keeps nearly all its points
+    table = np.array([0, 0, 1.0, 0])
+
+    def off_surface(cleaned: Cloud) -> float:
+        return float((cKDTree(view.points).query(cleaned.points)[0] > 0.004).mean())
+
+    camera = view.viewpoint
+    assert off_surface(clean_cloud(Cloud(points), viewpoint=camera, support_plane=table)) > 0.1
+    assert off_surface(clean_cloud(Cloud(points), viewpoint=camera, support_plane=table,
+                                   drop_flying_pixels=True)) < 0.02
