@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Every figure of the README's "Measured" section, one command after the other (about 75 minutes on a 2-core
+# Every figure of the README's "Measured" section, one command after the other (about 80 minutes on a 2-core
 # machine; the timing benchmarks first, while the machine is quiet). Each writes JSON plus a Markdown table into
 # OUT (default results/all) and its console output into OUT/NAME.log.
 #
@@ -52,10 +52,12 @@ done
 measure frame_check_camera_pg70 .venv/bin/python scripts/frame_check.py --camera-frame --gripper pg70 --compare
 measure frame_check_camera_wsg50 .venv/bin/python scripts/frame_check.py --camera-frame --gripper wsg50 --compare
 for gripper in pg70 wsg50; do
-    for fault in "noise-mm 1.5" "noise-mm 3" "flying 0.03" "edge-flying 0.5"; do
+    for fault in "noise-mm 0" "noise-mm 1.5" "noise-mm 3" "flying 0.03" "edge-flying 0.5"; do
         read -r option value <<< "$fault"
         measure "sensor_${gripper}_${option}_$value" .venv/bin/python scripts/sensor_check.py --gripper $gripper \
             "--$option" "$value"
+        measure "sensor_${gripper}_${option}_${value}_dropped" .venv/bin/python scripts/sensor_check.py \
+            --gripper $gripper "--$option" "$value" --drop-flying-pixels
     done
 done
 measure handle_yaw .venv/bin/python scripts/handle_yaw.py
