@@ -98,9 +98,9 @@ def test_top_grasp_is_on_the_pour_part(planned, dataset, view):
 def test_a_robot_frame_gets_the_same_grasps(reference, pour, view, planned):
     """The view as a robot sends it, its table 70 cm up and its axes turned: the same grasps, moved with the
     frame (each stage works in the scene's own frame; before, this view's scores moved by 10 %). Up to
-    rounding, which the reconstruction's adaptive grid and the alignment's multi-start can amplify (with 0.4 %
-    of this view's points removed, the turned frame's posed reference turned by 2 degrees more and the scores
-    moved by under 1 %): so the grasps are compared as a set, a pair taken from either end."""
+    rounding, which the reconstruction's adaptive grid and the alignment's multi-start can amplify (with 9 of
+    this view's 8501 points removed, the turned frame's posed reference turned by 2 degrees more and the
+    scores moved by under 1 %): so the grasps are compared as a set, a pair taken from either end."""
     result, _ = planned
     rotation = Rotation.from_euler("z", 50, degrees=True).as_matrix()
     shift = np.array([0.4, -0.2, 0.7])
