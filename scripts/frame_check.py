@@ -20,11 +20,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from bench.cases import test_cases
-from bench.dataset import View, load_dataset, part_success
+from bench.dataset import DEFAULT_DATASET, View, load_dataset, part_success
 from pipeline.cloud import Cloud
 from pipeline.run import PlanParams, plan_grasps
-
-DATASET = Path(__file__).resolve().parent.parent / "data" / "dataset"
 
 
 def turned_and_raised(yaw: float, height: float) -> Callable[[View], np.ndarray]:
@@ -77,7 +75,7 @@ def summary(answers: dict, frame: str, gripper: str) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--dataset", type=Path, default=DATASET)
+    parser.add_argument("--dataset", type=Path, default=DEFAULT_DATASET)
     parser.add_argument("--yaw", type=float, default=0.0, help="degrees about the table's normal")
     parser.add_argument("--height", type=float, default=0.0, help="metres the table is raised")
     parser.add_argument("--camera-frame", action="store_true",

@@ -17,13 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from bench.cases import prepare, test_cases, view_params
-from bench.dataset import View, by_name, load_dataset
+from bench.dataset import DEFAULT_DATASET, View, by_name, load_dataset
 from bench.grasps import transferred
 from bench.novel import scene_rng
 from bench.procedural import build
 from bench.staged import Stage, place
 
-DATASET = Path(__file__).resolve().parent.parent / "data" / "dataset"
 BEHIND = 100.0  # degrees from the camera's direction beyond which a handle counts as behind the body
 
 
@@ -52,7 +51,7 @@ def handle_error(view: View, reference, true_handle: np.ndarray) -> tuple[float,
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--dataset", type=Path, default=DATASET)
+    parser.add_argument("--dataset", type=Path, default=DEFAULT_DATASET)
     parser.add_argument("--mugs", type=int, default=10, help="procedural mugs (eval novel's first ones)")
     args = parser.parse_args()
     objects = load_dataset(args.dataset)

@@ -24,20 +24,20 @@ from pathlib import Path
 import numpy as np
 
 from bench.cases import test_cases, view_params
-from bench.dataset import View, load_dataset
+from bench.dataset import DEFAULT_DATASET, View, load_dataset
 from bench.grasps import plan_view
+from sim.camera import CameraModel
 
-DATASET = Path(__file__).resolve().parent.parent / "data" / "dataset"
-IMAGE = (480, 640)  # rows, columns
-FOCAL = 525.0  # pixels
+CAMERA = CameraModel()  # the dataset's: 640 x 480, f = 525 px
 
 
 def silhouette(view: View) -> np.ndarray:
     """(N,) bool: the view's points whose pixel has an empty pixel among the 8 around it."""
     to_camera = np.linalg.inv(view.T_world_camera)
     local = view.points @ to_camera[:3, :3].T + to_camera[:3, 3]
-    pixel = np.round(local[:, :2] / local[:, 2:3] * FOCAL + [IMAGE[1] / 2, IMAGE[0] / 2]).astype(int)
-    occupied = np.zeros((IMAGE[0] + 2, IMAGE[1] + 2), bool)
+    centre = [CAMERA.width / 2, CAMERA.height / 2]
+    pixel = np.round(local[:, :2] / local[:, 2:3] * CAMERA.f + centre).astype(int)
+    occupied = np.zeros((CAMERA.height + 2, CAMERA.width + 2), bool)
     occupied[pixel[:, 1] + 1, pixel[:, 0] + 1] = True
     edge = np.zeros(len(local), bool)
     for di in (-1, 0, 1):
@@ -62,7 +62,7 @@ def spoiled(view: View, noise: float, flying: float, edge_flying: float, rng: np
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--dataset", type=Path, default=DATASET)
+    parser.add_argument("--dataset", type=Path, default=DEFAULT_DATASET)
     parser.add_argument("--noise-mm", type=float, default=0.0, help="more Gaussian depth noise (mm)")
     parser.add_argument("--flying", type=float, default=0.0, help="share of all points made spikes")
     parser.add_argument("--edge-flying", type=float, default=0.0, help="share of silhouette pixels mixed")
