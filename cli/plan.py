@@ -43,6 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "several clouds, one per cloud in their order")
     parser.add_argument("--drop-flying-pixels", action="store_true",
                         help="remove the cloud's lone points first (a sensor's spikes, mixed edge pixels)")
+    parser.add_argument("--table-margin", type=float,
+                        help="metres the hand stays above the support plane (default 0.002; more for a plane "
+                             "that is an estimate)")
     parser.add_argument("--frame-id", default="", help="the cloud's frame name, copied into the result")
     parser.add_argument("--artifacts", type=Path, help="folder for reconstruction.ply, task_values.npy, ...")
     parser.add_argument("--no-cache", action="store_true", help="do not read or write the reference cache")
@@ -192,7 +195,8 @@ def run(args: argparse.Namespace) -> int:
         params = PlanParams(k_u=args.k_u, epsilon=args.epsilon, region=args.region,
                             max_grasps=args.max_grasps, gripper=args.gripper,
                             support_plane=args.support_plane, transfer=args.transfer,
-                            viewpoint=viewpoint, views=views, drop_flying_pixels=args.drop_flying_pixels)
+                            viewpoint=viewpoint, views=views, drop_flying_pixels=args.drop_flying_pixels,
+                            **({} if args.table_margin is None else {"table_margin": args.table_margin}))
         cloud = validate_cloud(cloud)  # a bad cloud fails before the reference's preparation
         if params.views is None:
             check_view(cloud.points, params.plane, params.camera)

@@ -371,8 +371,9 @@ def _plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper:
     diag.update(n_distinct_pairs=len(pairs), n_table_collisions=int((~above).sum()),
                 n_poses=int(above[usable].sum()))
     if len(usable) == 0:
-        return GraspSet.empty(f"every approach to the {len(pairs)} antipodal contact pairs goes through the "
-                              "support plane", "all_colliding", diag)
+        return GraspSet.empty(f"every approach to the {len(pairs)} antipodal contact pairs comes within "
+                              f"{1000 * p.table_margin:.0f} mm of the support plane (table_margin)",
+                              "all_colliding", diag)
     pairs, above = pairs.take(usable), above[usable]
     inward = surface.mean(axis=0) - pairs.centres
     inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-9)

@@ -30,6 +30,7 @@ from pipeline.transfer import METHODS, ReferenceModel, TransferResult, prepare_r
 from pipeline.views import CameraView, ViewsError, observe_views, parse_views
 
 Progress = Callable[[str, float], None]
+MAX_TABLE_MARGIN = 0.05  # metres; a larger margin is a length in the wrong unit
 
 
 class PlanError(PipelineError):
@@ -57,7 +58,9 @@ class PlanParams:
     views, [{"viewpoint": [x, y, z], "n_points": K}, ...] in the order of its points (pipeline.views), in
     place of viewpoint. transfer: the transfer method (beyond the API's list: the baselines of the paper's
     Table I are selectable). drop_flying_pixels (beyond API.md): remove the raw cloud's lone points first
-    (pipeline.cloud.isolated_points), for depth sensors that give spikes or mixed edge pixels."""
+    (pipeline.cloud.isolated_points), for depth sensors that give spikes or mixed edge pixels. table_margin
+    (beyond API.md): metres that every part of the hand stays above the support plane, more where the plane is
+    an uncertain estimate."""
 
     k_u: float = 0.8
     epsilon: float = 0.5
@@ -69,6 +72,7 @@ class PlanParams:
     transfer: str = "default"
     views: tuple[CameraView, ...] | None = None
     drop_flying_pixels: bool = False
+    table_margin: float = LocomoParams.table_margin
 
     def __post_init__(self) -> None:
         self.support_plane = _vector(self.support_plane, 4, "support_plane")
@@ -83,7 +87,8 @@ class PlanParams:
                 raise PlanError(str(exc), exc.code, exc.details) from exc
         if self.support_plane is not None and math.hypot(*self.support_plane[:3]) < 1e-9:
             raise PlanError("support_plane's normal [nx, ny, nz] must not be zero", "invalid_support_plane")
-        for name, lo, hi, closed in (("k_u", 0.0, 1.0, True), ("epsilon", 0.0, 1.0, False)):
+        for name, lo, hi, closed in (("k_u", 0.0, 1.0, True), ("epsilon", 0.0, 1.0, False),
+                                     ("table_margin", 0.0, MAX_TABLE_MARGIN, True)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) \
                     or not (lo <= value <= hi if closed else lo <= value < hi):
@@ -383,5 +388,5 @@ def region_grasps(recon: Reconstruction, observed: np.ndarray, g: np.ndarray, u:
     the uncertainty) and the observation support of each contact."""
     weight = u if params.region == "uncertainty" else g
     return plan(recon.vertices, recon.normals, region, GRIPPERS[params.gripper], observed, params.plane,
-                weight, observation_support(recon.vertices, observed), params.max_grasps, LocomoParams(),
-                params.camera)
+                weight, observation_support(recon.vertices, observed), params.max_grasps,
+                LocomoParams(table_margin=params.table_margin), params.camera)

@@ -156,6 +156,8 @@ class PlanParamsIn(BaseModel):
         "view's camera and point count, in the order of the cloud's points")
     drop_flying_pixels: bool | None = Field(
         None, description="remove the cloud's lone points first (a depth sensor's spikes, mixed edge pixels)")
+    table_margin: Finite | None = Field(
+        None, description="metres the hand stays above the support plane (0 to 0.05; default 0.002)")
 
 
 class GraspRequestFields(Strict):

@@ -157,7 +157,7 @@ def test_result_names_its_effective_params(planned, view):
     assert params == {"k_u": 0.8, "epsilon": 0.5, "region": "uncertainty", "max_grasps": 10,
                       "gripper": "pg70", "support_plane": [0.0, 0.0, 1.0, 0.0],
                       "viewpoint": view.viewpoint.tolist(), "transfer": "default", "views": None,
-                      "drop_flying_pixels": False}
+                      "drop_flying_pixels": False, "table_margin": 0.002}
     assert PlanParams.from_dict(params).to_dict() == params  # the job can be replayed from its Result
 
 
@@ -207,6 +207,9 @@ def test_no_grasp_is_a_result_with_a_reason(reference, view):
     ({"views": [{"viewpoint": [0.4, 0, 0.5], "n_points": 0}]}, "invalid_views"),
     ({"views": [{"viewpoint": [0.4, 0, 0.5], "n_points": 100, "camera": "left"}]}, "invalid_views"),
     ({"drop_flying_pixels": "yes"}, "invalid_drop_flying_pixels"),
+    ({"table_margin": -0.001}, "invalid_table_margin"),
+    ({"table_margin": 0.2}, "invalid_table_margin"),
+    ({"table_margin": "1 cm"}, "invalid_table_margin"),
 ])
 def test_bad_params_raise_with_a_code(params, code):
     with pytest.raises(PlanError) as err:
