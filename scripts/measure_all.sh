@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Every figure of the README's "Measured" section, one command after the other (about 80 minutes on a 2-core
+# Every figure of the README's "Measured" section, one command after the other (about 120 minutes on a 2-core
 # machine; the timing benchmarks first, while the machine is quiet). Each writes JSON plus a Markdown table into
 # OUT (default results/all) and its console output into OUT/NAME.log.
 #
@@ -61,3 +61,14 @@ for gripper in pg70 wsg50; do
     done
 done
 measure handle_yaw .venv/bin/python scripts/handle_yaw.py
+for gripper in pg70 wsg50; do
+    for fault in "offset-mm 0" "offset-mm -5" "offset-mm -10" "offset-mm 5" "tilt-deg 3" "base-cut-mm 10"; do
+        read -r option value <<< "$fault"
+        for margin in 0.002 0.012; do
+            measure "table_${gripper}_${option}_${value}_margin$margin" .venv/bin/python scripts/table_check.py \
+                --gripper $gripper "--$option" "$value" --table-margin $margin
+        done
+    done
+done
+measure table_pg70_tilt-deg_-3 .venv/bin/python scripts/table_check.py --tilt-deg -3
+measure table_pg70_base-cut-mm_20 .venv/bin/python scripts/table_check.py --base-cut-mm 20

@@ -3,23 +3,15 @@ camera's rays, and only the points they name."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from bench.dataset import by_name, load_dataset
 
-SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "sensor_check.py"
-
 
 @pytest.fixture(scope="module")
-def sensor_check():
-    spec = importlib.util.spec_from_file_location("sensor_check", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def sensor_check(load_script):
+    return load_script("sensor_check")
 
 
 @pytest.fixture(scope="module")
