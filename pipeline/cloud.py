@@ -16,6 +16,9 @@ from pipeline.errors import PipelineError
 MIN_POINTS = 50
 MAX_POINTS = 200_000
 MAX_CLOUD_SIZE = 10.0  # metres across: a depth camera's range; a cloud in millimetres is far larger
+# metres: points this close above the support plane are the table's, not the object's; more when the cloud
+# shows the table itself and its depth noise (table_band)
+TABLE_BAND = 3e-3
 
 
 class CloudError(PipelineError):
@@ -120,15 +123,31 @@ def unit_plane(support_plane) -> np.ndarray | None:
     return plane / np.linalg.norm(plane[:3])
 
 
+def table_band(heights: np.ndarray, depth: float = 0.02, tail: float = 4.0) -> float:
+    """Metres above the support plane up to which points belong to the table, from the points' heights (N,)
+    above it. A cloud that shows the table around the object (cropped, not segmented) has the table's points
+    on both sides of its plane, as its depth noise puts them: those below (down to ``depth``; further down
+    the plane is wrong, not noisy) give the noise's RMS, and the band is ``tail`` times it (4: 3e-5 of the
+    table's points stay above), at least TABLE_BAND. An object's points are all above; with fewer than
+    MIN_POINTS below, the band is TABLE_BAND."""
+    below = heights[(heights < 0.0) & (heights > -depth)]
+    if len(below) < MIN_POINTS:
+        return TABLE_BAND
+    return max(TABLE_BAND, tail * float(np.sqrt(np.mean(below**2))))
+
+
 def above_support(points: np.ndarray, plane: np.ndarray) -> np.ndarray:
-    """(N,) bool: the points (N, 3) more than 3 mm above the unit support plane [nx, ny, nz, d] (the rest
-    belong to the table). Raises CloudError ``too_few_points`` when fewer than MIN_POINTS are."""
-    above = points @ plane[:3] + plane[3] > 3e-3
+    """(N,) bool: the points (N, 3) above the unit support plane [nx, ny, nz, d] by more than the table's band
+    (table_band: 3 mm, more for a cloud that shows a noisy table); the rest belong to the table. Raises
+    CloudError ``too_few_points`` when fewer than MIN_POINTS are."""
+    heights = points @ plane[:3] + plane[3]
+    band = table_band(heights)
+    above = heights > band
     n_above = int(above.sum())
     if n_above < MIN_POINTS:
         raise CloudError(
-            f"only {n_above} of {len(points)} points lie more than 3 mm above the support plane "
-            f"{np.round(plane, 4).tolist()}: its normal must point up (towards the object and the "
+            f"only {n_above} of {len(points)} points lie more than {1000 * band:.0f} mm above the support "
+            f"plane {np.round(plane, 4).tolist()}: its normal must point up (towards the object and the "
             "camera) with n.x + d = 0 on the table; check its sign and offset, or whether the cloud "
             "shows only the table", "too_few_points",
             {"n_points": int(len(points)), "n_above": n_above, "min": MIN_POINTS})
@@ -274,8 +293,9 @@ def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | 
     """Validated, outlier-free, downsampled cloud with outward normals.
 
     target_points: working size after voxel downsampling (the GPIS cost grows with it).
-    support_plane: (4,) [nx, ny, nz, d], n pointing up; points on or below the table (within 3 mm) are
-    dropped, since they belong to the table, not the object. drop_flying_pixels: the raw cloud's lone points
+    support_plane: (4,) [nx, ny, nz, d], n pointing up; points on or below the table (within 3 mm, or its
+    noise's band where the cloud shows the table: table_band) are dropped, since they belong to the table, not
+    the object. drop_flying_pixels: the raw cloud's lone points
     (isolated_points) go first, for sensors that give spikes or mixed edge pixels; off by default, since a
     clean view loses 0.1-0.7 % of its points to it too.
     """

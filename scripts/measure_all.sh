@@ -70,5 +70,11 @@ for gripper in pg70 wsg50; do
         done
     done
 done
+for gripper in pg70 wsg50; do
+    for noise in 1.5 3; do
+        measure "table_${gripper}_table-points_$noise" .venv/bin/python scripts/table_check.py --gripper $gripper \
+            --table-points $noise
+    done
+done
 measure table_pg70_tilt-deg_-3 .venv/bin/python scripts/table_check.py --tilt-deg -3
 measure table_pg70_base-cut-mm_20 .venv/bin/python scripts/table_check.py --base-cut-mm 20

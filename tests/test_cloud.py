@@ -363,3 +363,23 @@ def test_flying_pixels_are_dropped_before_the_thinning_keeps_them():
     assert off_surface(clean_cloud(Cloud(points), viewpoint=camera, support_plane=table)) > 0.1
     assert off_surface(clean_cloud(Cloud(points), viewpoint=camera, support_plane=table,
                                    drop_flying_pixels=True)) < 0.02
+
+
+def test_a_cloud_that_shows_its_noisy_table_loses_all_of_it():
+    """A real view cropped with its table instead of segmented: the table around the object, 1.5 mm of depth
+    noise putting its points on both sides of the plane. The cleaning's band grows to the noise's 4 sigma, so
+    none of the table is left, where a fixed 3 mm band kept the noise's tail as a scatter of points."""
+    from bench.dataset import by_name, load_dataset
+    from pipeline.cloud import TABLE_BAND, table_band
+
+    view = by_name(load_dataset())["ycb_021_bleach_cleanser"].views()[0]
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-0.2, 0.2, (40000, 2)) + view.points.mean(axis=0)[:2]
+    xy = xy[cKDTree(view.points[:, :2]).query(xy)[0] > 0.01]
+    table = np.column_stack([xy, rng.normal(0.0, 0.0015, len(xy))])
+    assert (table[:, 2] > TABLE_BAND).sum() > 300  # what a fixed band would keep
+    assert table_band(view.points[:, 2]) == TABLE_BAND  # the object alone: the dataset's views
+    assert 0.005 < table_band(np.r_[view.points[:, 2], table[:, 2]]) < 0.007
+    cleaned = clean_cloud(Cloud(np.vstack([view.points, table])), viewpoint=view.viewpoint,
+                          support_plane=np.array([0, 0, 1.0, 0]))
+    assert cKDTree(view.points).query(cleaned.points)[0].max() < 1e-9  # every point is the object's

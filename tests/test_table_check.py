@@ -44,3 +44,20 @@ def test_a_grasp_below_the_real_table_is_found(table_check):
     for height, low in ((gripper.tip + 0.001, False), (gripper.tip - 0.001, True)):  # fingertips go lowest
         grasp = {"rotation": from_above.tolist(), "position": [0.0, 0.0, height], "opening": 0.05}
         assert table_check.reaches_table(grasp, "pg70") is low
+
+
+def test_the_table_is_added_where_the_camera_sees_it(table_check, view):
+    rng = np.random.default_rng(0)
+    exact = table_check.with_table(view, 0.0, rng)
+    np.testing.assert_array_equal(exact[: len(view.points)], view.points)
+    table = exact[len(view.points):]
+    assert len(table) > 10000 and np.abs(table[:, 2]).max() == 0.0
+    assert np.linalg.norm(table[:, :2] - view.points.mean(axis=0)[:2], axis=1).max() < 0.2
+    # a ray from the camera to a table point passes no point of the object: none lies within 2 mm of it
+    rays = table[::50] - view.viewpoint
+    to_points = view.points - view.viewpoint
+    t = np.clip(to_points @ rays.T / np.einsum("ij,ij->i", rays, rays), 0.0, 1.0)  # (N, R)
+    gaps = np.linalg.norm(to_points[:, None] - t[..., None] * rays[None], axis=2)
+    assert gaps.min() > 0.002
+    noisy = table_check.with_table(view, 0.0015, rng)[len(view.points):]
+    assert 0.0008 < noisy[:, 2].std() < 0.0015  # the depth noise, seen along rays from above
