@@ -16,9 +16,11 @@ from pipeline.errors import PipelineError
 MIN_POINTS = 50
 MAX_POINTS = 200_000
 MAX_CLOUD_SIZE = 10.0  # metres across: a depth camera's range; a cloud in millimetres is far larger
-# metres: points this close above the support plane are the table's, not the object's; more when the cloud
-# shows the table itself and its depth noise (table_band)
+# metres: points this close above the support plane are the table's, not the object's; more, up to
+# MAX_TABLE_BAND, when the cloud shows the table itself and its depth noise (table_band)
 TABLE_BAND = 3e-3
+MAX_TABLE_BAND = 0.015
+TABLE_SHARE = 0.05  # of a cloud's points below its support plane: the table's noise, not a few stray points
 
 
 class CloudError(PipelineError):
@@ -128,12 +130,13 @@ def table_band(heights: np.ndarray, depth: float = 0.02, tail: float = 4.0) -> f
     above it. A cloud that shows the table around the object (cropped, not segmented) has the table's points
     on both sides of its plane, as its depth noise puts them: those below (down to ``depth``; further down
     the plane is wrong, not noisy) give the noise's RMS, and the band is ``tail`` times it (4: 3e-5 of the
-    table's points stay above), at least TABLE_BAND. An object's points are all above; with fewer than
-    MIN_POINTS below, the band is TABLE_BAND."""
+    table's points stay above), between TABLE_BAND and MAX_TABLE_BAND. The object's own points below the
+    plane (its foot's depth noise, a sensor's spikes, a plane given a little high) are a few per cent of the
+    cloud at most: below TABLE_SHARE, or MIN_POINTS, the band is TABLE_BAND."""
     below = heights[(heights < 0.0) & (heights > -depth)]
-    if len(below) < MIN_POINTS:
+    if len(below) < max(MIN_POINTS, TABLE_SHARE * len(heights)):
         return TABLE_BAND
-    return max(TABLE_BAND, tail * float(np.sqrt(np.mean(below**2))))
+    return float(np.clip(tail * np.sqrt(np.mean(below**2)), TABLE_BAND, MAX_TABLE_BAND))
 
 
 def above_support(points: np.ndarray, plane: np.ndarray) -> np.ndarray:

@@ -379,6 +379,7 @@ def test_a_cloud_that_shows_its_noisy_table_loses_all_of_it():
     table = np.column_stack([xy, rng.normal(0.0, 0.0015, len(xy))])
     assert (table[:, 2] > TABLE_BAND).sum() > 300  # what a fixed band would keep
     assert table_band(view.points[:, 2]) == TABLE_BAND  # the object alone: the dataset's views
+    assert table_band(view.points[:, 2] - 0.005) == TABLE_BAND  # a plane 5 mm high: the foot is not a table
     assert 0.005 < table_band(np.r_[view.points[:, 2], table[:, 2]]) < 0.007
     cleaned = clean_cloud(Cloud(np.vstack([view.points, table])), viewpoint=view.viewpoint,
                           support_plane=np.array([0, 0, 1.0, 0]))
