@@ -45,6 +45,18 @@ def gripper_names() -> list[str]:
     return list(GRIPPERS)
 
 
+def check_parser(description: str) -> argparse.ArgumentParser:
+    """The parser of a scripts/ check: its module docstring as the help, --dataset (the project's by default)
+    and --gripper."""
+    from bench.dataset import DEFAULT_DATASET
+
+    parser = argparse.ArgumentParser(description=description,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--dataset", type=dataset_folder, default=DEFAULT_DATASET, help="dataset folder")
+    parser.add_argument("--gripper", default="pg70", choices=gripper_names(), help="pg70 is the paper's")
+    return parser
+
+
 def pick_objects(objects: list, names: list[str] | None, what: str = "objects") -> list:
     """The objects (DatasetObject-like, with .name) whose names are given, all of them when none is;
     SystemExit naming the unknown names and the choices."""

@@ -12,15 +12,14 @@ differs are listed.
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from bench.arguments import check_parser
 from bench.cases import test_cases
-from bench.dataset import DEFAULT_DATASET, View, load_dataset, part_success
+from bench.dataset import View, load_dataset, part_success
 from pipeline.cloud import Cloud
 from pipeline.run import PlanParams, plan_grasps
 
@@ -73,14 +72,11 @@ def summary(answers: dict, frame: str, gripper: str) -> str:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--dataset", type=Path, default=DEFAULT_DATASET)
+    parser = check_parser(__doc__)
     parser.add_argument("--yaw", type=float, default=0.0, help="degrees about the table's normal")
     parser.add_argument("--height", type=float, default=0.0, help="metres the table is raised")
     parser.add_argument("--camera-frame", action="store_true",
                         help="each view in its camera's optical frame instead (--yaw and --height unused)")
-    parser.add_argument("--gripper", default="pg70")
     parser.add_argument("--compare", action="store_true",
                         help="also plan in the dataset's frame and list the requests whose answer differs")
     args = parser.parse_args()

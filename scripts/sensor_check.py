@@ -18,13 +18,11 @@ Prints top-1 part success and the no-grasp rate, and the requests that missed wi
 
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
-
 import numpy as np
 
+from bench.arguments import check_parser
 from bench.cases import test_cases, view_params
-from bench.dataset import DEFAULT_DATASET, View, load_dataset
+from bench.dataset import View, load_dataset
 from bench.grasps import plan_view
 from sim.camera import CameraModel
 
@@ -60,15 +58,12 @@ def spoiled(view: View, noise: float, flying: float, edge_flying: float, rng: np
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--dataset", type=Path, default=DEFAULT_DATASET)
+    parser = check_parser(__doc__)
     parser.add_argument("--noise-mm", type=float, default=0.0, help="more Gaussian depth noise (mm)")
     parser.add_argument("--flying", type=float, default=0.0, help="share of all points made spikes")
     parser.add_argument("--edge-flying", type=float, default=0.0, help="share of silhouette pixels mixed")
     parser.add_argument("--drop-flying-pixels", action="store_true",
                         help="plan with the request parameter drop_flying_pixels")
-    parser.add_argument("--gripper", default="pg70")
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
 

@@ -22,16 +22,15 @@ or open fingers, pipeline.grippers' boxes), and the requests that missed or reac
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import replace
 
 import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from bench.arguments import dataset_folder, gripper_names
+from bench.arguments import check_parser
 from bench.cases import test_cases, view_params
-from bench.dataset import DEFAULT_DATASET, View, load_dataset, part_success
+from bench.dataset import View, load_dataset, part_success
 from pipeline.cloud import Cloud
 from pipeline.collision import below_plane
 from pipeline.grippers import GRIPPERS
@@ -82,16 +81,13 @@ def reaches_table(grasp: dict, gripper: str) -> bool:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--dataset", type=dataset_folder, default=DEFAULT_DATASET)
+    parser = check_parser(__doc__)
     parser.add_argument("--offset-mm", type=float, default=0.0, help="the plane this far above the table")
     parser.add_argument("--tilt-deg", type=float, default=0.0, help="the plane turned by this much")
     parser.add_argument("--base-cut-mm", type=float, default=0.0, help="points this near the table removed")
     parser.add_argument("--table-points", type=float, help="the table in the cloud, this depth noise (mm)")
     parser.add_argument("--table-margin", type=float, default=PlanParams.table_margin)
     parser.add_argument("--seed", type=int, default=1, help="of the table's depth noise")
-    parser.add_argument("--gripper", default="pg70", choices=gripper_names())
     args = parser.parse_args()
 
     rng = np.random.default_rng(args.seed)
