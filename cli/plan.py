@@ -109,7 +109,7 @@ def read_task(path: Path, name: str | None) -> tuple[str, dict]:
     if not isinstance(record, dict):
         raise ValueError(f'{path} must hold a JSON object {{"points", "values", "lengthscale"}} or a dataset '
                          "record")
-    if "tasks" in record or "object" in record:
+    if "tasks" in record or ("object" in record and "points" not in record):  # a task names its object too
         tasks = record.get("tasks") or {}
         if not isinstance(tasks, dict) or not tasks:
             raise ValueError(f"{path} is a dataset record without task definitions: give another record or a "

@@ -298,9 +298,9 @@ def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | 
     target_points: working size after voxel downsampling (the GPIS cost grows with it).
     support_plane: (4,) [nx, ny, nz, d], n pointing up; points on or below the table (within 3 mm, or its
     noise's band where the cloud shows the table: table_band) are dropped, since they belong to the table, not
-    the object. drop_flying_pixels: the raw cloud's lone points
-    (isolated_points) go first, for sensors that give spikes or mixed edge pixels; off by default, since a
-    clean view loses 0.1-0.7 % of its points to it too.
+    the object. drop_flying_pixels: the raw cloud's lone points (isolated_points) go first, for sensors that
+    give spikes or mixed edge pixels; off by default, since a clean view loses 0.1-0.7 % of its points to it
+    too.
     """
     points = validate_cloud(cloud).points
     normals = cloud.normals

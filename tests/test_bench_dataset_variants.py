@@ -262,6 +262,9 @@ def test_plan_takes_a_records_only_task_and_explains_one_without_tasks(tmp_path,
     record.write_text(json.dumps({"object": "apple", "tasks": {"handover": {"points": [[0, 0, 0]],
                                                                              "values": [1]}}}))
     assert read_task(record, None) == ("handover", {"points": [[0, 0, 0]], "values": [1]})
+    demo = Path(__file__).resolve().parent.parent / "data" / "demo" / "mustard_bottle_pour.json"
+    name, task = read_task(demo, None)  # the README's example: a task that names its object
+    assert name == "pour" and len(task["points"]) == len(task["values"]) > 0
     for content, says in (({"object": "sponge", "class": "sponge"}, "without task definitions"),
                           ({"object": "apple", "tasks": {"stack": {"values": [1]}}}, "needs \"points\"")):
         record.write_text(json.dumps(content))
