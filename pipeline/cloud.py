@@ -21,6 +21,10 @@ MAX_CLOUD_SIZE = 10.0  # metres across: a depth camera's range; a cloud in milli
 TABLE_BAND = 3e-3
 MAX_TABLE_BAND = 0.015
 TABLE_SHARE = 0.05  # of a cloud's points below its support plane: the table's noise, not a few stray points
+# metres: two groups of points with this much empty space between them are two objects, when the smaller holds
+# at least OBJECT_SHARE of the points (a stray speck or a glimpse of a neighbour is left to the outlier test)
+OBJECT_GAP = 0.03
+OBJECT_SHARE = 0.1
 
 
 class CloudError(PipelineError):
@@ -83,8 +87,9 @@ def check_view(points: np.ndarray, support_plane: np.ndarray | None = None,
 
     The cloud must span less than 10 m (else ``implausible_size``: millimetres sent as metres). Enough
     points must lie above the plane (else ``too_few_points``: a flipped normal, a wrong offset, or a
-    cloud of the table alone), and the camera must be above the plane and outside the cloud, at least 1 cm
-    from every point (else ``invalid_viewpoint``). Raises CloudError saying which value to fix.
+    cloud of the table alone), they must show one object (else ``several_objects``: check_one_object), and
+    the camera must be above the plane and outside the cloud, at least 1 cm from every point (else
+    ``invalid_viewpoint``). Raises CloudError saying which value to fix.
     """
     size = float(np.linalg.norm(np.ptp(points, axis=0)))
     if size > MAX_CLOUD_SIZE:
@@ -93,8 +98,7 @@ def check_view(points: np.ndarray, support_plane: np.ndarray | None = None,
                          "implausible_size",
                          {"size_m": size, "max_m": MAX_CLOUD_SIZE})
     plane = unit_plane(support_plane)
-    if plane is not None:
-        above_support(points, plane)
+    check_one_object(points if plane is None else points[above_support(points, plane)])
     if viewpoint is None:
         return
     camera = np.asarray(viewpoint, float)
@@ -123,6 +127,41 @@ def unit_plane(support_plane) -> np.ndarray | None:
         return None
     plane = np.asarray(support_plane, float)
     return plane / np.linalg.norm(plane[:3])
+
+
+def separate_groups(points: np.ndarray, gap: float = OBJECT_GAP) -> list[np.ndarray]:
+    """The groups of points (N, 3) that no chain of points less than about ``gap`` metres apart joins, as
+    index arrays, largest first. Judged on voxels of gap / 2 (their centroids joined within gap), so a cloud
+    of any density costs one pass."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    origin = points.min(axis=0)
+    keys = _voxel_keys(points, 0.5 * gap, origin, points.max(axis=0) - origin)
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    centroids = np.zeros((len(counts), 3))
+    np.add.at(centroids, inverse, points)
+    centroids /= counts[:, None]
+    pairs = cKDTree(centroids).query_pairs(gap, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(counts),) * 2)
+    _, label = connected_components(graph, directed=False)
+    groups = [np.flatnonzero(label[inverse] == k) for k in np.unique(label)]
+    return sorted(groups, key=len, reverse=True)
+
+
+def check_one_object(points: np.ndarray) -> None:
+    """Raise CloudError ``several_objects`` when the points (N, 3, the table's already dropped) fall into two
+    or more groups OBJECT_GAP apart of which the second holds at least OBJECT_SHARE of them: the transfer
+    would take the neighbour for part of the object."""
+    groups = separate_groups(points)
+    if len(groups) < 2 or len(groups[1]) < OBJECT_SHARE * len(points):
+        return
+    apart = float(cKDTree(points[groups[0]]).query(points[groups[1]])[0].min())
+    sizes = [len(g) for g in groups if len(g) >= OBJECT_SHARE * len(points)]
+    raise CloudError(f"the cloud holds {len(sizes)} separate objects ({', '.join(map(str, sizes))} points; "
+                     f"the two largest {100 * apart:.0f} cm apart): send the points of one object (segment "
+                     "it from its neighbours, or crop the cloud closer around it)", "several_objects",
+                     {"points_per_object": sizes, "gap_m": apart})
 
 
 def table_band(heights: np.ndarray, depth: float = 0.02, tail: float = 4.0) -> float:
@@ -309,6 +348,7 @@ def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | 
         above = above_support(points, plane)
         points = points[above]
         normals = None if normals is None else normals[above]
+    check_one_object(points)
     if drop_flying_pixels:
         alone = isolated_points(points)
         if len(points) - alone.sum() >= MIN_POINTS:  # a cloud that sparse is left to the statistical test

@@ -384,3 +384,35 @@ def test_a_cloud_that_shows_its_noisy_table_loses_all_of_it():
     cleaned = clean_cloud(Cloud(np.vstack([view.points, table])), viewpoint=view.viewpoint,
                           support_plane=np.array([0, 0, 1.0, 0]))
     assert cKDTree(view.points).query(cleaned.points)[0].max() < 1e-9  # every point is the object's
+
+
+def test_a_cloud_of_two_objects_is_refused_and_says_how_far_apart():
+    """A real view with a neighbour in the crop (the apple's view 15 cm to the side): the transfer would take
+    it for part of the object, so the request is refused with both objects' sizes and the gap. A neighbour
+    nearer than OBJECT_GAP joins the object; the dataset's views are each one group."""
+    from bench.dataset import by_name, load_dataset
+    from pipeline.cloud import OBJECT_GAP, check_one_object, check_view, separate_groups
+
+    dataset = by_name(load_dataset())
+    view = dataset["ycb_021_bleach_cleanser"].views()[0]
+    apple = dataset["ycb_013_apple"].views()[0].points
+    table = np.array([0, 0, 1.0, 0])
+    check_view(view.points, table, view.viewpoint)
+
+    def beside(gap: float) -> np.ndarray:
+        """The cloud with the apple set down ``gap`` metres from the bleach bottle (along +y)."""
+        moved = apple - apple.mean(axis=0) + [*view.points.mean(axis=0)[:2], apple.mean(axis=0)[2]]
+        moved[:, 1] += view.points[:, 1].max() - moved[:, 1].min()
+        for _ in range(3):  # touching extents leave a gap where the shapes curve away: close it
+            moved[:, 1] -= cKDTree(view.points).query(moved)[0].min() - gap
+        return np.vstack([view.points, moved])
+
+    with pytest.raises(CloudError) as info:
+        check_view(beside(0.06), table, view.viewpoint)
+    assert info.value.code == "several_objects" and "6 cm apart" in str(info.value)
+    assert info.value.details["points_per_object"] == [len(view.points), len(apple)]
+    assert info.value.details["gap_m"] == pytest.approx(0.06, abs=0.002)
+    with pytest.raises(CloudError):
+        clean_cloud(Cloud(beside(0.06)), viewpoint=view.viewpoint, support_plane=table)
+    assert len(separate_groups(beside(0.5 * OBJECT_GAP))) == 1  # close neighbours are not told apart
+    check_one_object(beside(0.06)[: len(view.points) + len(apple) // 20])  # a glimpse of a neighbour passes

@@ -50,6 +50,7 @@ def cases(world: World) -> list[tuple[str, str, str, dict, int, str]]:
     oid = world.object.id
     good = {"object_id": oid, "task": "pour", "params": PLAN}
     cloud = world.cloud.tolist()
+    two_objects = np.vstack([world.cloud, world.cloud + [0.3, 0.0, 0.0]]).tolist()  # a neighbour 30 cm away
     nan_cloud = world.cloud.copy()
     nan_cloud[3, 1] = np.nan
     mesh_file = {"file": ("x.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "text/plain")}
@@ -69,6 +70,8 @@ def cases(world: World) -> list[tuple[str, str, str, dict, int, str]]:
         ("bad up", "POST", "/v1/objects",
          {"headers": annotator, "files": mesh_file, "data": {"name": "z", "category": "y", "up": "0,0"}},
          422, "invalid_up"),
+        ("two objects", "POST", "/v1/grasp-requests",
+         {"headers": robot, "json": {**good, "cloud": {"points": two_objects}}}, 422, "several_objects"),
         ("too few points", "POST", "/v1/grasp-requests",
          {"headers": robot, "json": {**good, "cloud": {"points": cloud[:49]}}}, 422, "too_few_points"),
         ("too many points", "POST", "/v1/grasp-requests",
