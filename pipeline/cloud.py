@@ -136,16 +136,12 @@ def separate_groups(points: np.ndarray, gap: float = OBJECT_GAP) -> list[np.ndar
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    origin = points.min(axis=0)
-    keys = _voxel_keys(points, 0.5 * gap, origin, points.max(axis=0) - origin)
-    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    centroids = np.zeros((len(counts), 3))
-    np.add.at(centroids, inverse, points)
-    centroids /= counts[:, None]
+    inverse, centroids = voxel_centroids(points, 0.5 * gap)
     pairs = cKDTree(centroids).query_pairs(gap, output_type="ndarray")
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(counts),) * 2)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(centroids),) * 2)
     _, label = connected_components(graph, directed=False)
-    groups = [np.flatnonzero(label[inverse] == k) for k in np.unique(label)]
+    point_label = label[inverse]
+    groups = np.split(np.argsort(point_label, kind="stable"), np.cumsum(np.bincount(point_label))[:-1])
     return sorted(groups, key=len, reverse=True)
 
 
@@ -228,12 +224,7 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
 
     points: (N, 3) metres; voxel: edge length in metres. Deterministic for a given input.
     """
-    origin = points.min(axis=0)
-    keys = _voxel_keys(points, voxel, origin, points.max(axis=0) - origin)
-    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    centroids = np.zeros((len(counts), 3))
-    np.add.at(centroids, inverse, points)
-    centroids /= counts[:, None]
+    inverse, centroids = voxel_centroids(points, voxel)
     # Rounded to a nanometre: a sensor's pixel lattice puts several points at one distance from a voxel's
     # centroid, and those ties go to the earlier point, not to the rounding of the cloud's frame.
     d = np.round(np.linalg.norm(points - centroids[inverse], axis=1), 9)
@@ -241,6 +232,17 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     first = np.ones(len(order), bool)
     first[1:] = inverse[order][1:] != inverse[order][:-1]
     return np.sort(order[first])
+
+
+def voxel_centroids(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
+    """(voxel index of each point (N,), centroid of each occupied voxel (V, 3)) for points (N, 3) metres on a
+    grid of ``voxel`` metres from the cloud's minimum corner; voxels in the order of their flat index."""
+    origin = points.min(axis=0)
+    keys = _voxel_keys(points, voxel, origin, points.max(axis=0) - origin)
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    centroids = np.zeros((len(counts), 3))
+    np.add.at(centroids, inverse, points)
+    return inverse, centroids / counts[:, None]
 
 
 def _voxel_keys(points: np.ndarray, voxel: float, origin: np.ndarray, extent: np.ndarray) -> np.ndarray:
