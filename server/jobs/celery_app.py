@@ -87,6 +87,9 @@ class CeleryRunner:
             return []
         return [j for j, t in self._seen.items() if now - t > self.settings.stale_after_seconds]
 
+    def spared(self) -> set[str]:
+        return set()  # a Celery worker stops only on its own
+
     def healthy(self) -> bool:
         try:
             return bool(self._redis.ping())

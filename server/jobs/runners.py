@@ -11,15 +11,20 @@ import multiprocessing
 import multiprocessing.connection
 import os
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Protocol
 
+from server.jobs.store import worker_id
 from server.settings import Settings
 
 log = logging.getLogger("tigrasp.jobs")
 
+# seconds a stopped sibling's worker id is remembered: the watchdog's next sweeps see its job, long before a
+# new process could be given the same pid
+SPARED_MEMORY_SECONDS = 600.0
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
                 "VECLIB_MAXIMUM_THREADS")
 
@@ -42,6 +47,10 @@ class Runner(Protocol):
 
     def orphans(self, queued: list[int]) -> list[int]:
         """Of these queued jobs, those that no worker will pick up unless submitted again."""
+
+    def spared(self) -> set[str]:
+        """Worker ids (host:pid) the runner stopped itself for another worker's death: the attempt each was
+        running is not the job's fault, and costs it nothing."""
 
     def healthy(self) -> bool: ...
 
@@ -77,11 +86,13 @@ def _prepare(database_url: str, object_id: int) -> bool:
     return prepare_object(database_url, object_id)
 
 
-def _intact(pool: ProcessPoolExecutor) -> bool:
-    """False as soon as one of the pool's worker processes has exited; the executor breaks the pool a moment
-    later. (``_processes`` is private, but the executor offers no public view of its workers.)"""
-    sentinels = [process.sentinel for process in (getattr(pool, "_processes", None) or {}).values()]
-    return not multiprocessing.connection.wait(sentinels, timeout=0)
+def _live_workers(pool: ProcessPoolExecutor) -> tuple[list[str], bool]:
+    """Worker ids of the pool's processes still running, and whether one of them has exited (the executor
+    then breaks the pool a moment later and terminates the others). ``_processes`` is private, but the
+    executor offers no public view of its workers; it is None once the pool is shut down."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    exited = set(multiprocessing.connection.wait([p.sentinel for p in processes], timeout=0))
+    return [worker_id(p.pid) for p in processes if p.sentinel not in exited], bool(exited)
 
 
 def _log_failure(what: str, future: Future) -> None:
@@ -100,26 +111,30 @@ class LocalRunner:
         self._inflight: dict[int, Future] = {}  # job -> its latest future (an earlier one may still fail)
         self._lock = threading.Lock()
         self._on_lost: Callable[[], None] = lambda: None
+        self._spared: dict[str, float] = {}  # worker id -> when a sibling's death doomed it (monotonic s)
 
     def _new_pool(self) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(max_workers=self.settings.workers,
+        pool = ProcessPoolExecutor(max_workers=self.settings.workers,
                                    mp_context=multiprocessing.get_context("spawn"),
                                    initializer=init_worker, initargs=(self.settings.blas_threads,))
+        for _ in range(self.settings.workers):  # start (and import in) every worker now, not on first job
+            pool.submit(os.getpid)
+        return pool
 
     def start(self, on_lost: Callable[[], None]) -> None:
         self._on_lost = on_lost
         self._pool = self._new_pool()
-        for _ in range(self.settings.workers):  # start (and import in) every worker now, not on first job
-            self._pool.submit(os.getpid)
 
     def submit(self, job_id: int) -> None:
         with self._lock:
             if self._pool is None:
                 raise QueueUnavailable("the local runner is stopped")
-            if not _intact(self._pool):
+            live, lost_one = _live_workers(self._pool)
+            if lost_one:
                 # The watchdog saw the dead worker before the executor did: a job handed to that pool now
                 # could be claimed by a sibling worker the executor is about to terminate, losing an attempt.
                 log.warning("local pool lost a worker: starting a new one")
+                self._spare(live)
                 self._pool.shutdown(wait=False)
                 self._pool = self._new_pool()
             try:
@@ -152,9 +167,13 @@ class LocalRunner:
             return
         exc = future.exception()
         if isinstance(exc, BrokenProcessPool):
-            # A worker died (killed, out of memory): its job is running in the database with a dead pid.
+            # A worker died (killed, out of memory): its job is running in the database with a dead pid. The
+            # executor fails the futures before it terminates the dead worker's siblings, so those still
+            # running now are the ones it is about to stop.
             log.warning("job %s: local worker process died", job_id)
+            live, _ = _live_workers(pool)
             with self._lock:
+                self._spare(live)
                 if self._pool is pool:  # the first failed future of that pool replaces it
                     self._pool = self._new_pool()
             threading.Thread(target=self._on_lost, daemon=True).start()
@@ -164,6 +183,16 @@ class LocalRunner:
     def orphans(self, queued: list[int]) -> list[int]:
         with self._lock:
             return [j for j in queued if j not in self._inflight]
+
+    def _spare(self, workers: list[str]) -> None:
+        """Remember workers the executor stops for a sibling's death (the caller holds the lock)."""
+        now = time.monotonic()
+        self._spared = {w: t for w, t in self._spared.items() if now - t < SPARED_MEMORY_SECONDS}
+        self._spared.update(dict.fromkeys(workers, now))
+
+    def spared(self) -> set[str]:
+        with self._lock:
+            return set(self._spared)
 
     def healthy(self) -> bool:
         return self._pool is not None

@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import os
 import socket
+from collections.abc import Collection
 from datetime import datetime, timedelta
 from typing import Any
 
@@ -22,9 +23,10 @@ from db.session import Database
 log = logging.getLogger("tigrasp.jobs")
 
 
-def worker_id() -> str:
-    """``host:pid`` of this process: lets the watchdog tell a dead local worker at once."""
-    return f"{socket.gethostname()}:{os.getpid()}"
+def worker_id(pid: int | None = None) -> str:
+    """``host:pid`` of this process (or of a process ``pid`` on this host): lets the watchdog tell a dead
+    local worker at once."""
+    return f"{socket.gethostname()}:{os.getpid() if pid is None else pid}"
 
 
 def claim(db: Database, job_id: int, worker: str) -> int | None:
@@ -95,10 +97,12 @@ def _aware(t: datetime | None) -> datetime | None:
     return None if t is None or t.tzinfo else t.replace(tzinfo=utcnow().tzinfo)
 
 
-def recover(db: Database, stale_after: float, timeout: float) -> list[int]:
+def recover(db: Database, stale_after: float, timeout: float, spared: Collection[str] = ()) -> list[int]:
     """Find running jobs whose worker is gone (dead local process, or no heartbeat for ``stale_after`` s):
     requeue those with attempts left, fail the others with ``worker_lost``; fail with ``job_timeout`` those
-    running for more than ``timeout`` s (a hung worker). Returns the requeued ids."""
+    running for more than ``timeout`` s (a hung worker). A dead worker in ``spared`` was stopped by its runner
+    for another worker's death: its job is requeued and that attempt does not count. Returns the requeued
+    ids."""
     now = utcnow()
     with db.session() as s:
         running = s.execute(select(Job.id, Job.attempts, Job.max_attempts, Job.worker, Job.heartbeat_at,
@@ -117,6 +121,9 @@ def recover(db: Database, stale_after: float, timeout: float) -> list[int]:
             values = {"status": "failed", "finished_at": now, "error_code": "job_timeout",
                       "error_message": f"the job ran longer than {timeout:g} s (worker {worker}); send a "
                                        "smaller cloud or raise TIGRASP_JOB_TIMEOUT_SECONDS"}
+        elif alive is False and worker in spared:
+            values = {"status": "queued", "worker": None, "stage": "requeued", "progress": 0.0,
+                      "attempts": attempts - 1}
         elif attempts < max_attempts:
             values = {"status": "queued", "worker": None, "stage": "requeued", "progress": 0.0}
         else:
@@ -127,8 +134,8 @@ def recover(db: Database, stale_after: float, timeout: float) -> list[int]:
             changed = s.execute(update(Job).where(_mine(job_id, attempts), Job.worker == worker)
                                 .values(**values)).rowcount
         if changed:
-            log.warning("job %s: worker %s %s -> %s", job_id, worker, "overdue" if overdue else "lost",
-                        values["status"])
+            why = "overdue" if overdue else "stopped for a sibling" if "attempts" in values else "lost"
+            log.warning("job %s: worker %s %s -> %s", job_id, worker, why, values["status"])
             if values["status"] == "queued":
                 requeued.append(job_id)
     return requeued

@@ -26,7 +26,7 @@ class Watchdog:
 
     def sweep(self, resubmit_all: bool = False) -> list[int]:
         """One pass; returns the ids handed to the runner."""
-        requeued = store.recover(self.db, self.stale_after, self.timeout)
+        requeued = store.recover(self.db, self.stale_after, self.timeout, self.runner.spared())
         queued = store.queued_ids(self.db)
         ids = queued if resubmit_all else sorted(set(requeued) | set(self.runner.orphans(queued)))
         for job_id in ids:

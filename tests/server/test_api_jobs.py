@@ -75,6 +75,33 @@ def test_a_killed_worker_process_job_is_retried(world: World, db_url: str) -> No
     db.dispose()
 
 
+def _running_together(db: Database, job_ids: list[int], timeout: float = 60) -> list[int]:
+    """The worker pids of these jobs at a moment when all of them run, each in its own worker."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with db.session() as s:
+            jobs = [s.get(Job, j) for j in job_ids]
+            workers = [job.worker for job in jobs if job.status == "running" and job.worker]
+        if len(set(workers)) == len(job_ids):
+            return [int(w.rsplit(":", 1)[1]) for w in workers]
+        time.sleep(0.01)
+    raise AssertionError(f"jobs {job_ids} never ran together")
+
+
+def test_a_job_beside_a_killed_worker_loses_no_attempt(world: World, db_url: str) -> None:
+    db = Database(db_url)
+    victim, sibling = (world.robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN,
+                                                  frame_id=f"beside-{i}") for i in range(2))
+    assert victim.id != sibling.id
+    pids = _running_together(db, [victim.id, sibling.id])
+    os.kill(pids[0], signal.SIGKILL)  # the executor then terminates the sibling's worker too
+    finals = [world.robot.wait(job.id, timeout=180) for job in (victim, sibling)]
+    assert [f.status for f in finals] == ["succeeded", "succeeded"]
+    with db.session() as s:
+        assert [s.get(Job, job.id).attempts for job in (victim, sibling)] == [2, 1]
+    db.dispose()
+
+
 def _pool_workers() -> list[psutil.Process]:
     """The local runner's worker processes (spawned children of this test process, which hosts the server)."""
     return [p for p in psutil.Process().children() if "spawn_main" in " ".join(p.cmdline())]

@@ -60,6 +60,17 @@ def test_dead_local_workers_are_requeued_then_failed(db: Database) -> None:
     assert status(db, alive).status == "running"
 
 
+def test_a_worker_stopped_for_a_siblings_death_costs_its_job_no_attempt(db: Database) -> None:
+    pid = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                         text=True, check=True).stdout.strip()
+    stopped = store.worker_id(int(pid))
+    last = new_job(db, status="running", attempts=2, max_attempts=2, worker=stopped, started_at=utcnow())
+    alive = new_job(db, status="running", attempts=1, worker=store.worker_id(), started_at=utcnow())
+    assert store.recover(db, stale_after=60, timeout=900, spared={stopped, store.worker_id()}) == [last]
+    assert status(db, last).status == "queued" and status(db, last).attempts == 1
+    assert status(db, alive).status == "running"  # spared names it, but it runs
+
+
 def test_silent_remote_and_overdue_jobs(db: Database) -> None:
     old = utcnow() - timedelta(seconds=120)
     silent = new_job(db, status="running", attempts=1, worker="elsewhere:7", heartbeat_at=old,
