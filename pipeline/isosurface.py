@@ -103,6 +103,8 @@ def keep_components_near(vertices: np.ndarray, faces: np.ndarray, points: np.nda
 
 
 def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
-    """Volume enclosed by a triangle mesh (positive when the faces are oriented outwards), cubic metres."""
-    tri = vertices[faces]
+    """Volume enclosed by a triangle mesh (positive when the faces are oriented outwards), cubic metres. Taken
+    about the vertices' centroid: for a closed mesh any point gives the same, but an open one (cut by the
+    grid's box) would otherwise tell its orientation by where the frame's origin happens to be."""
+    tri = vertices[faces] - vertices.mean(axis=0)
     return float(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0)
