@@ -16,6 +16,13 @@ from pipeline.errors import PipelineError
 MIN_POINTS = 50
 MAX_POINTS = 200_000
 MAX_CLOUD_SIZE = 10.0  # metres across: a depth camera's range; a cloud in millimetres is far larger
+# metres from the cloud frame's origin: a robot's own frames (base, camera, map) are nearer; beyond, float
+# rounding in the reconstruction starts to move the surface (about 1 mm at 10 km)
+MAX_CLOUD_DISTANCE = 1e4
+# metres: the object stands on the support plane (the reconstruction closes on it, the transfer stands the
+# reference on it); its lowest seen point may float above it by this much or by its own seen height (the
+# foot hidden behind something), not more
+MAX_HOVER = 0.05
 # metres: points this close above the support plane are the table's, not the object's; more, up to
 # MAX_TABLE_BAND, when the cloud shows the table itself and its depth noise (table_band)
 TABLE_BAND = 3e-3
@@ -85,20 +92,16 @@ def check_view(points: np.ndarray, support_plane: np.ndarray | None = None,
     support_plane (4,) [nx, ny, nz, d] with n up, viewpoint (3,) the camera position, both in the cloud's
     frame.
 
-    The cloud must span less than 10 m (else ``implausible_size``: millimetres sent as metres). Enough
-    points must lie above the plane (else ``too_few_points``: a flipped normal, a wrong offset, or a
-    cloud of the table alone), they must show one object (else ``several_objects``: check_one_object), and
-    the camera must be above the plane and outside the cloud, at least 1 cm from every point (else
-    ``invalid_viewpoint``). Raises CloudError saying which value to fix.
+    The cloud must span less than 10 m (else ``implausible_size``: millimetres sent as metres) and lie
+    within 10 km of its frame's origin (else ``implausible_position``). Enough points must lie above the
+    plane (else ``too_few_points``: a flipped normal, a wrong offset, or a cloud of the table alone), they
+    must show one object (else ``several_objects``: check_one_object) that stands on the plane (else
+    ``implausible_support_plane``: check_resting), and the camera must be above the plane and outside the
+    cloud, at least 1 cm from every point (else ``invalid_viewpoint``). Raises CloudError saying which
+    value to fix.
     """
-    size = float(np.linalg.norm(np.ptp(points, axis=0)))
-    if size > MAX_CLOUD_SIZE:
-        raise CloudError(f"the cloud spans {size:.4g} m (bounding-box diagonal), more than "
-                         f"{MAX_CLOUD_SIZE:g} m: send metres (a cloud in millimetres? divide it by 1000)",
-                         "implausible_size",
-                         {"size_m": size, "max_m": MAX_CLOUD_SIZE})
     plane = unit_plane(support_plane)
-    check_one_object(points if plane is None else points[above_support(points, plane)])
+    check_scene(points, plane)
     if viewpoint is None:
         return
     camera = np.asarray(viewpoint, float)
@@ -172,6 +175,46 @@ def table_band(heights: np.ndarray, depth: float = 0.02, tail: float = 4.0) -> f
     if len(below) < max(MIN_POINTS, TABLE_SHARE * len(heights)):
         return TABLE_BAND
     return float(np.clip(tail * np.sqrt(np.mean(below**2)), TABLE_BAND, MAX_TABLE_BAND))
+
+
+def check_scene(points: np.ndarray, plane: np.ndarray | None) -> np.ndarray | None:
+    """Check where the points (N, 3, finite metres) are: less than 10 m across (``implausible_size``), near
+    their frame's origin (``implausible_position``), one object (check_one_object) standing on the unit
+    support plane (check_resting). Returns the mask (N,) of the points above the table's band, None without
+    a plane."""
+    size = float(np.linalg.norm(np.ptp(points, axis=0)))
+    if size > MAX_CLOUD_SIZE:
+        raise CloudError(f"the cloud spans {size:.4g} m (bounding-box diagonal), more than "
+                         f"{MAX_CLOUD_SIZE:g} m: send metres (a cloud in millimetres? divide it by 1000)",
+                         "implausible_size",
+                         {"size_m": size, "max_m": MAX_CLOUD_SIZE})
+    distance = float(np.linalg.norm(points.mean(axis=0)))
+    if distance > MAX_CLOUD_DISTANCE:
+        raise CloudError(f"the cloud lies {distance / 1000:.4g} km from its frame's origin, more than "
+                         f"{MAX_CLOUD_DISTANCE / 1000:g} km: send it in a frame near the robot (its base or "
+                         "its camera)", "implausible_position",
+                         {"distance_m": distance, "max_m": MAX_CLOUD_DISTANCE})
+    if plane is None:
+        check_one_object(points)
+        return None
+    above = above_support(points, plane)
+    check_one_object(points[above])
+    check_resting(points[above], plane)
+    return above
+
+
+def check_resting(points: np.ndarray, plane: np.ndarray) -> None:
+    """Raise CloudError ``implausible_support_plane`` when the points (N, 3, the table's already dropped)
+    float above the unit support plane [nx, ny, nz, d] by more than MAX_HOVER and more than their own
+    height: the plane is not the one the object stands on (most often a wrong offset d)."""
+    heights = points @ plane[:3] + plane[3]
+    lowest, tall = float(heights.min()), float(np.ptp(heights))
+    if lowest > max(MAX_HOVER, tall):
+        raise CloudError(f"the cloud's lowest point is {100 * lowest:.1f} cm above the support plane "
+                         f"{np.round(plane, 4).tolist()}, more than the object's own height "
+                         f"({100 * tall:.1f} cm): the object must stand on the plane; check its offset d "
+                         "(a table at height h, normal n up, has d = -h)", "implausible_support_plane",
+                         {"lowest_m": lowest, "height_m": tall})
 
 
 def above_support(points: np.ndarray, plane: np.ndarray) -> np.ndarray:
@@ -346,11 +389,10 @@ def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | 
     points = validate_cloud(cloud).points
     normals = cloud.normals
     plane = unit_plane(support_plane)
-    if plane is not None:
-        above = above_support(points, plane)
+    above = check_scene(points, plane)
+    if above is not None:
         points = points[above]
         normals = None if normals is None else normals[above]
-    check_one_object(points)
     if drop_flying_pixels:
         alone = isolated_points(points)
         if len(points) - alone.sum() >= MIN_POINTS:  # a cloud that sparse is left to the statistical test

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 import trimesh
 
+from bench.dataset import by_name, load_dataset
 from cli import main
-from pipeline.cloud import CloudError, check_view
+from pipeline.cloud import Cloud, CloudError, check_view, clean_cloud
 from pipeline.cloud_formats import read_cloud
 from pipeline.shapes import MeshError, load_object
 
@@ -104,6 +105,25 @@ def test_check_view_refuses_impossible_geometry():
     with pytest.raises(CloudError, match="millimetres") as info:
         check_view(side * 1000)
     assert info.value.code == "implausible_size"
+    with pytest.raises(CloudError, match="in a frame near the robot") as info:
+        check_view(side + [2e4, 0.0, 0.0])
+    assert info.value.code == "implausible_position"
+    check_view(side + [5e3, 0.0, 0.0])  # a map frame: far, but not a geodetic one
+
+
+def test_a_support_plane_the_object_does_not_stand_on_is_refused():
+    """A real view (the bleach cleanser, 25 cm of it seen) with its table given too low: 20 cm is accepted (a
+    foot hidden behind something), 35 cm (more than the object's seen height) is refused, and says how d
+    is meant."""
+    view = by_name(load_dataset())["ycb_021_bleach_cleanser"].views()[0]
+    check_view(view.points, np.array([0.0, 0.0, 1.0, 0.2]), view.viewpoint)
+    with pytest.raises(CloudError, match="has d = -h") as info:
+        check_view(view.points, np.array([0.0, 0.0, 1.0, 0.35]), view.viewpoint)
+    assert info.value.code == "implausible_support_plane"
+    assert info.value.details["lowest_m"] == pytest.approx(0.35, abs=0.01)
+    with pytest.raises(CloudError) as info:  # the pipeline's own entry (clean_cloud) refuses it too
+        clean_cloud(Cloud(view.points), support_plane=np.array([0.0, 0.0, 1.0, 0.35]))
+    assert info.value.code == "implausible_support_plane"
 
 
 def test_plan_reports_bad_files_without_a_traceback(tmp_path, capsys):

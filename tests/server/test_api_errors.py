@@ -51,6 +51,7 @@ def cases(world: World) -> list[tuple[str, str, str, dict, int, str]]:
     good = {"object_id": oid, "task": "pour", "params": PLAN}
     cloud = world.cloud.tolist()
     two_objects = np.vstack([world.cloud, world.cloud + [0.3, 0.0, 0.0]]).tolist()  # a neighbour 30 cm away
+    far_away = (world.cloud + 2e6).tolist()
     nan_cloud = world.cloud.copy()
     nan_cloud[3, 1] = np.nan
     mesh_file = {"file": ("x.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "text/plain")}
@@ -72,6 +73,12 @@ def cases(world: World) -> list[tuple[str, str, str, dict, int, str]]:
          422, "invalid_up"),
         ("two objects", "POST", "/v1/grasp-requests",
          {"headers": robot, "json": {**good, "cloud": {"points": two_objects}}}, 422, "several_objects"),
+        ("floating over its table", "POST", "/v1/grasp-requests",
+         {"headers": robot, "json": {**good, "params": {**PLAN, "support_plane": [0.0, 0.0, 1.0, 0.5]},
+                                     "cloud": {"points": cloud}}}, 422, "implausible_support_plane"),
+        ("a frame 2000 km away", "POST", "/v1/grasp-requests",
+         {"headers": robot, "json": {**good, "params": {}, "cloud": {"points": far_away}}}, 422,
+         "implausible_position"),
         ("too few points", "POST", "/v1/grasp-requests",
          {"headers": robot, "json": {**good, "cloud": {"points": cloud[:49]}}}, 422, "too_few_points"),
         ("too many points", "POST", "/v1/grasp-requests",
