@@ -14,6 +14,11 @@ from pipeline.errors import PipelineError
 MAX_POINTS = 100
 MAX_SURFACE_DISTANCE = 0.02  # metres: a labelled point further than this from the mesh was clicked in the air
 NOISE_VARIANCE = 1e-4
+# Two labelled points closer than this fraction of the length-scale whose values differ by CONFLICT_JUMP or
+# more ask the function to jump where the kernel cannot (a double click, a slip): the fit rings around them.
+# Careful annotations keep such jumps 0.85 length-scales apart or more (the dataset's tasks).
+CONFLICT_DISTANCE = 0.25
+CONFLICT_JUMP = 0.5
 
 
 class TaskError(PipelineError):
@@ -33,6 +38,8 @@ def default_lengthscale(vertices: np.ndarray) -> float:
 
 def se_kernel(a: np.ndarray, b: np.ndarray, lengthscale: float) -> np.ndarray:
     """Squared-exponential kernel matrix (len(a), len(b)) between point sets a (A, 3) and b (B, 3)."""
+    centre = b.mean(axis=0)  # the expanded square distance below loses precision far from the origin
+    a, b = a - centre, b - centre
     d2 = (a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T
     return np.exp(-np.maximum(d2, 0.0) / (2.0 * lengthscale**2))
 
@@ -42,7 +49,7 @@ def validate_task(vertices: np.ndarray, points: np.ndarray, values: np.ndarray,
     """Checked (points (P, 3), values (P,), lengthscale) or TaskError.
 
     codes: invalid_task_points, too_many_task_points, point_off_surface, invalid_task_values,
-    invalid_lengthscale.
+    invalid_lengthscale, conflicting_task_points.
     """
     vertices = np.asarray(vertices, float)
     points = np.asarray(points, float)
@@ -79,7 +86,24 @@ def validate_task(vertices: np.ndarray, points: np.ndarray, values: np.ndarray,
     if not (np.isfinite(lengthscale) and lengthscale > 0.0):
         raise TaskError(f"lengthscale must be a positive number of metres, got {lengthscale}",
                         "invalid_lengthscale", {"lengthscale": lengthscale})
+    check_conflicts(points, values, lengthscale)
     return points, values, lengthscale
+
+
+def check_conflicts(points: np.ndarray, values: np.ndarray, lengthscale: float) -> None:
+    """TaskError ``conflicting_task_points`` naming the closest pair of points (P, 3) less than
+    CONFLICT_DISTANCE length-scales apart whose values (P,) differ by CONFLICT_JUMP or more."""
+    near = cKDTree(points).query_pairs(CONFLICT_DISTANCE * lengthscale, output_type="ndarray")
+    near = near[np.abs(values[near[:, 0]] - values[near[:, 1]]) >= CONFLICT_JUMP]
+    if len(near) == 0:
+        return
+    apart = np.linalg.norm(points[near[:, 0]] - points[near[:, 1]], axis=1)
+    i, j = (int(k) for k in near[np.argmin(apart)])
+    raise TaskError(f"points {i} and {j} are {1000 * apart.min():.1f} mm apart but valued {values[i]:g} and "
+                    f"{values[j]:g}: at a length-scale of {1000 * lengthscale:.0f} mm the function cannot "
+                    f"change that fast; move them at least {1000 * CONFLICT_DISTANCE * lengthscale:.0f} mm "
+                    "apart, drop one, or give a smaller lengthscale", "conflicting_task_points",
+                    {"indices": [i, j], "distance": float(apart.min()), "lengthscale": lengthscale})
 
 
 def task_function(vertices: np.ndarray, points: np.ndarray, values: np.ndarray,

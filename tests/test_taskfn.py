@@ -64,3 +64,27 @@ def test_point_off_the_surface_is_named(mug):
         task_function(vertices, points, [1, 0, 1, 0])
     assert err.value.code == "point_off_surface"
     assert err.value.details["index"] == 3
+
+
+def test_a_jump_the_kernel_cannot_make_is_refused(mug):
+    """The handle task with one click doubled 1 mm away and the opposite value (a slip): refused, naming both
+    points; the same click given twice with the same value is harmless."""
+    task = mug.tasks["handover"]
+    vertices = np.asarray(mug.mesh.vertices)
+    points, values = np.asarray(task.points), np.asarray(task.values)
+    slip = np.vstack([points, points[5] + [0.001, 0.0, 0.0]])
+    with pytest.raises(TaskError, match=r"points 5 and 64 are 1.0 mm apart but valued") as err:
+        task_function(vertices, slip, np.r_[values, float(values[5] < 0.5)], task.lengthscale)
+    assert err.value.code == "conflicting_task_points" and err.value.details["indices"] == [5, 64]
+    twice = task_function(vertices, np.vstack([points, points[5]]), np.r_[values, values[5]],
+                          task.lengthscale)
+    assert np.abs(twice - mug.function("handover")).max() < 0.02
+
+
+def test_the_function_does_not_depend_on_the_frame_origin(mug):
+    """The kernel's distances are taken near the points: the same task on the mug moved 1 km away."""
+    task = mug.tasks["pour"] if "pour" in mug.tasks else next(iter(mug.tasks.values()))
+    vertices = np.asarray(mug.mesh.vertices)
+    here = task_function(vertices, task.points, task.values, task.lengthscale)
+    far = task_function(vertices + 1000.0, np.asarray(task.points) + 1000.0, task.values, task.lengthscale)
+    assert np.abs(far - here).max() < 1e-6
