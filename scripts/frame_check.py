@@ -2,12 +2,14 @@
 planned as ``tigrasp eval grasps`` plans them (class transfer, K_u = 0.8, epsilon = 0.5), with the scene first
 moved into a robot frame: turned by YAW degrees about the table's normal and raised by HEIGHT metres, or, with
 --camera-frame, into each view's camera optical frame (z forward, y down: what a depth driver publishes, the
-table tilted in it); the table plane and the camera move with the cloud. Prints top-1 part success and the
-no-grasp rate. With --compare the requests are also planned in the dataset's own frame, and those whose answer
-differs are listed.
+table tilted in it); the table plane and the camera move with the cloud. --far KM puts the robot frame's
+origin KM kilometres away (a map frame); --no-table sends no support plane (gravity is then the frame's z).
+Prints top-1 part success and the no-grasp rate. With --compare the requests are also planned in the
+dataset's own frame (with the same table option), and those whose answer differs are listed.
 
     .venv/bin/python scripts/frame_check.py --yaw 137 --height 0.75 [--gripper pg70] [--compare]
     .venv/bin/python scripts/frame_check.py --camera-frame [--gripper pg70] [--compare]
+    .venv/bin/python scripts/frame_check.py --far 1 --no-table [--compare]
 """
 
 from __future__ import annotations
@@ -24,12 +26,13 @@ from pipeline.cloud import Cloud
 from pipeline.run import PlanParams, plan_grasps
 
 
-def turned_and_raised(yaw: float, height: float) -> Callable[[View], np.ndarray]:
+def turned_and_raised(yaw: float, height: float, far: float = 0.0) -> Callable[[View], np.ndarray]:
     """The robot frame of every view (4, 4: world -> robot): turned by ``yaw`` degrees about the table's
-    normal, the table ``height`` metres up (no motion at all for 0, 0)."""
+    normal, the table ``height`` metres up, the scene ``far`` metres from the frame's origin along x (no
+    motion at all for 0, 0, 0)."""
     T = np.eye(4)
     T[:3, :3] = Rotation.from_euler("z", yaw, degrees=True).as_matrix()
-    T[:3, 3] = [0.5, -0.3, height] if yaw or height else [0.0, 0.0, 0.0]
+    T[:3, 3] = [0.5 + far, -0.3, height] if yaw or height or far else [0.0, 0.0, 0.0]
     return lambda view: T
 
 
@@ -38,17 +41,17 @@ def camera_frame(view: View) -> np.ndarray:
     return np.linalg.inv(view.T_world_camera)
 
 
-def outcomes(cases: list, robot_frame: Callable[[View], np.ndarray],
-             gripper: str) -> dict[tuple[str, str, str], str]:
+def outcomes(cases: list, robot_frame: Callable[[View], np.ndarray], gripper: str,
+             table: bool = True) -> dict[tuple[str, str, str], str]:
     """Per request (object, view, task): "right part", "wrong part" or "no grasp", planned with the scene
-    moved by robot_frame(view) (4, 4: world -> the frame the robot sends)."""
+    moved by robot_frame(view) (4, 4: world -> the frame the robot sends); table: send the support plane."""
     answers = {}
     for case in cases:
         view = case.view
         T = robot_frame(view)
         rotation, shift = T[:3, :3], T[:3, 3]
         normal = rotation @ [0.0, 0.0, 1.0]
-        params = PlanParams(support_plane=[*normal.tolist(), float(-normal @ shift)],
+        params = PlanParams(support_plane=[*normal.tolist(), float(-normal @ shift)] if table else None,
                             viewpoint=(rotation @ view.viewpoint + shift).tolist(), gripper=gripper,
                             max_grasps=5)
         cloud = Cloud(view.points @ rotation.T + shift)
@@ -75,6 +78,8 @@ def main() -> None:
     parser = check_parser(__doc__)
     parser.add_argument("--yaw", type=float, default=0.0, help="degrees about the table's normal")
     parser.add_argument("--height", type=float, default=0.0, help="metres the table is raised")
+    parser.add_argument("--far", type=float, default=0.0, help="kilometres from the frame's origin")
+    parser.add_argument("--no-table", action="store_true", help="send no support plane")
     parser.add_argument("--camera-frame", action="store_true",
                         help="each view in its camera's optical frame instead (--yaw and --height unused)")
     parser.add_argument("--compare", action="store_true",
@@ -85,13 +90,15 @@ def main() -> None:
     if args.camera_frame:
         frame, robot_frame = "each camera's optical frame", camera_frame
     else:
-        frame, robot_frame = (f"turned {args.yaw:g} deg, table +{args.height:g} m",
-                              turned_and_raised(args.yaw, args.height))
-    moved = outcomes(cases, robot_frame, args.gripper)
+        frame, robot_frame = (f"turned {args.yaw:g} deg, table +{args.height:g} m, {args.far:g} km away",
+                              turned_and_raised(args.yaw, args.height, 1000.0 * args.far))
+    table = not args.no_table
+    frame += "" if table else ", no support plane"
+    moved = outcomes(cases, robot_frame, args.gripper, table)
     print(summary(moved, frame, args.gripper))
     if args.compare:
-        own = outcomes(cases, turned_and_raised(0.0, 0.0), args.gripper)
-        print(summary(own, "the dataset's frame", args.gripper))
+        own = outcomes(cases, turned_and_raised(0.0, 0.0), args.gripper, table)
+        print(summary(own, "the dataset's frame" + ("" if table else ", no support plane"), args.gripper))
         differing = [key for key in own if own[key] != moved[key]]
         for obj, view, task in differing:
             print(f"  {obj} {view} {task}: {own[(obj, view, task)]} in the dataset's frame, "

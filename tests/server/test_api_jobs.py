@@ -102,6 +102,14 @@ def test_a_job_beside_a_killed_worker_loses_no_attempt(world: World, db_url: str
     db.dispose()
 
 
+def _exited(process: psutil.Process) -> bool:
+    """Dead: a zombie, or already reaped (by the executor, between two looks)."""
+    try:
+        return process.status() == psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return True
+
+
 def _pool_workers() -> list[psutil.Process]:
     """The local runner's worker processes (spawned children of this test process, which hosts the server)."""
     return [p for p in psutil.Process().children() if "spawn_main" in " ".join(p.cmdline())]
@@ -110,8 +118,8 @@ def _pool_workers() -> list[psutil.Process]:
 def test_a_worker_killed_while_idle_costs_the_next_job_no_attempt(world: World, db_url: str) -> None:
     victim = _pool_workers()[0]
     victim.kill()
-    while victim.is_running() and victim.status() != psutil.STATUS_ZOMBIE:  # dead before the request, but
-        time.sleep(0.005)  # not reaped: the executor may not have noticed yet
+    while not _exited(victim):  # dead before the request, though the executor may not have noticed yet
+        time.sleep(0.005)
     db = Database(db_url)
     job = world.robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN)
     final = world.robot.wait(job.id, timeout=180)
