@@ -51,6 +51,7 @@ for gripper in pg70 wsg50; do
 done
 measure frame_check_camera_pg70 .venv/bin/python scripts/frame_check.py --camera-frame --gripper pg70 --compare
 measure frame_check_camera_wsg50 .venv/bin/python scripts/frame_check.py --camera-frame --gripper wsg50 --compare
+measure frame_check_far_no_table .venv/bin/python scripts/frame_check.py --far 1 --no-table --compare
 for gripper in pg70 wsg50; do
     for fault in "noise-mm 0" "noise-mm 1.5" "noise-mm 3" "flying 0.03" "edge-flying 0.5"; do
         read -r option value <<< "$fault"
