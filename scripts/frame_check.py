@@ -93,12 +93,12 @@ def main() -> None:
         frame, robot_frame = (f"turned {args.yaw:g} deg, table +{args.height:g} m, {args.far:g} km away",
                               turned_and_raised(args.yaw, args.height, 1000.0 * args.far))
     table = not args.no_table
-    frame += "" if table else ", no support plane"
+    without = "" if table else ", no support plane"
     moved = outcomes(cases, robot_frame, args.gripper, table)
-    print(summary(moved, frame, args.gripper))
+    print(summary(moved, frame + without, args.gripper))
     if args.compare:
         own = outcomes(cases, turned_and_raised(0.0, 0.0), args.gripper, table)
-        print(summary(own, "the dataset's frame" + ("" if table else ", no support plane"), args.gripper))
+        print(summary(own, "the dataset's frame" + without, args.gripper))
         differing = [key for key in own if own[key] != moved[key]]
         for obj, view, task in differing:
             print(f"  {obj} {view} {task}: {own[(obj, view, task)]} in the dataset's frame, "

@@ -37,6 +37,13 @@ def status(db: Database, job_id: int) -> Job:
         return s.get(Job, job_id)
 
 
+def _dead_worker() -> str:
+    """The worker id of a process on this host that has exited."""
+    pid = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                         text=True, check=True).stdout.strip()
+    return store.worker_id(int(pid))
+
+
 def test_one_claim_per_job_and_only_the_claimant_writes(db: Database) -> None:
     job_id = new_job(db)
     attempt = store.claim(db, job_id, "a:1")
@@ -49,9 +56,7 @@ def test_one_claim_per_job_and_only_the_claimant_writes(db: Database) -> None:
 
 
 def test_dead_local_workers_are_requeued_then_failed(db: Database) -> None:
-    pid = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
-                         text=True, check=True).stdout.strip()
-    dead = store.worker_id().rsplit(":", 1)[0] + ":" + pid
+    dead = _dead_worker()
     retry = new_job(db, status="running", attempts=1, max_attempts=2, worker=dead, started_at=utcnow())
     spent = new_job(db, status="running", attempts=2, max_attempts=2, worker=dead, started_at=utcnow())
     alive = new_job(db, status="running", attempts=1, worker=store.worker_id(), started_at=utcnow())
@@ -61,9 +66,7 @@ def test_dead_local_workers_are_requeued_then_failed(db: Database) -> None:
 
 
 def test_a_worker_stopped_for_a_siblings_death_costs_its_job_no_attempt(db: Database) -> None:
-    pid = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
-                         text=True, check=True).stdout.strip()
-    stopped = store.worker_id(int(pid))
+    stopped = _dead_worker()
     last = new_job(db, status="running", attempts=2, max_attempts=2, worker=stopped, started_at=utcnow())
     alive = new_job(db, status="running", attempts=1, worker=store.worker_id(), started_at=utcnow())
     assert store.recover(db, stale_after=60, timeout=900, spared={stopped, store.worker_id()}) == [last]
