@@ -182,12 +182,23 @@ def _scene_pixels(image: np.ndarray) -> np.ndarray:
     return image[int(0.2 * h) : int(0.8 * h), int(0.15 * w) : int(0.6 * w)]
 
 
-def _click_until(page: Page, x: float, y: float, shows: str, tries: int = 20) -> None:
-    """Click at (x, y) until the panel shows the text: the mesh may still be on its way to the browser."""
+def _wait_drawn(page: Page, name: str) -> None:
+    """Until the 3-D view shows more than its background: the mesh has reached the browser."""
+    deadline = time.monotonic() + UI_TIMEOUT_MS / 1000
+    while np.ptp(_scene_pixels(_shot(page, name)).reshape(-1, 3), axis=0).max() <= 60:
+        if time.monotonic() > deadline:
+            raise AssertionError("the 3-D view never showed the object")
+        time.sleep(0.5)
+
+
+def _click_until(page: Page, x: float, y: float, shows: str, tries: int = 5) -> None:
+    """Click at (x, y), once the object is drawn, until the panel shows the text. A click is given 15 s to
+    show: retried sooner, a slow first click and its retry both landed (two points where one was meant)."""
+    _wait_drawn(page, "00_before_click")
     for _ in range(tries):
         page.mouse.click(x, y)
         try:
-            page.get_by_text(shows).first.wait_for(timeout=5_000)
+            page.get_by_text(shows).first.wait_for(timeout=15_000)
             return
         except Exception:  # playwright's TimeoutError: not there yet, click again
             continue
