@@ -12,9 +12,11 @@ setup:
 run: setup
 	@bash scripts/run.sh
 
+# Two workers, one test file each at a time: a file's module fixtures (servers, browsers) are built once, and
+# the suite takes about 7 minutes instead of 9 on this 2-core machine.
 test: setup
 	$(PY) -m ruff check .
-	$(PY) -m pytest
+	$(PY) -m pytest -n 2 --dist loadfile
 
 lint: setup
 	$(PY) -m ruff check .

@@ -21,7 +21,7 @@ from tigrasp_live import PLAN, World, live_server
 
 from client import TigraspClient
 from db.arrays import to_npy
-from db.models import Job, ReferenceCache, RefObject
+from db.models import TERMINAL_STATUSES, Job, ReferenceCache, RefObject
 from db.session import Database
 from server.jobs.store import worker_id
 
@@ -75,25 +75,31 @@ def test_a_killed_worker_process_job_is_retried(world: World, db_url: str) -> No
     db.dispose()
 
 
-def _running_together(db: Database, job_ids: list[int], timeout: float = 60) -> list[int]:
-    """The worker pids of these jobs at a moment when all of them run, each in its own worker."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        with db.session() as s:
-            jobs = [s.get(Job, j) for j in job_ids]
-            workers = [job.worker for job in jobs if job.status == "running" and job.worker]
-        if len(set(workers)) == len(job_ids):
-            return [int(w.rsplit(":", 1)[1]) for w in workers]
-        time.sleep(0.01)
-    raise AssertionError(f"jobs {job_ids} never ran together")
+def _pair_running_together(world: World, db: Database, tries: int = 3) -> tuple[list, list[int]]:
+    """Two grasp jobs and their worker pids, caught at a moment when both run, each in its own worker. A pair
+    can run one after the other (a worker of a pool just replaced still importing while its sibling takes
+    both jobs): it is left to finish, and another pair is sent."""
+    for attempt in range(tries):
+        jobs = [world.robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN,
+                                           frame_id=f"beside-{attempt}-{i}") for i in range(2)]
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            with db.session() as s:
+                rows = [s.get(Job, job.id) for job in jobs]
+                workers = [row.worker for row in rows if row.status == "running" and row.worker]
+                finished = all(row.status in TERMINAL_STATUSES for row in rows)
+            if len(set(workers)) == 2:
+                return jobs, [int(w.rsplit(":", 1)[1]) for w in workers]
+            if finished:
+                break
+            time.sleep(0.01)
+    raise AssertionError(f"no pair of {tries} ran together")
 
 
 def test_a_job_beside_a_killed_worker_loses_no_attempt(world: World, db_url: str) -> None:
     db = Database(db_url)
-    victim, sibling = (world.robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN,
-                                                  frame_id=f"beside-{i}") for i in range(2))
+    (victim, sibling), pids = _pair_running_together(world, db)
     assert victim.id != sibling.id
-    pids = _running_together(db, [victim.id, sibling.id])
     os.kill(pids[0], signal.SIGKILL)  # the executor then terminates the sibling's worker too
     finals = [world.robot.wait(job.id, timeout=180) for job in (victim, sibling)]
     assert [f.status for f in finals] == ["succeeded", "succeeded"]
