@@ -161,23 +161,24 @@ def _residuals(theta: np.ndarray, t: np.ndarray, log_s: np.ndarray, q: np.ndarra
                ref_points: np.ndarray, ref_normals: np.ndarray, trim: float) -> tuple[np.ndarray, ...]:
     """For S poses at once (theta (S,), t (S, 2), log_s (S, 2)) and points q (Q, 3): the point-to-plane
     residuals n_p . (A(q) - p) (S, Q) against each point's nearest reference sample p, their Jacobian
-    (S, Q, 5) over (theta, tx, ty, log s_xy, log s_z), and the mask (S, Q) of pairs closer than ``trim``."""
+    (S, Q, 5) over (theta, tx, ty, log s_xy, log s_z), and the mask (S, Q) of pairs closer than ``trim`` (the
+    others have residual and Jacobian 0)."""
     c, si = np.cos(theta)[:, None], np.sin(theta)[:, None]
-    scale = np.exp(log_s)[:, [0, 0, 1]][:, None, :]  # (S, 1, 3)
+    s_xy, s_z = np.exp(log_s[:, :1]), np.exp(log_s[:, 1:])  # (S, 1) each
     u0, u1 = q[None, :, 0] - t[:, None, 0], q[None, :, 1] - t[:, None, 1]
-    u2 = np.broadcast_to(q[:, 2], u0.shape)
-    v = np.stack([c * u0 + si * u1, -si * u0 + c * u1, u2], axis=-1)  # Rz(-theta) (q - t)
-    w = v / scale
-    d, j = ref_tree.query(w.reshape(-1, 3))
-    d, j = d.reshape(w.shape[:2]), j.reshape(w.shape[:2])
+    w0, w1 = (c * u0 + si * u1) / s_xy, (-si * u0 + c * u1) / s_xy  # S^-1 Rz(-theta) (q - t), per component
+    w2 = np.broadcast_to(q[None, :, 2] / s_z, u0.shape)
+    # pairs beyond trim do not pull, so the search may stop there (a miss: d = inf, j = len(ref_points))
+    d, j = ref_tree.query(np.stack([w0, w1, w2], axis=-1).reshape(-1, 3), distance_upper_bound=trim)
+    d, j = d.reshape(u0.shape), np.minimum(j, len(ref_points) - 1).reshape(u0.shape)
     p, n = ref_points[j], ref_normals[j]
-    zero = np.zeros_like(u0)
-    d_theta = np.stack([-si * u0 + c * u1, -c * u0 - si * u1, zero], axis=-1) / scale
-    d_tx = -np.stack([c + zero, -si + zero, zero], axis=-1) / scale
-    d_ty = -np.stack([si + zero, c + zero, zero], axis=-1) / scale
-    J = np.stack([(n * d_theta).sum(-1), (n * d_tx).sum(-1), (n * d_ty).sum(-1),
-                  -(n[..., 0] * w[..., 0] + n[..., 1] * w[..., 1]), -n[..., 2] * w[..., 2]], axis=-1)
-    return ((w - p) * n).sum(-1), J, d < trim
+    n0, n1, n2 = n[..., 0], n[..., 1], n[..., 2]
+    # d w / d theta = (w1, -w0, 0); d w / d t = -S^-1 Rz(-theta) e_x, e_y
+    J = np.stack([n0 * w1 - n1 * w0, -(n0 * c - n1 * si) / s_xy, -(n0 * si + n1 * c) / s_xy,
+                  -(n0 * w0 + n1 * w1), -n2 * w2], axis=-1)
+    r = n0 * (w0 - p[..., 0]) + n1 * (w1 - p[..., 1]) + n2 * (w2 - p[..., 2])
+    keep = d < trim
+    return r * keep, J * keep[..., None], keep
 
 
 def icp(poses: list[Pose], observed: np.ndarray, reconstruction: np.ndarray, ref_tree: cKDTree,
@@ -253,11 +254,14 @@ def score_pose(pose: Pose, observed: np.ndarray, ref_points: np.ndarray, rec_tre
 def score_points(posed: np.ndarray, observed: np.ndarray, rec_tree: cKDTree | None, free_clearance,
                  params: AlignParams) -> tuple[float, dict]:
     """score_pose for reference samples already placed in the request's canonical frame (posed (P, 3))."""
-    distance = np.minimum(cKDTree(posed).query(observed)[0], params.score_trim)
+    # distances are capped, so the searches may stop at the cap (a miss is inf, then capped)
+    distance = np.minimum(cKDTree(posed).query(observed, distance_upper_bound=params.score_trim)[0],
+                          params.score_trim)
     d_obs = distance.mean()
     worst = max(1, int(params.tail_fraction * len(distance)))
     d_tail = np.partition(distance, len(distance) - worst)[-worst:].mean()
-    d_rec = 0.0 if rec_tree is None else np.minimum(rec_tree.query(posed)[0], params.trim).mean()
+    d_rec = 0.0 if rec_tree is None else np.minimum(
+        rec_tree.query(posed, distance_upper_bound=params.trim)[0], params.trim).mean()
     free = 0.0 if free_clearance is None else float((free_clearance(posed) > params.free_margin).mean())
     tail_weight = 0.0 if free_clearance is None else params.tail_weight
     score = d_obs + tail_weight * d_tail + params.reconstruction_weight * d_rec + params.free_weight * free
