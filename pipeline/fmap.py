@@ -50,12 +50,16 @@ def spectrum(vertices: np.ndarray, faces: np.ndarray, k: int = 100) -> Spectrum:
     non-manifold edges that survive cleaning.
     """
     from pyFM.mesh import TriMesh
+    from scipy.sparse.linalg import eigsh
 
     scale = 1.0 / np.sqrt(mesh_area(vertices, faces))
     mesh = TriMesh(np.asarray(vertices, float) * scale, np.asarray(faces, np.int64))
-    mesh.process(k=min(k, len(vertices) - 2), robust=True)
-    return Spectrum(mesh.vertices, mesh.faces, np.asarray(mesh.eigenvalues), np.asarray(mesh.eigenvectors),
-                    np.asarray(mesh.mass.diagonal()), float(scale))
+    mesh.compute_operators(robust=True)
+    # ARPACK's own start vector comes from a seed that advances with every call in the process: the
+    # eigenvectors' signs, and so the fitted map, would depend on what the process computed before
+    start = np.random.default_rng(0).standard_normal(len(mesh.vertices))
+    evals, evecs = eigsh(mesh.stiffness, k=min(k, len(vertices) - 2), M=mesh.mass, sigma=-0.01, v0=start)
+    return Spectrum(mesh.vertices, mesh.faces, evals, evecs, np.asarray(mesh.mass.diagonal()), float(scale))
 
 
 def wks(spec: Spectrum, n: int = 100) -> np.ndarray:

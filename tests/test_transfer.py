@@ -89,6 +89,17 @@ def test_orientation_term_keeps_the_mirror_away(shape, copy):
     assert errors[True] > 0.5  # asking for the orientation-reversing map gives the mirror: the term decides
 
 
+def test_the_papers_transfer_does_not_depend_on_what_ran_before(shape, copy):
+    """ARPACK, left to itself, starts each eigensolve from a seed that advances with every call, which flipped
+    eigenvectors and moved the fitted map (values up to 0.037 apart between two identical requests)."""
+    vertices, _, model = shape
+    target, observed, _, plane = copy
+    first = transfer(model, upper(vertices), target, observed, plane, "fm").values
+    fmap.spectrum(target.vertices, target.faces, 30)  # another request's eigensolve in between
+    again = transfer(model, upper(vertices), target, observed, plane, "fm").values
+    np.testing.assert_array_equal(first, again)
+
+
 def test_reference_model_round_trips_through_bytes(shape, copy):
     vertices, _, model = shape
     data = model.to_bytes()
