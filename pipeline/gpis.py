@@ -13,10 +13,11 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 from scipy.linalg import ldl, solve_triangular
-from threadpoolctl import threadpool_info, threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 # Query points per block: the mean's elementwise passes run fastest while a 512 x n float64 block is in cache;
 # the variance's triangular solve (BLAS 3) prefers wider blocks.
@@ -61,7 +62,7 @@ class GPIS:
         K = thin_plate_kernel(D, R)
         K[np.diag_indices_from(K)] += noise
         workers = available_workers() if workers is None else max(1, workers)
-        with threadpool_limits(limits=1, user_api="blas"):  # threaded BLAS stalls badly on a busy machine
+        with one_blas_thread():
             lu, d, perm = ldl(K, lower=True, overwrite_a=True, check_finite=False)
         L = np.ascontiguousarray(lu[perm])
         d_inv = _block_diagonal_inverse(d)
@@ -105,10 +106,24 @@ class GPIS:
         return self.R**3 - quad
 
 
+@cache
+def _thread_pools() -> ThreadpoolController:
+    """The process's BLAS and OpenMP libraries, found once, at first use (after the pipeline's imports):
+    threadpool_limits() would scan the loaded libraries again on every call, milliseconds each, several times
+    per request."""
+    return ThreadpoolController()
+
+
+def one_blas_thread():
+    """A context that holds BLAS to one thread: threaded BLAS stalls badly on a busy machine, and the callers
+    spread their own work over the cores."""
+    return _thread_pools().limit(limits=1, user_api="blas")
+
+
 def available_workers() -> int:
     """Threads for block-parallel evaluation: as many as BLAS may use (so a worker process that pins BLAS to
     one thread stays on one core), at most the cores this process may run on."""
-    blas = [info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas"]
+    blas = [info["num_threads"] for info in _thread_pools().info() if info["user_api"] == "blas"]
     return max(1, min(min(blas, default=1), len(os.sched_getaffinity(0))))
 
 
@@ -120,7 +135,7 @@ def _map_blocks(block_fn, Q: np.ndarray, chunk: int, workers: int) -> np.ndarray
     if workers <= 1:
         parts = [block_fn(Q[s: s + chunk]) for s in starts]
     else:
-        with threadpool_limits(limits=1, user_api="blas"), ThreadPoolExecutor(workers) as pool:
+        with one_blas_thread(), ThreadPoolExecutor(workers) as pool:
             parts = list(pool.map(lambda s: block_fn(Q[s: s + chunk]), starts))
     return np.concatenate(parts) if parts else np.empty(0)
 

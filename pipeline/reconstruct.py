@@ -21,11 +21,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
-from threadpoolctl import threadpool_limits
 
 from pipeline.cloud import Cloud, CloudError, scene_frame, voxel_downsample, voxel_for_count
 from pipeline.freespace import FreeSpace, SeenSpace, Symmetry, find_symmetry, table_axes
-from pipeline.gpis import GPIS, available_workers
+from pipeline.gpis import GPIS, available_workers, one_blas_thread
 from pipeline.isosurface import keep_components_near, sparse_marching_cubes
 from pipeline.meshmap import vertex_normals
 
@@ -116,7 +115,7 @@ def reconstruct(cloud: Cloud, support_plane: np.ndarray | None = None, viewpoint
         plane, view = np.array([0.0, 0.0, 1.0, 0.0]), None if view is None else frame.to_canonical(view)
         free = None if free is None else free.to_frame(frame)
     workers = available_workers()  # BLAS's own thread count, read before it is held to one
-    with threadpool_limits(limits=1, user_api="blas"):  # threaded BLAS stalls on a busy machine
+    with one_blas_thread():
         result = _reconstruct(points, normals, plane, view, params or GPISParams(), workers, free)
     if frame is not None:
         result.vertices, result.normals = frame.from_canonical(result.vertices), result.normals @ frame.R
