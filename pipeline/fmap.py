@@ -57,8 +57,9 @@ def spectrum(vertices: np.ndarray, faces: np.ndarray, k: int = 100) -> Spectrum:
     mesh.compute_operators(robust=True)
     # ARPACK's own start vector comes from a seed that advances with every call in the process: the
     # eigenvectors' signs, and so the fitted map, would depend on what the process computed before
-    start = np.random.default_rng(0).standard_normal(len(mesh.vertices))
-    evals, evecs = eigsh(mesh.stiffness, k=min(k, len(vertices) - 2), M=mesh.mass, sigma=-0.01, v0=start)
+    n = len(mesh.vertices)
+    start = np.random.default_rng(0).standard_normal(n)
+    evals, evecs = eigsh(mesh.stiffness, k=min(k, n - 2), M=mesh.mass, sigma=-0.01, v0=start)
     return Spectrum(mesh.vertices, mesh.faces, evals, evecs, np.asarray(mesh.mass.diagonal()), float(scale))
 
 
