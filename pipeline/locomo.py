@@ -240,7 +240,7 @@ def scored_pairs(surface: np.ndarray, normals: np.ndarray, candidates: np.ndarra
                  utility: np.ndarray | None, support: np.ndarray | None, p: LocomoParams) -> Pairs:
     """Antipodal pairs among the candidate surface points (indices (K,)) that fit the stroke, scored
     s_ij = l_i l_j c_i c_j sqrt(u_i u_j) s_i s_j: contact likelihoods, the cosines between each normal and
-    the closing line (a pad flush with the surface), the utilities and the observation supports."""
+    the closing axis (a pad flush with the surface), the utilities and the observation supports."""
     radius = p.contact_radius or 0.5 * min(gripper.finger_width, gripper.pad_length)
     shift = zero_moment_shift(surface, surface[candidates], radius)
     likelihood = contact_likelihood(shift, p.sigma or radius / 4.0)
@@ -250,7 +250,11 @@ def scored_pairs(surface: np.ndarray, normals: np.ndarray, candidates: np.ndarra
     i, j = index[:, 0], index[:, 1]
     first, second = candidates[i], candidates[j]
     a, b = surface[first], surface[second]
-    axis = (b - a) / np.maximum(width, 1e-12)[:, None]
+    # the line between two contacts sampled s apart is uncertain by about s / width radians, the bisector of
+    # their normals by a fixed angle: the closing axis weighs the two, so a pinch across a wall thinner than
+    # the sampling (a cup's side) closes square to the wall, and a wide grasp along its contacts' line
+    axis = (b - a) + p.candidate_spacing * (normals[second] - normals[first])
+    axis /= np.linalg.norm(axis, axis=1)[:, None]
     flush = -np.einsum("pi,pi->p", normals[first], axis) * np.einsum("pi,pi->p", normals[second], axis)
     u = np.ones(len(surface)) if utility is None else np.clip(np.asarray(utility, float), 0.0, 1.0)
     backed = np.ones(len(surface)) if support is None else np.clip(np.asarray(support, float), 0.0, 1.0)

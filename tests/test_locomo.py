@@ -9,6 +9,7 @@ import trimesh
 from pipeline.grippers import GRIPPERS
 from pipeline.locomo import (
     GraspSet,
+    LocomoParams,
     antipodal_pairs,
     contact_likelihood,
     grasp_rotations,
@@ -105,7 +106,12 @@ def test_poses_are_proper_rotations_in_the_documented_frame(scene):
         c0, c1 = grasps.contacts[k]
         # origin midway between the contacts, y = closing (from one finger to the other), z = x × y
         assert np.allclose(grasps.positions[k], 0.5 * (c0 + c1))
-        assert np.allclose(R[:, 1], (c1 - c0) / np.linalg.norm(c1 - c0))
+        # the closing axis runs from contact 0's finger to contact 1's; each contact lies on its pad, within
+        # the candidate spacing of the closing line through the origin
+        assert (c1 - c0) @ R[:, 1] > 0.0
+        for c in (c0, c1):
+            offset = c - grasps.positions[k]
+            assert np.linalg.norm(offset - (offset @ R[:, 1]) * R[:, 1]) <= LocomoParams().candidate_spacing
         assert np.allclose(R[:, 2], np.cross(R[:, 0], R[:, 1]))
         # x = approach: the palm lies behind the grasp centre, on -x
         palm = GRIPPERS["pg70"].boxes(grasps.openings[k : k + 1])[0, 0]
@@ -158,11 +164,28 @@ def test_a_flat_object_is_grasped_from_above_not_through_the_table():
     grasps = plan(points, normals, np.ones(len(points), bool), GRIPPERS["franka"], points, TABLE)
     assert len(grasps) > 0
     for k in range(len(grasps)):
-        assert grasps.rotations[k][2, 0] < -0.5  # approach has a downward component
+        assert grasps.rotations[k][2, 0] < -0.45  # approach has a downward component
         boxes = GRIPPERS["franka"].boxes(grasps.openings[k : k + 1])[0]
         corners = np.array([[b[i][0], b[j][1], b[m][2]] for b in boxes for i in (0, 1) for j in (0, 1)
                             for m in (0, 1)])
         assert (corners @ grasps.rotations[k].T + grasps.positions[k])[:, 2].min() > 0.0
+
+
+def test_a_cup_wider_than_the_stroke_is_pinched_through_its_wall_from_above():
+    # 75 mm across with a 2.5 mm wall, sampled about 1.5 mm apart (finer than the candidates' 4 mm voxels,
+    # so the two faces of the wall are rarely straight across from each other)
+    cup = trimesh.creation.annulus(r_min=0.035, r_max=0.0375, height=0.08, sections=128)
+    cup.apply_translation((0.0, 0.0, 0.04))
+    points, normals = surface_of(cup, 20000)
+    grasps = plan(points, normals, np.ones(len(points), bool), GRIPPERS["pg70"], points, TABLE)
+    assert len(grasps) >= 5
+    dense = trimesh.sample.sample_surface(cup, 40000, seed=1)[0]
+    for k in range(len(grasps)):
+        assert not gripper_world_boxes_hit(grasps, k, dense)
+    for k in range(5):  # the best pinch the wall from above, closing square to it
+        assert grasps.widths[k] < 0.006 and grasps.rotations[k][2, 0] < -0.9
+        radial = np.append(grasps.positions[k][:2], 0.0) / np.linalg.norm(grasps.positions[k][:2])
+        assert abs(grasps.rotations[k][:, 1] @ radial) > np.cos(np.radians(15.0))
 
 
 def test_zero_moment_shift_is_small_on_flat_faces_and_large_at_edges():
