@@ -40,6 +40,8 @@ class LocomoParams:
     nms_distance / nms_angle: two grasps closer than this in centre and within this angle in both approach and
     closing axis are one grasp. max_poses: the most poses checked for collision (best first).
     obstacle_spacing: the collision points (observed cloud and surface) are thinned to this.
+    pairs_per_cell: how many of the best contact pairs of a cell of nms_distance / 2 (and one axis direction)
+    are checked for collisions: where the best collides, a neighbour may not.
     """
 
     n_angles: int = 12
@@ -57,6 +59,7 @@ class LocomoParams:
     max_poses: int = 8192
     obstacle_spacing: float = 0.007
     pair_chunk: int = 32
+    pairs_per_cell: int = 3
 
 
 @dataclass
@@ -180,18 +183,25 @@ def grasp_rotations(closing: np.ndarray, n_angles: int) -> np.ndarray:
 # ranking and suppression
 # ----------------------------------------------------------------------------------------------------------
 
-def distinct_pairs(centres: np.ndarray, axes: np.ndarray, score: np.ndarray, cell: float) -> np.ndarray:
-    """Indices of contact pairs, best score first, keeping the best pair per cell of ``cell`` metres of the
-    grasp centre (P, 3) and per direction bin (about 20 degrees) of the unit axis (P, 3) up to sign:
-    neighbouring candidates give near-identical grasps, with the same collisions."""
+def distinct_pairs(centres: np.ndarray, axes: np.ndarray, score: np.ndarray, cell: float,
+                   per_cell: int = 1) -> np.ndarray:
+    """Indices of contact pairs, keeping the ``per_cell`` best pairs per cell of ``cell`` metres of the grasp
+    centre (P, 3) and per direction bin (about 20 degrees) of the unit axis (P, 3) up to sign: neighbouring
+    candidates give near-identical grasps, with much the same collisions. Each cell's best come first, in
+    score order, then each cell's second best, and so on: a budget of collision checks reaches every cell
+    before it spends anything on a cell's alternatives."""
     order = np.argsort(-score, kind="stable")
     sign = np.sign(axes[np.arange(len(axes)), np.argmax(np.abs(axes), axis=1)])
     keys = np.concatenate([np.floor((centres - centres.min(axis=0)) / cell),
                            np.round(3.0 * sign[:, None] * axes) + 3], axis=1).astype(np.int64)
     dims = keys.max(axis=0) + 1
-    flat = np.ravel_multi_index(keys.T, dims)
-    _, first = np.unique(flat[order], return_index=True)
-    return order[np.sort(first)]
+    flat = np.ravel_multi_index(keys.T, dims)[order]
+    grouped = np.argsort(flat, kind="stable")  # each cell's pairs together, best first
+    starts = np.flatnonzero(np.r_[True, flat[grouped][1:] != flat[grouped][:-1]])
+    rank = np.empty(len(flat), np.int64)
+    rank[grouped] = np.arange(len(flat)) - np.repeat(starts, np.diff(np.r_[starts, len(flat)]))
+    kept = np.flatnonzero(rank < per_cell)  # positions in score order
+    return order[kept[np.argsort(rank[kept], kind="stable")]]
 
 
 def duplicates(positions: np.ndarray, rotations: np.ndarray, kept_positions: np.ndarray,
@@ -267,8 +277,9 @@ def free_grasps(pairs: Pairs, above: np.ndarray, gripper: Gripper, obstacles: np
                 max_grasps: int, p: LocomoParams, diag: dict) -> tuple[list[int], np.ndarray]:
     """The best collision-free, mutually distinct poses: (pair index per grasp, rotations (G, 3, 3)).
 
-    pairs are in rank order; above: (P, A) poses clear of the support plane; inward: (P, 3) unit directions
-    towards the object's middle (a pair's angles are tried from the outside in). Counts go into diag.
+    pairs are in the order to check them (distinct_pairs'); above: (P, A) poses clear of the support plane;
+    inward: (P, 3) unit directions towards the object's middle (a pair's angles are tried from the outside
+    in). Counts go into diag.
     """
     centres, openings = pairs.centres, gripper.opening(pairs.width)
     boxes = gripper.boxes(openings, p.approach_sweep, p.collision_margin)
@@ -364,7 +375,8 @@ def _plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper:
         return GraspSet.empty(f"no antipodal pair of contacts in the region fits the {gripper.name}'s "
                               f"{1000 * gripper.max_width:.0f} mm stroke", "no_antipodal_pairs", diag)
 
-    pairs = pairs.take(distinct_pairs(pairs.centres, pairs.axis, pairs.score, p.nms_distance / 2))
+    pairs = pairs.take(distinct_pairs(pairs.centres, pairs.axis, pairs.score, p.nms_distance / 2,
+                                      p.pairs_per_cell))
     boxes = gripper.boxes(gripper.opening(pairs.width), p.approach_sweep, p.collision_margin)
     plane = None if support_plane is None else np.asarray(support_plane, float)
     above = table_free(lambda sl: grasp_rotations(pairs.axis[sl], p.n_angles), pairs.centres, boxes, plane,
@@ -392,7 +404,8 @@ def _plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper:
         reason = (f"every one of the {diag['n_checked']} checked grasp poses collides with the observed "
                   "cloud, the object or the support plane")
         return GraspSet.empty(reason + _stroke_note(pairs.width, gripper), "all_colliding", diag)
-    best = pairs.take(np.asarray(kept))
+    by_score = np.argsort(-pairs.score[kept], kind="stable")  # a cell's alternatives were checked last
+    best, rotations = pairs.take(np.asarray(kept)[by_score]), rotations[by_score]
     return GraspSet(rotations=rotations, positions=best.centres, widths=best.width,
                     openings=gripper.opening(best.width), contacts=np.stack([best.a, best.b], axis=1),
                     contact_index=np.stack([best.first, best.second], axis=1), scores=best.score,

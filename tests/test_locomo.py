@@ -12,6 +12,7 @@ from pipeline.locomo import (
     LocomoParams,
     antipodal_pairs,
     contact_likelihood,
+    distinct_pairs,
     grasp_rotations,
     plan,
     zero_moment_shift,
@@ -207,6 +208,16 @@ def test_antipodal_pairs_respect_the_friction_cone_and_width():
     pairs, widths = antipodal_pairs(points, normals, 0.002, 0.065, FRICTION)
     assert pairs.tolist() == [[0, 1]]
     assert widths[0] == pytest.approx(0.03)
+
+
+def test_distinct_pairs_check_every_cells_best_before_any_alternative():
+    # pairs 0-2 share a cell, 3-4 another (1 cm away), all closing along x
+    centres = np.array([[0, 0, 0], [0.001, 0, 0], [0, 0.001, 0], [0.01, 0, 0], [0.011, 0, 0]], float)
+    axes = np.tile([1.0, 0.0, 0.0], (5, 1))
+    score = np.array([0.9, 0.5, 0.2, 0.8, 0.7])
+    assert distinct_pairs(centres, axes, score, 0.005).tolist() == [0, 3]
+    assert distinct_pairs(centres, axes, score, 0.005, per_cell=2).tolist() == [0, 3, 4, 1]
+    assert sorted(distinct_pairs(centres, axes, score, 0.005, per_cell=3).tolist()) == [0, 1, 2, 3, 4]
 
 
 def test_grasp_rotations_sample_approaches_about_the_axis():
