@@ -260,10 +260,13 @@ def scored_pairs(surface: np.ndarray, normals: np.ndarray, candidates: np.ndarra
     i, j = index[:, 0], index[:, 1]
     first, second = candidates[i], candidates[j]
     a, b = surface[first], surface[second]
-    # the line between two contacts sampled s apart is uncertain by about s / width radians, the bisector of
-    # their normals by a fixed angle: the closing axis weighs the two, so a pinch across a wall thinner than
-    # the sampling (a cup's side) closes square to the wall, and a wide grasp along its contacts' line
-    axis = (b - a) + p.candidate_spacing * (normals[second] - normals[first])
+    # the closing axis: the contacts' line, turned towards the bisector of their normals by a weight
+    # (2 s / width)^2, s the candidates' spacing. Two contacts sampled about s apart on either face of a wall
+    # thinner than s (a cup's side) lie on a line far off the wall's normal, and the pads would close on the
+    # wall askew; a wide grasp keeps its contacts' line, on which the pads meet them.
+    bisector = normals[second] - normals[first]
+    bisector /= np.linalg.norm(bisector, axis=1)[:, None]
+    axis = (b - a) * width[:, None] + (2.0 * p.candidate_spacing) ** 2 * bisector
     axis /= np.linalg.norm(axis, axis=1)[:, None]
     flush = -np.einsum("pi,pi->p", normals[first], axis) * np.einsum("pi,pi->p", normals[second], axis)
     u = np.ones(len(surface)) if utility is None else np.clip(np.asarray(utility, float), 0.0, 1.0)
