@@ -181,18 +181,19 @@ def test_the_report_keeps_classes_the_paper_does_not_name():
 
 
 def test_grasps_on_a_guessed_pose_wait_for_another_view(tmp_path):
-    """pybullet_mug's trial 2 (seed 0, the simulation's default) hides its handle: the first answer for
-    `handover` has grasps but a guessed pose (stats.pose_ambiguous), so the robot looks again instead of
+    """pybullet_mug's trial 2 (seed 0, the simulation's default) hides its handle: the WSG-50's first answer
+    for `handover` has grasps but a guessed pose (stats.pose_ambiguous), so the robot looks again instead of
     grasping, and the best grasp planned on both views is in the part. Allowed one view only, the first
-    answer's grasps are tried."""
+    answer's grasps are tried. (The PG-70's best grasps there stay in the part at every turn the view
+    allows.)"""
     from bench.cases import prepare
     from sim.trial import run_trial
 
     objects = by_name(load_dataset(DEFAULT_DATASET))
     mug, reference = objects["pybullet_mug"], prepare(objects["ycb_025_mug"])
-    looked, = run_trial(mug, reference, ["handover"], 2, 0, cache=tmp_path)
+    looked, = run_trial(mug, reference, ["handover"], 2, 0, gripper="wsg50", cache=tmp_path)
     assert looked["views"] == 2 and looked["first_reason_code"] is None  # the first answer had grasps
     assert looked["n_grasps"] > 0 and looked["top1_right_part"] and not looked["pose_ambiguous"]
-    once, = run_trial(mug, reference, ["handover"], 2, 0, cache=tmp_path, max_views=1)
+    once, = run_trial(mug, reference, ["handover"], 2, 0, gripper="wsg50", cache=tmp_path, max_views=1)
     assert once["views"] == 1 and once["n_grasps"] > 0 and once["pose_ambiguous"] is True
     assert once["executed_rank"] is not None or once["reason_code"] == "no_free_approach"
