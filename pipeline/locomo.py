@@ -260,14 +260,14 @@ def scored_pairs(surface: np.ndarray, normals: np.ndarray, candidates: np.ndarra
     i, j = index[:, 0], index[:, 1]
     first, second = candidates[i], candidates[j]
     a, b = surface[first], surface[second]
-    # the closing axis: the contacts' line, turned towards the bisector of their normals by a weight
-    # (2 s / width)^2, s the candidates' spacing. Two contacts sampled about s apart on either face of a wall
-    # thinner than s (a cup's side) lie on a line far off the wall's normal, and the pads would close on the
-    # wall askew; a wide grasp keeps its contacts' line, on which the pads meet them.
-    bisector = normals[second] - normals[first]
-    bisector /= np.linalg.norm(bisector, axis=1)[:, None]
-    axis = (b - a) * width[:, None] + (2.0 * p.candidate_spacing) ** 2 * bisector
-    axis /= np.linalg.norm(axis, axis=1)[:, None]
+    # the closing axis: two contacts closer than two candidate spacings s lie on either face of a wall the
+    # sampling cannot resolve (a cup's side), and the line between them can be far off the wall's normal: such
+    # a pinch closes along the bisector of their normals, square to the wall. A wider pair closes along its
+    # contacts' line, on which the pads meet them.
+    axis = (b - a) / width[:, None]
+    pinch = width < 2.0 * p.candidate_spacing
+    bisector = normals[second[pinch]] - normals[first[pinch]]
+    axis[pinch] = bisector / np.linalg.norm(bisector, axis=1)[:, None]
     flush = -np.einsum("pi,pi->p", normals[first], axis) * np.einsum("pi,pi->p", normals[second], axis)
     u = np.ones(len(surface)) if utility is None else np.clip(np.asarray(utility, float), 0.0, 1.0)
     backed = np.ones(len(surface)) if support is None else np.clip(np.asarray(support, float), 0.0, 1.0)

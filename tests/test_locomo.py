@@ -186,7 +186,7 @@ def test_a_cup_wider_than_the_stroke_is_pinched_through_its_wall_from_above():
     for k in range(5):  # the best pinch the wall from above, closing square to it
         assert grasps.widths[k] < 0.006 and grasps.rotations[k][2, 0] < -0.9
         radial = np.append(grasps.positions[k][:2], 0.0) / np.linalg.norm(grasps.positions[k][:2])
-        assert abs(grasps.rotations[k][:, 1] @ radial) > np.cos(np.radians(15.0))
+        assert abs(grasps.rotations[k][:, 1] @ radial) > np.cos(np.radians(5.0))
 
 
 def test_zero_moment_shift_is_small_on_flat_faces_and_large_at_edges():
