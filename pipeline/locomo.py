@@ -264,7 +264,7 @@ def scored_pairs(surface: np.ndarray, normals: np.ndarray, candidates: np.ndarra
     # sampling cannot resolve (a cup's side), and the line between them can be far off the wall's normal: such
     # a pinch closes along the bisector of their normals, square to the wall. A wider pair closes along its
     # contacts' line, on which the pads meet them.
-    axis = (b - a) / width[:, None]
+    axis = (b - a) / np.maximum(width, 1e-12)[:, None]
     pinch = width < 2.0 * p.candidate_spacing
     bisector = normals[second[pinch]] - normals[first[pinch]]
     axis[pinch] = bisector / np.linalg.norm(bisector, axis=1)[:, None]
