@@ -278,7 +278,8 @@ def scored_pairs(surface: np.ndarray, normals: np.ndarray, candidates: np.ndarra
 
 def free_grasps(pairs: Pairs, above: np.ndarray, gripper: Gripper, obstacles: np.ndarray, inward: np.ndarray,
                 max_grasps: int, p: LocomoParams, diag: dict) -> tuple[list[int], np.ndarray]:
-    """The best collision-free, mutually distinct poses: (pair index per grasp, rotations (G, 3, 3)).
+    """The best collision-free, mutually distinct poses, best score first: (pair index per grasp, rotations
+    (G, 3, 3)).
 
     pairs are in the order to check them (distinct_pairs'); above: (P, A) poses clear of the support plane;
     inward: (P, 3) unit directions towards the object's middle (a pair's angles are tried from the outside
@@ -320,7 +321,8 @@ def free_grasps(pairs: Pairs, above: np.ndarray, gripper: Gripper, obstacles: np
         if len(kept_pair) == max_grasps:
             break
     diag.update(n_checked=n_checked, n_blocked_pairs=n_blocked, n_cloud_collisions=n_cloud)
-    return kept_pair, kept_rot
+    by_score = np.argsort(-pairs.score[kept_pair], kind="stable")  # a cell's alternatives were checked last
+    return [kept_pair[k] for k in by_score], kept_rot[by_score]
 
 
 def _stroke_note(widths: np.ndarray, gripper: Gripper) -> str:
@@ -407,8 +409,7 @@ def _plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper:
         reason = (f"every one of the {diag['n_checked']} checked grasp poses collides with the observed "
                   "cloud, the object or the support plane")
         return GraspSet.empty(reason + _stroke_note(pairs.width, gripper), "all_colliding", diag)
-    by_score = np.argsort(-pairs.score[kept], kind="stable")  # a cell's alternatives were checked last
-    best, rotations = pairs.take(np.asarray(kept)[by_score]), rotations[by_score]
+    best = pairs.take(np.asarray(kept))
     return GraspSet(rotations=rotations, positions=best.centres, widths=best.width,
                     openings=gripper.opening(best.width), contacts=np.stack([best.a, best.b], axis=1),
                     contact_index=np.stack([best.first, best.second], axis=1), scores=best.score,
