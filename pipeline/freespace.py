@@ -142,8 +142,9 @@ def table_axes(up: np.ndarray) -> np.ndarray:
 UNDETERMINED_SPREAD = 0.15
 # A body of revolution (cup, mug, round fruit, can) shows itself by normals that meet on one vertical line, to
 # within this fraction of the cloud's extent (trimmed mean; measured on the dataset's views: at most 0.0095 on
-# such objects, from 0.013 up on a lemon on its side, oblong bottles and boxes). In a view that leaves the
-# axis open, that line is the axis, whatever a handle's turned twin does in seen-free space.
+# such objects, from 0.013 up on a lemon on its side, oblong bottles and boxes). That line is then the axis,
+# whatever a handle's turned twin does in seen-free space: the twin's violations pull the free-space optimum
+# off the body's axis by 5-40 mm (a mug seen across its rim, a pitcher), and the optimum can look sharp so.
 REVOLUTION_FIT = 0.011
 NORMAL_TOLERANCE = 0.0005  # metres: centres this close to the best normal-line distance tie
 
@@ -155,10 +156,10 @@ def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace | SeenSpac
 
     A coarse grid over the horizontal plane, then a finer one around the best cell; among the candidates
     within a small tolerance of the fewest violations the centre of mass is taken, so a flat optimum gives
-    its middle. Handles and other appendages simply count as violations and do not pull the axis.
-    Where that optimum is wide (UNDETERMINED_SPREAD) and the outward normals (N, 3) are given, the normals
-    decide: the lines the horizontal normals draw all pass through the axis of a body of revolution, so where
-    they meet on one (REVOLUTION_FIT) that is the axis; otherwise the candidates are first narrowed to those
+    its middle.
+    With the outward normals (N, 3), a body of revolution needs no search: the lines its horizontal normals
+    draw all pass through its axis, so where they meet on one (REVOLUTION_FIT) that is the axis. Otherwise,
+    where the free-space optimum is wide (UNDETERMINED_SPREAD), the candidates are first narrowed to those
     nearest the lines (normal_line_distance).
     The search scores an evenly strided subset of ``n_search`` points; the reported fraction uses all.
     """
@@ -172,6 +173,10 @@ def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace | SeenSpac
     best = centre_2d
     subset = slice(None, None, max(1, len(points) // n_search))
     lines = None if normals is None else _normal_lines(coords[subset], normals[subset] @ plane.T)
+    if lines is not None:
+        meeting, distance = normal_lines_meeting(*lines)
+        if distance < REVOLUTION_FIT * span:
+            return _symmetry_at(meeting, points, coords, plane, up, free, margin)
     use_normals = False
     for coarse in (True, False):
         offsets = np.linspace(-half, half, steps)
@@ -182,10 +187,6 @@ def find_symmetry(points: np.ndarray, up: np.ndarray, free: FreeSpace | SeenSpac
         if coarse:
             spread = float(np.ptp(chosen, axis=0).max()) if len(chosen) > 1 else 0.0
             use_normals = lines is not None and spread > UNDETERMINED_SPREAD * span
-            if use_normals:
-                meeting, distance = normal_lines_meeting(*lines)
-                if distance < REVOLUTION_FIT * span:
-                    return _symmetry_at(meeting, points, coords, plane, up, free, margin)
         if use_normals:
             distance = normal_line_distance(chosen, *lines)
             chosen = chosen[distance <= distance.min() + NORMAL_TOLERANCE]

@@ -356,6 +356,24 @@ def test_real_view(name, index, limit_mm):
 
 
 @pytest.mark.skipif(not (DEFAULT_DATASET / "index.json").exists(), reason="dataset not present")
+def test_a_handle_does_not_pull_the_symmetry_axis_off_the_body():
+    """The pitcher's view 0 shows its handle: the handle's turned twin lands in seen-free space wherever the
+    axis is, and the fewest such points lie 4-5 mm off the body's axis. Its normals meet on the axis."""
+    obj = by_name(load_dataset())["ycb_019_pitcher_base"]
+    view = obj.views()[0]
+    cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint, support_plane=view.support_plane)
+    spacing = float(np.median(cKDTree(cloud.points).query(cloud.points, k=2)[0][:, 1]))
+    free = FreeSpace.from_view(cloud.points, view.viewpoint)
+    up = view.support_plane[:3]
+    T = view.T_world_object
+    axis = T[:3, :3] @ np.asarray(obj.record["frame"]["origin"]) + T[:3, 3]  # a point of the body's axis
+    symmetry = find_symmetry(cloud.points, up, free, max(spacing, 0.002), cloud.normals)
+    assert np.linalg.norm((symmetry.centre - axis)[:2]) < 0.0015
+    free_space_only = find_symmetry(cloud.points, up, free, max(spacing, 0.002))
+    assert np.linalg.norm((free_space_only.centre - axis)[:2]) > 0.003
+
+
+@pytest.mark.skipif(not (DEFAULT_DATASET / "index.json").exists(), reason="dataset not present")
 def test_command_line_writes_the_mesh(tmp_path, capsys):
     import trimesh
 
