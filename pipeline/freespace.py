@@ -144,7 +144,7 @@ UNDETERMINED_SPREAD = 0.15
 # within this fraction of the cloud's extent (trimmed mean; measured on the dataset's views: at most 0.0095 on
 # such objects, from 0.013 up on a lemon on its side, oblong bottles and boxes). That line is then the axis,
 # whatever a handle's turned twin does in seen-free space: the twin's violations pull the free-space optimum
-# off the body's axis by 5-40 mm (a mug seen across its rim, a pitcher), and the optimum can look sharp so.
+# off the body's axis (5 mm on the pitcher's view 0, more on a mug seen across its rim); it can look sharp.
 REVOLUTION_FIT = 0.011
 NORMAL_TOLERANCE = 0.0005  # metres: centres this close to the best normal-line distance tie
 
