@@ -1,9 +1,9 @@
 """How much does the class transfer's scale decide, and does its consistency score see it? For views or cuts
-of a test object, the one-scale alignment that ``eval transfer``'s ``icp`` and ``default`` start from is
-refitted (yaw and position; the reference stays upright) at fixed multiples of its scale factor; this
-prints, per multiple, the consistency score (``baselines.score_pose``, in millimetres; lower is better), its
-terms and the function MAE of every task on the observed points, read through the reposed reference as
-``icp`` reads it.
+of a test object, the one-scale alignment that ``eval transfer``'s ``icp`` and ``default`` start from
+(``baselines.align``) is refitted (yaw and position; the reference stays upright) at fixed multiples of its
+scale factor; this prints, per multiple, the consistency score (``baselines.score_pose``, in millimetres;
+lower is better), its terms and the function MAE of every task on the observed points, read through the
+reposed reference as ``icp`` reads it.
 
     .venv/bin/python scripts/scale_sweep.py [--object ycb_021_bleach_cleanser] [--views cutx1 cutz3]
         [--factors 0.8 0.9 ...]
@@ -25,7 +25,7 @@ from pipeline.cloud import Cloud
 from pipeline.request import prepare_request
 from pipeline.run import observe
 from pipeline.shapes import load_mesh
-from pipeline.transfer import prepare_reference, read_through_pose, transfer
+from pipeline.transfer import prepare_reference, read_through_pose
 
 FACTORS = (0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5)
 
@@ -37,11 +37,9 @@ def sweep(obj, reference, model, view, factors: tuple[float, ...]) -> list[str]:
     request = prepare_request(recon, cloud.points, view.support_plane, up, view.viewpoint, free=seen_free)
     tasks = [t for t in obj.tasks if t in reference.tasks]
     values = np.stack([reference.function(t) for t in tasks], axis=1)
-    cache: dict = {}
-    transfer(model, values, recon, cloud.points, view.support_plane, "icp", viewpoint=view.viewpoint, up=up,
-             cache=cache, free=seen_free)
-    alignment = next(v for k, v in cache.items() if k[0] == "alignment")
     params, ref_tree = bl.AlignParams(anisotropic=False), cKDTree(model.samples)
+    alignment = bl.align(model.samples, model.sample_normals, request.observed, request.vertices, True,
+                         params, request.free_clearance, ref_tree)
     observed_object, recon_object = view.to_object(view.points), view.to_object(recon.vertices)
     true_vertices = np.asarray(obj.mesh.vertices)
     lines = [f"{obj.name} {view.index}: tasks {', '.join(tasks)}"]
