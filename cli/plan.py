@@ -41,7 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--viewpoint", nargs=3, type=float, metavar=("X", "Y", "Z"), action="append",
                         help="camera position in the cloud's frame (default: an .npz's T_world_camera); with "
                              "several clouds, one per cloud in their order")
-    parser.add_argument("--drop-flying-pixels", action=argparse.BooleanOptionalAction, default=True,
+    parser.add_argument("--drop-flying-pixels", action="store_true",
                         help="remove the cloud's lone points first (a sensor's spikes, mixed edge pixels)")
     parser.add_argument("--table-margin", type=float,
                         help="metres the hand stays above the support plane (default 0.002; more for a plane "

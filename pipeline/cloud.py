@@ -376,16 +376,15 @@ def scene_frame(points: np.ndarray, plane: np.ndarray | None, viewpoint: np.ndar
 
 
 def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | None = None,
-                support_plane: np.ndarray | None = None, drop_flying_pixels: bool = True) -> Cloud:
+                support_plane: np.ndarray | None = None, drop_flying_pixels: bool = False) -> Cloud:
     """Validated, outlier-free, downsampled cloud with outward normals.
 
     target_points: working size after voxel downsampling (the GPIS cost grows with it).
     support_plane: (4,) [nx, ny, nz, d], n pointing up; points on or below the table (within 3 mm, or its
     noise's band where the cloud shows the table: table_band) are dropped, since they belong to the table, not
-    the object. drop_flying_pixels: the raw cloud's lone points (isolated_points) go first: real depth sensors
-    give spikes and mixed edge pixels, and a clean view loses only 0.1-0.8 % of its points to it. A cloud
-    merged from views of very different density (a camera 4 times further away) loses its sparse part to it:
-    send such a cloud with its views (pipeline.views: each view is cleaned on its own), or without the drop.
+    the object. drop_flying_pixels: the raw cloud's lone points (isolated_points) go first, for sensors that
+    give spikes or mixed edge pixels; off by default, since a clean view loses 0.1-0.7 % of its points to it
+    too.
     """
     points = validate_cloud(cloud).points
     normals = cloud.normals

@@ -58,9 +58,9 @@ class PlanParams:
     views, [{"viewpoint": [x, y, z], "n_points": K}, ...] in the order of its points (pipeline.views), in
     place of viewpoint. transfer: the transfer method (beyond the API's list: the baselines of the paper's
     Table I are selectable). drop_flying_pixels (beyond API.md): remove the raw cloud's lone points first
-    (pipeline.cloud.isolated_points): depth sensors give spikes and mixed edge pixels (on by default).
-    table_margin (beyond API.md): metres that every part of the hand stays above the support plane, more where
-    the plane is an uncertain estimate."""
+    (pipeline.cloud.isolated_points), for depth sensors that give spikes or mixed edge pixels. table_margin
+    (beyond API.md): metres that every part of the hand stays above the support plane, more where the plane is
+    an uncertain estimate."""
 
     k_u: float = 0.8
     epsilon: float = 0.5
@@ -71,7 +71,7 @@ class PlanParams:
     viewpoint: tuple[float, float, float] | None = None
     transfer: str = "default"
     views: tuple[CameraView, ...] | None = None
-    drop_flying_pixels: bool = True
+    drop_flying_pixels: bool = False
     table_margin: float = LocomoParams.table_margin
 
     def __post_init__(self) -> None:

@@ -100,7 +100,7 @@ def check_views(points: np.ndarray, support_plane: np.ndarray | None, views: tup
 
 
 def observe_views(cloud: Cloud, views: tuple[CameraView, ...], support_plane: np.ndarray | None,
-                  target_points: int = 600, drop_flying_pixels: bool = True) -> tuple[Cloud, SeenSpace]:
+                  target_points: int = 600, drop_flying_pixels: bool = False) -> tuple[Cloud, SeenSpace]:
     """The merged working cloud (about ``target_points``, normals facing the camera that saw each point) and
     what the views saw empty, from a cloud of several views (each cleaned by clean_cloud, drop_flying_pixels
     as there)."""

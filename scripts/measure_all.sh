@@ -57,8 +57,8 @@ for gripper in pg70 wsg50; do
         read -r option value <<< "$fault"
         measure "sensor_${gripper}_${option}_$value" .venv/bin/python scripts/sensor_check.py --gripper $gripper \
             "--$option" "$value"
-        measure "sensor_${gripper}_${option}_${value}_kept" .venv/bin/python scripts/sensor_check.py \
-            --gripper $gripper "--$option" "$value" --no-drop-flying-pixels
+        measure "sensor_${gripper}_${option}_${value}_dropped" .venv/bin/python scripts/sensor_check.py \
+            --gripper $gripper "--$option" "$value" --drop-flying-pixels
     done
 done
 measure handle_yaw .venv/bin/python scripts/handle_yaw.py

@@ -13,12 +13,10 @@ else):
 Prints top-1 part success and the no-grasp rate, and the requests that missed with the planner's reason.
 
     .venv/bin/python scripts/sensor_check.py --noise-mm 1.5 [--flying 0.03] [--edge-flying 0.5] \
-        [--gripper wsg50] [--no-drop-flying-pixels]
+        [--gripper wsg50] [--drop-flying-pixels]
 """
 
 from __future__ import annotations
-
-import argparse
 
 import numpy as np
 
@@ -64,8 +62,8 @@ def main() -> None:
     parser.add_argument("--noise-mm", type=float, default=0.0, help="more Gaussian depth noise (mm)")
     parser.add_argument("--flying", type=float, default=0.0, help="share of all points made spikes")
     parser.add_argument("--edge-flying", type=float, default=0.0, help="share of silhouette pixels mixed")
-    parser.add_argument("--drop-flying-pixels", action=argparse.BooleanOptionalAction, default=True,
-                        help="the request parameter drop_flying_pixels (default: on, as in a request)")
+    parser.add_argument("--drop-flying-pixels", action="store_true",
+                        help="plan with the request parameter drop_flying_pixels")
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
 
@@ -86,7 +84,7 @@ def main() -> None:
                 print(f"  {case.obj.name} {case.view.name} {task}: {answer}{asks}", flush=True)
     top1 = 100 * np.mean([r["top1"] for r in rows])
     none = 100 * np.mean([r["n_grasps"] == 0 for r in rows])
-    dropping = ", lone points dropped" if args.drop_flying_pixels else ", lone points kept"
+    dropping = ", lone points dropped" if args.drop_flying_pixels else ""
     print(f"+{args.noise_mm:g} mm noise, flying {args.flying:g}, edge flying {args.edge_flying:g}{dropping} "
           f"({100 * np.mean(spoilt):.1f} % of the points moved more than 5 mm), {args.gripper}: "
           f"top-1 {top1:.1f} %, no grasp {none:.1f} % ({len(rows)} requests)")

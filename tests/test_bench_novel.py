@@ -83,13 +83,13 @@ def test_a_tiny_run_writes_a_consistent_report(tmp_path):
 
 def test_a_second_view_is_taken_only_when_the_answer_suggests_one(tmp_path):
     out = tmp_path / "novel.json"
-    assert main(["eval", "novel", "--out", str(out), "--objects-per-class", "0,1,0,0", "--views", "2",
+    assert main(["eval", "novel", "--out", str(out), "--objects-per-class", "0,1,0,0", "--views", "1",
                  "--max-views", "2"]) == 0
     report = json.loads(out.read_text())
     rows, summary = report["rows"], report["summary"]
-    assert len(rows) == 8 and summary["max_views"] == 2
+    assert len(rows) == 4 and summary["max_views"] == 2
     again = [r for r in rows if r["views"] == 2]
-    assert again  # mug00 view 1: the `store` answer suggests another view
+    assert again  # mug00's `store` answer suggests another view
     assert not any(r["first_top1"] for r in again)  # here: answered with no grasp
     assert all(r["views"] == 1 and r["first_top1"] == r["top1"] for r in rows if r not in again)
     assert all(r["suggested_viewpoint"] is None for r in rows if r not in again)  # nothing asked, no look

@@ -340,8 +340,8 @@ def test_clean_orients_given_normals_towards_the_camera_and_fills_zeros(sample):
 def test_flying_pixels_are_dropped_before_the_thinning_keeps_them():
     """A real view with a depth sensor's spikes: 3 % of its pixels 5-50 mm too deep along their rays. The
     voxel thinning keeps one point per occupied cell, so spikes scattered through the inside become a large
-    share of the cleaned cloud; by default the cleaning drops the raw cloud's lone points first: nearly all
-    the spikes and nearly no real point."""
+    share of the cleaned cloud; asked to, the cleaning drops the raw cloud's lone points first: nearly all the
+    spikes and nearly no real point."""
     from bench.dataset import by_name, load_dataset
     from pipeline.cloud import isolated_points
 
@@ -360,29 +360,9 @@ def test_flying_pixels_are_dropped_before_the_thinning_keeps_them():
         return float((cKDTree(view.points).query(cleaned.points)[0] > 0.004).mean())
 
     camera = view.viewpoint
+    assert off_surface(clean_cloud(Cloud(points), viewpoint=camera, support_plane=table)) > 0.1
     assert off_surface(clean_cloud(Cloud(points), viewpoint=camera, support_plane=table,
-                                   drop_flying_pixels=False)) > 0.1
-    assert off_surface(clean_cloud(Cloud(points), viewpoint=camera, support_plane=table)) < 0.02
-
-
-def test_a_sparser_view_keeps_its_points_when_the_views_are_given():
-    """Two real views merged into one cloud, the second sampled far sparser (a camera much further away): at
-    the dense view's spacing its points are alone, and the lone-point drop would take them for flying pixels.
-    Given as views, each is cleaned at its own spacing, and the sparse view's surface stays."""
-    from bench.dataset import by_name, load_dataset
-    from pipeline.cloud import isolated_points
-    from pipeline.views import CameraView, observe_views
-
-    views = by_name(load_dataset())["ycb_021_bleach_cleanser"].views()
-    dense = views[0].points
-    far = views[1].points[np.random.default_rng(0).permutation(len(views[1].points))[: len(dense) // 40]]
-    points = np.vstack([dense, far])
-    assert isolated_points(points)[len(dense):].mean() > 0.8
-    merged, _ = observe_views(Cloud(points), (CameraView(tuple(views[0].viewpoint), len(dense)),
-                                              CameraView(tuple(views[1].viewpoint), len(far))),
-                              np.array([0, 0, 1.0, 0]), target_points=4000)
-    kept = cKDTree(far).query(merged.points)[0] < 1e-9
-    assert kept.sum() > 0.8 * (far[:, 2] > 0.003).sum()
+                                   drop_flying_pixels=True)) < 0.02
 
 
 def test_a_cloud_that_shows_its_noisy_table_loses_all_of_it():

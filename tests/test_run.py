@@ -157,7 +157,7 @@ def test_result_names_its_effective_params(planned, view):
     assert params == {"k_u": 0.8, "epsilon": 0.5, "region": "uncertainty", "max_grasps": 10,
                       "gripper": "pg70", "support_plane": [0.0, 0.0, 1.0, 0.0],
                       "viewpoint": view.viewpoint.tolist(), "transfer": "default", "views": None,
-                      "drop_flying_pixels": True, "table_margin": 0.002}
+                      "drop_flying_pixels": False, "table_margin": 0.002}
     assert PlanParams.from_dict(params).to_dict() == params  # the job can be replayed from its Result
 
 
@@ -375,7 +375,7 @@ def test_grasps_on_a_pose_the_view_left_open_ask_to_look_again(dataset):
     centre = view.to_world(np.asarray(pitcher.mesh.vertices)).mean(0)
     turn = abs((_azimuth(suggested, centre) - _azimuth(view.viewpoint, centre) + 180) % 360 - 180)
     assert turn > 90
-    assert stats["stack"]["pose_ambiguous"] is False and stats["stack"]["pose_support"] >= MIN_SUPPORT
+    assert stats["stack"]["pose_ambiguous"] is False and stats["stack"]["pose_support"] == 1.0
     assert stats["stack"]["suggested_viewpoint"] is None
 
 

@@ -391,6 +391,4 @@ def test_a_bottle_with_a_neck_takes_the_cap_from_the_mustard_bottle(tmp_path):
     on_cap = cKDTree(V[cap]).query(recon.vertices)[0] < 0.003
     unseen = cKDTree(cloud.points).query(recon.vertices)[0] > 0.01
     assert (on_cap & unseen).sum() >= 10
-    # fitted freely the unseen side's mean is 0.0 (the cap above the posed reference); here 0.4-0.55, moved by
-    # which dozen silhouette points the cleaning drops as lone
-    assert result.values[on_cap].mean() > 0.7 and result.values[on_cap & unseen].mean() > 0.3
+    assert result.values[on_cap].mean() > 0.7 and result.values[on_cap & unseen].mean() > 0.5

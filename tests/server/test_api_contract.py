@@ -154,7 +154,7 @@ def test_grasp_job_result_and_artifacts(world: World, finished_job) -> None:
     assert result.params["max_grasps"] == PLAN["max_grasps"]
     params = result.params
     assert (params["region"], params["epsilon"], params["k_u"]) == ("uncertainty", 0.5, 0.8)
-    assert params["drop_flying_pixels"] is True and params["table_margin"] == 0.002
+    assert params["drop_flying_pixels"] is False and params["table_margin"] == 0.002
     assert 0 < result.gripper["finger_length"] < 0.2 and 0 < result.gripper["palm_width"] < 0.3
     files = world.reviewer.get_artifacts(finished_job.id)
     assert set(files) == set(ARTIFACTS)
