@@ -39,6 +39,10 @@ class GPISParams:
     n_shell: int = 700  # at most this many outward shell points (from the observed + mirrored surface)
     shell_offset: float = 0.002  # outward shell distance
     box_margin: float = 0.15  # box margin as a fraction of the surface's largest extent
+    # exterior points per edge of that box (its faces' lattice): with 3 (corners, edge midpoints, face
+    # centres) the field could dip below zero between them behind an object without a symmetric completion,
+    # a ghost surface out to the box (the power drill's view 1: Chamfer 7.3 mm, 3.4 with 5)
+    box_layers: int = 5
     resolution: int = 48  # fine grid cells along the box's largest side ...
     min_cell: float = 0.0025  # ... but fine cells no smaller than this (metres)
     block: int = 4  # coarse cell = block x block x block fine cells (a power of two)
@@ -244,7 +248,7 @@ def build_training_set(points: np.ndarray, normals: np.ndarray, plane: np.ndarra
     if free is not None:
         exterior = _free_points(points, free, lo - margin_box, hi + margin_box, margin, plane, params)
         parts.append((exterior, tree.query(exterior)[0], params.noise_free, FREE))
-    box = _box_points(surface, margin_box, plane)
+    box = _box_points(surface, margin_box, plane, params.box_layers)
     parts.append((box, tree.query(box)[0], params.noise_free, BOX))
 
     X = np.vstack([p[0] for p in parts])
@@ -296,17 +300,23 @@ def _free_points(points: np.ndarray, free: FreeSpace | SeenSpace, lo: np.ndarray
     return candidates
 
 
-def _box_points(surface: np.ndarray, margin: float, plane: np.ndarray | None) -> np.ndarray:
-    """Exterior points (k, 3) on a box ``margin`` metres around the surface points (S, 3): corners, edge
-    midpoints and face centres. With a table the box stands on it (third axis along the table's normal) and
-    its bottom layer sits just above the table, without the bottom centre, which is under the object: so the
-    unseen space behind the object near the table is labelled outside too (below the table the clip rules)."""
+def _box_points(surface: np.ndarray, margin: float, plane: np.ndarray | None, layers: int) -> np.ndarray:
+    """Exterior points (k, 3) on a box ``margin`` metres around the surface points (S, 3): the nodes of a
+    ``layers``-per-axis lattice that lie on the box's faces. With a table the box stands on it (third axis
+    along the table's normal) and its bottom face sits just above the table, without the nodes under the
+    object: so the unseen space behind the object near the table is labelled outside too (below the table
+    the clip rules)."""
     axes = np.eye(3) if plane is None else table_axes(plane[:3])
     coords = surface @ axes.T
-    lo, hi = coords.min(axis=0) - margin, coords.max(axis=0) + margin
+    inner_lo, inner_hi = coords.min(axis=0), coords.max(axis=0)
+    lo, hi = inner_lo - margin, inner_hi + margin
     if plane is not None:
         lo[2] = -plane[3] + 0.5 * margin
-    layers = [(a, 0.5 * (a + b), b) for a, b in zip(lo, hi, strict=True)]
-    lattice = np.stack(np.meshgrid(*layers, indexing="ij"), axis=-1).reshape(-1, 3)
-    inner = [13] if plane is None else [13, 12]  # the box centre; and the bottom face's centre
-    return np.delete(lattice, inner, axis=0) @ axes
+    ticks = [np.linspace(a, b, layers) for a, b in zip(lo, hi, strict=True)]
+    lattice = np.stack(np.meshgrid(*ticks, indexing="ij"), axis=-1).reshape(-1, 3)
+    index = np.stack(np.meshgrid(*[np.arange(layers)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    on_face = ((index == 0) | (index == layers - 1)).any(axis=1)
+    if plane is not None:
+        inside = (lattice[:, :2] > inner_lo[:2]) & (lattice[:, :2] < inner_hi[:2])
+        on_face &= ~((index[:, 2] == 0) & inside.all(axis=1))
+    return lattice[on_face] @ axes

@@ -356,6 +356,23 @@ def test_real_view(name, index, limit_mm):
 
 
 @pytest.mark.skipif(not (DEFAULT_DATASET / "index.json").exists(), reason="dataset not present")
+def test_no_ghost_surface_behind_an_object_without_a_symmetric_completion():
+    """The power drill's view 1: no symmetric completion, so only the exterior box says the unseen space
+    behind is outside. With the box's corners, edge midpoints and face centres alone the field dipped below
+    zero between them, a ghost sheet out to the box (Chamfer 7.3 mm, a tenth of the surface more than 25 mm
+    from the drill); the lattice on the box's faces keeps it out."""
+    obj = by_name(load_dataset())["ycb_035_power_drill"]
+    view = obj.views()[1]
+    cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint, support_plane=view.support_plane)
+    T = view.T_world_object
+    true_vertices = obj.mesh.vertices @ T[:3, :3].T + T[:3, 3]
+    result = reconstruct(cloud, view.support_plane, view.viewpoint)
+    assert result.diagnostics["symmetry_centre"] is None
+    assert chamfer_mm(result.vertices, result.faces, true_vertices, np.asarray(obj.mesh.faces)) < 4.0
+    assert np.percentile(cKDTree(true_vertices).query(result.vertices)[0], 90) < 0.015
+
+
+@pytest.mark.skipif(not (DEFAULT_DATASET / "index.json").exists(), reason="dataset not present")
 def test_a_handle_does_not_pull_the_symmetry_axis_off_the_body():
     """The pitcher's view 0 shows its handle: the handle's turned twin lands in seen-free space wherever the
     axis is, and the fewest such points lie 4-5 mm off the body's axis. Its normals meet on the axis."""
