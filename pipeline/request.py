@@ -38,12 +38,17 @@ class Request:
         return cKDTree(self.vertices)
 
     def height_seen(self, above: float = 0.01, margin: float = 0.004) -> bool:
-        """Whether the camera saw free space ``above`` metres over most of the observed top (the points within
-        1 cm of the highest): then the observed height is the object's. False without a camera."""
+        """Whether the camera saw free space ``above`` metres over the highest observed point, above most of
+        the observed top (the points within 1 cm of the highest): then the observed height is the object's.
+        False without a camera. Probed at one height over the top, not over each point: 1 cm over a rim's
+        lower side lies in the shadow of its higher side, and a pitcher's top seen from its spout's side was
+        judged unseen or seen as the camera moved by a fraction of a millimetre."""
         if self.free_clearance is None:
             return False
-        top = self.observed[self.observed[:, 2] > self.observed[:, 2].max() - 0.01]
-        return float((self.free_clearance(top + [0.0, 0.0, above]) > margin).mean()) > 0.5
+        height = self.observed[:, 2].max()
+        top = self.observed[self.observed[:, 2] > height - 0.01].copy()
+        top[:, 2] = height + above
+        return float((self.free_clearance(top) > margin).mean()) > 0.5
 
 
 def prepare_request(target, observed_points: np.ndarray, support_plane=None, up=None,
