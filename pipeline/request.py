@@ -41,8 +41,8 @@ class Request:
         """Whether the camera saw free space ``above`` metres over the highest observed point, above most of
         the observed top (the points within 1 cm of the highest): then the observed height is the object's.
         False without a camera. Probed at one height over the top, not over each point: 1 cm over a rim's
-        lower side lies in the shadow of its higher side, and a pitcher's top seen from its spout's side was
-        judged unseen or seen as the camera moved by a fraction of a millimetre."""
+        lower side lies in the shadow of its higher side, and the pitcher's top, seen from the viewpoint its
+        hidden handle suggested, was judged seen or unseen as the camera moved by a tenth of a millimetre."""
         if self.free_clearance is None:
             return False
         height = self.observed[:, 2].max()
