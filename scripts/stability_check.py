@@ -10,6 +10,8 @@ runs), and the views that spread most.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from bench.arguments import check_parser, pick_objects
@@ -22,15 +24,13 @@ from pipeline.run import observe
 def thinned(view: View, share: float, seed: int) -> View:
     """The view without a random ``share`` of its points."""
     keep = np.random.default_rng(seed).random(len(view.points)) >= share
-    return View(view.object, view.name, view.index, view.points[keep], view.T_world_object,
-                view.T_world_camera)
+    return replace(view, points=view.points[keep])
 
 
-def chamfer_of(view: View, obj) -> float:
+def chamfer_of(view: View, true_vertices: np.ndarray, true_faces: np.ndarray) -> float:
+    """Chamfer distance (mm) of the view's reconstruction to the true mesh (world frame)."""
     _, result, _ = observe(Cloud(view.points), view_params(view))
-    T = view.T_world_object
-    true_vertices = np.asarray(obj.mesh.vertices) @ T[:3, :3].T + T[:3, 3]
-    return chamfer_mm(result.vertices, result.faces, true_vertices, np.asarray(obj.mesh.faces))
+    return chamfer_mm(result.vertices, result.faces, true_vertices, true_faces)
 
 
 def main() -> None:
@@ -44,9 +44,11 @@ def main() -> None:
 
     rows = []
     for obj in pick_objects(load_dataset(args.dataset), args.objects):
+        faces = np.asarray(obj.mesh.faces)
         for view in obj.views():
-            runs = [chamfer_of(view, obj)] + [chamfer_of(thinned(view, args.share, seed), obj)
-                                              for seed in range(1, args.seeds + 1)]
+            truth = view.to_world(np.asarray(obj.mesh.vertices))
+            runs = [chamfer_of(v, truth, faces) for v in
+                    [view] + [thinned(view, args.share, seed) for seed in range(1, args.seeds + 1)]]
             rows.append((f"{obj.name} {view.name}", runs))
             print(f"  {obj.name} {view.name}: " + " ".join(f"{c:.2f}" for c in runs), flush=True)
     given = np.array([runs[0] for _, runs in rows])

@@ -364,8 +364,7 @@ def test_no_ghost_surface_behind_an_object_without_a_symmetric_completion():
     obj = by_name(load_dataset())["ycb_035_power_drill"]
     view = obj.views()[1]
     cloud = clean_cloud(Cloud(view.points), viewpoint=view.viewpoint, support_plane=view.support_plane)
-    T = view.T_world_object
-    true_vertices = obj.mesh.vertices @ T[:3, :3].T + T[:3, 3]
+    true_vertices = view.to_world(np.asarray(obj.mesh.vertices))
     result = reconstruct(cloud, view.support_plane, view.viewpoint)
     assert result.diagnostics["symmetry_centre"] is None
     assert chamfer_mm(result.vertices, result.faces, true_vertices, np.asarray(obj.mesh.faces)) < 4.0
