@@ -43,6 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "several clouds, one per cloud in their order")
     parser.add_argument("--drop-flying-pixels", action="store_true",
                         help="remove the cloud's lone points first (a sensor's spikes, mixed edge pixels)")
+    parser.add_argument("--no-estimate-viewpoint", action="store_true",
+                        help="without --viewpoint, plan without a camera position instead of estimating one "
+                             "from the cloud (which needs --support-plane)")
     parser.add_argument("--table-margin", type=float,
                         help="metres the hand stays above the support plane (default 0.002; more for a plane "
                              "that is an estimate)")
@@ -196,6 +199,7 @@ def run(args: argparse.Namespace) -> int:
                             max_grasps=args.max_grasps, gripper=args.gripper,
                             support_plane=args.support_plane, transfer=args.transfer,
                             viewpoint=viewpoint, views=views, drop_flying_pixels=args.drop_flying_pixels,
+                            estimate_viewpoint=not args.no_estimate_viewpoint,
                             **({} if args.table_margin is None else {"table_margin": args.table_margin}))
         cloud = validate_cloud(cloud)  # a bad cloud fails before the reference's preparation
         if params.views is None:
@@ -237,6 +241,9 @@ def print_summary(result: dict, top: int = 5) -> None:
     stats, timings = result["stats"], result["timings"]
     print(f"task {result['task']!r}: {stats['n_grasps']} grasps, graspable fraction "
           f"{stats['graspable_fraction']:.2f}, {stats['n_reconstruction_vertices']} reconstruction vertices")
+    if stats.get("estimated_viewpoint"):
+        x, y, z = stats["estimated_viewpoint"]
+        print(f"no viewpoint given: the camera was estimated at ({x:.3f}, {y:.3f}, {z:.3f})")
     if not result["grasps"]:
         print(f"no grasp: {stats['reason']}")
     elif stats.get("pose_ambiguous"):

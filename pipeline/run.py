@@ -11,14 +11,14 @@ import io
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from pipeline.ambiguity import pose_doubt
-from pipeline.cloud import Cloud, clean_cloud
+from pipeline.cloud import Cloud, clean_cloud, unit_plane
 from pipeline.errors import PipelineError
 from pipeline.freespace import SeenSpace
 from pipeline.grippers import GRIPPERS, Gripper
@@ -27,6 +27,7 @@ from pipeline.nograsp import Surface, explain, posed_part
 from pipeline.reconstruct import Reconstruction, reconstruct
 from pipeline.region import REGION_MODES, graspable_region, normalised_variance, utility
 from pipeline.transfer import METHODS, ReferenceModel, TransferResult, prepare_reference, transfer
+from pipeline.viewpoint import estimate_viewpoint
 from pipeline.views import CameraView, ViewsError, observe_views, parse_views
 
 Progress = Callable[[str, float], None]
@@ -60,7 +61,8 @@ class PlanParams:
     Table I are selectable). drop_flying_pixels (beyond API.md): remove the raw cloud's lone points first
     (pipeline.cloud.isolated_points), for depth sensors that give spikes or mixed edge pixels. table_margin
     (beyond API.md): metres that every part of the hand stays above the support plane, more where the plane is
-    an uncertain estimate."""
+    an uncertain estimate. estimate_viewpoint (beyond API.md): without viewpoint or views, on a support plane,
+    the camera position is estimated from the cloud (pipeline.viewpoint; resolve_viewpoint)."""
 
     k_u: float = 0.8
     epsilon: float = 0.5
@@ -73,6 +75,7 @@ class PlanParams:
     views: tuple[CameraView, ...] | None = None
     drop_flying_pixels: bool = False
     table_margin: float = LocomoParams.table_margin
+    estimate_viewpoint: bool = True
 
     def __post_init__(self) -> None:
         self.support_plane = _vector(self.support_plane, 4, "support_plane")
@@ -95,9 +98,10 @@ class PlanParams:
                 bracket = "]" if closed else ")"
                 raise PlanError(f"{name} must be a number in [{lo}, {hi}{bracket}, got {value!r}",
                                 f"invalid_{name}", {name: value})
-        if not isinstance(self.drop_flying_pixels, bool):
-            raise PlanError(f"drop_flying_pixels must be true or false, got {self.drop_flying_pixels!r}",
-                            "invalid_drop_flying_pixels", {"drop_flying_pixels": self.drop_flying_pixels})
+        for name in ("drop_flying_pixels", "estimate_viewpoint"):
+            if not isinstance(getattr(self, name), bool):
+                raise PlanError(f"{name} must be true or false, got {getattr(self, name)!r}",
+                                f"invalid_{name}", {name: getattr(self, name)})
         if self.region not in REGION_MODES:
             raise PlanError(f"region must be one of {', '.join(REGION_MODES)}, got {self.region!r}",
                             "invalid_region", {"region": self.region})
@@ -297,7 +301,8 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
                         f"stored vertex of the reference; got shape {task_values.shape}",
                         "invalid_task_values")
     gripper = GRIPPERS[params.gripper]
-
+    sent = params.to_dict()
+    params, estimated = resolve_viewpoint(cloud, params, stage)
     cleaned, recon, seen_free = observe(cloud, params, stage)
     if reference.model is None:
         stage("prepare_reference", 0.45)
@@ -318,7 +323,8 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
              "observed_fraction": area_fraction(recon.vertices, recon.faces, seen),
              "n_region_vertices": int(region.sum()), "max_utility": float(u.max()) if len(u) else 0.0,
              "region_observed_fraction": float(seen[region].mean()) if region.any() else 0.0,
-             "n_grasps": len(grasps), "transfer_method": moved.method, "planner": grasps.diagnostics}
+             "n_grasps": len(grasps), "transfer_method": moved.method, "planner": grasps.diagnostics,
+             "estimated_viewpoint": None if estimated is None else estimated.tolist()}
     stats.update(next_steps(grasps, params, Surface(recon.vertices, g, seen), u, region, moved, task_values,
                             cleaned.points,
                             lambda: posed_part(moved.posed, task_values, cleaned.points, params.camera,
@@ -329,7 +335,7 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
     timings["total"] = end - start
     report("done", 1.0)
     return Result(task, frame_id, gripper, grasp_dicts(grasps, g, normalised_variance(recon.variance)), stats,
-                  timings, cleaned.points, recon, g, u, region, params.to_dict())
+                  timings, cleaned.points, recon, g, u, region, sent)
 
 
 def next_steps(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarray, region: np.ndarray,
@@ -353,6 +359,21 @@ def next_steps(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarr
                    suggested_viewpoint=answer.suggested_viewpoint,
                    part_unseen_fraction=answer.part_unseen_fraction)
     return out
+
+
+def resolve_viewpoint(cloud: Cloud, params: PlanParams, stage: Progress | None = None,
+                      target_points: int = 600) -> tuple[PlanParams, np.ndarray | None]:
+    """The parameters to plan with, and the estimated camera position (3,) or None. A single view sent
+    without its viewpoint, on a support plane, with estimate_viewpoint: the viewpoint is estimated from the
+    cleaned cloud (pipeline.viewpoint), since the seen-free space, the height check and the suggested
+    viewpoints all need one. Otherwise the parameters as they are."""
+    if params.camera is not None or params.views is not None or params.plane is None \
+            or not params.estimate_viewpoint:
+        return params, None
+    (stage or (lambda name, fraction: None))("estimate_viewpoint", 0.0)
+    cleaned = clean_cloud(cloud, target_points, None, params.plane, params.drop_flying_pixels)
+    estimated = estimate_viewpoint(cleaned.points, unit_plane(params.plane))
+    return replace(params, viewpoint=tuple(estimated.tolist())), estimated
 
 
 def observe(cloud: Cloud, params: PlanParams, stage: Progress | None = None,

@@ -158,6 +158,9 @@ class PlanParamsIn(BaseModel):
         None, description="remove the cloud's lone points first (a depth sensor's spikes, mixed edge pixels)")
     table_margin: Finite | None = Field(
         None, description="metres the hand stays above the support plane (0 to 0.05; default 0.002)")
+    estimate_viewpoint: bool | None = Field(
+        None, description="without viewpoint or views, on a support plane: estimate the camera position from "
+        "the cloud (default true; stats.estimated_viewpoint)")
 
 
 class GraspRequestFields(Strict):

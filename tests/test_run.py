@@ -73,6 +73,7 @@ def test_result_follows_the_api(planned):
     # the bottle's pose is settled by the view: nothing asks to look again
     assert d["stats"]["pose_spread_deg"] < 30 and d["stats"]["pose_ambiguous"] is False
     assert d["stats"]["suggested_viewpoint"] is None
+    assert d["stats"]["estimated_viewpoint"] is None  # the request gave its camera
 
 
 def test_grasp_poses_are_consistent(planned):
@@ -157,7 +158,7 @@ def test_result_names_its_effective_params(planned, view):
     assert params == {"k_u": 0.8, "epsilon": 0.5, "region": "uncertainty", "max_grasps": 10,
                       "gripper": "pg70", "support_plane": [0.0, 0.0, 1.0, 0.0],
                       "viewpoint": view.viewpoint.tolist(), "transfer": "default", "views": None,
-                      "drop_flying_pixels": False, "table_margin": 0.002}
+                      "drop_flying_pixels": False, "table_margin": 0.002, "estimate_viewpoint": True}
     assert PlanParams.from_dict(params).to_dict() == params  # the job can be replayed from its Result
 
 
@@ -207,6 +208,7 @@ def test_no_grasp_is_a_result_with_a_reason(reference, view):
     ({"views": [{"viewpoint": [0.4, 0, 0.5], "n_points": 0}]}, "invalid_views"),
     ({"views": [{"viewpoint": [0.4, 0, 0.5], "n_points": 100, "camera": "left"}]}, "invalid_views"),
     ({"drop_flying_pixels": "yes"}, "invalid_drop_flying_pixels"),
+    ({"estimate_viewpoint": 1}, "invalid_estimate_viewpoint"),
     ({"table_margin": -0.001}, "invalid_table_margin"),
     ({"table_margin": 0.2}, "invalid_table_margin"),
     ({"table_margin": "1 cm"}, "invalid_table_margin"),
