@@ -77,6 +77,20 @@ def add_pair_views(parser: argparse.ArgumentParser) -> None:
                              "request of two views (the paper's dual views)")
 
 
+def add_withhold_viewpoint(parser: argparse.ArgumentParser) -> None:
+    """--withhold-viewpoint: requests without the camera position (bench.dataset.View.camera_withheld)."""
+    parser.add_argument("--withhold-viewpoint", action="store_true",
+                        help="send each view without its camera position, as a robot that does not know it "
+                             "(the pipeline estimates one: pipeline.viewpoint)")
+
+
+def withheld(views: list, withhold: bool) -> list:
+    """The views (bench.dataset.View) with their cameras withheld from the requests, when withhold."""
+    import dataclasses
+
+    return [dataclasses.replace(v, camera_withheld=True) for v in views] if withhold else views
+
+
 def view_count(value: str) -> int:
     """argparse type of --views and --max-views: an integer in [1, 20]."""
     try:

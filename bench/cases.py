@@ -93,7 +93,7 @@ def view_params(view: View, **overrides) -> PlanParams:
     """Request parameters of a rendered view: the table and the camera (each view's, for merged views), as
     a robot would send them."""
     plane = None if view.support_plane is None else view.support_plane.tolist()
-    if view.cameras is not None:
+    if view.cameras is not None and not view.camera_withheld:
         return PlanParams(support_plane=plane, views=view.cameras, **overrides)
     camera = None if view.viewpoint is None else view.viewpoint.tolist()
     return PlanParams(support_plane=plane, viewpoint=camera, **overrides)

@@ -48,6 +48,9 @@ class View:
     T_world_object: np.ndarray
     T_world_camera: np.ndarray | None
     cameras: tuple | None = None  # several views merged (merged_with): a pipeline.views.CameraView per view
+    # requests leave the camera out (a robot that does not send its viewpoint): viewpoint is None, the
+    # table stays
+    camera_withheld: bool = False
 
     def merged_with(self, other: View) -> View:
         """This view and another of the same object (taken in another placement) as one cloud of two views,
@@ -65,8 +68,10 @@ class View:
 
     @property
     def viewpoint(self) -> np.ndarray | None:
-        """Camera position (3,) in the world frame, or None for cuts."""
-        return None if self.T_world_camera is None else self.T_world_camera[:3, 3].copy()
+        """Camera position (3,) in the world frame, or None for cuts and when withheld."""
+        if self.T_world_camera is None or self.camera_withheld:
+            return None
+        return self.T_world_camera[:3, 3].copy()
 
     @property
     def support_plane(self) -> np.ndarray | None:

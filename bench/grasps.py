@@ -15,7 +15,15 @@ from __future__ import annotations
 
 import argparse
 
-from bench.arguments import add_pair_views, dataset_folder, gripper_names, output_file, view_count
+from bench.arguments import (
+    add_pair_views,
+    add_withhold_viewpoint,
+    dataset_folder,
+    gripper_names,
+    output_file,
+    view_count,
+    withheld,
+)
 from bench.dataset import DEFAULT_DATASET
 from bench.report import pct, write_report
 from bench.transfer import METHODS
@@ -37,6 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "viewpoint (no grasp, or grasps on a pose the view left open), render the "
                              "object from there and plan again (default 1: the dataset's views alone)")
     add_pair_views(parser)
+    add_withhold_viewpoint(parser)
 
 
 def transferred(view, reference, tasks: list[str], params) -> tuple:
@@ -145,11 +154,14 @@ def evaluate_case(case, gripper: str, method: str, epsilon: float, sweep: list[f
 
     from bench.cases import view_params
     from bench.dataset import part_graspable
+    from pipeline.cloud import Cloud
     from pipeline.errors import PipelineError
     from pipeline.nograsp import posed_part
+    from pipeline.run import resolve_viewpoint
 
     params = view_params(case.view, gripper=gripper, transfer=method, epsilon=epsilon)
     try:
+        params, _ = resolve_viewpoint(Cloud(case.view.points), params)  # a withheld camera: estimated
         cleaned, recon, g_all, moved, _ = transferred(case.view, case.reference, case.tasks, params)
         refusal = None
     except PipelineError as exc:
@@ -234,6 +246,7 @@ def paired(cases: list) -> list:
 
 
 def run(args: argparse.Namespace) -> int:
+    import dataclasses
     import time
 
     from bench.cases import PAPER_PART_SUCCESS, test_cases
@@ -242,11 +255,17 @@ def run(args: argparse.Namespace) -> int:
     if args.pair_views and args.max_views > 1:
         print("--pair-views plans two views already: give it without --max-views")
         return 2
+    if args.withhold_viewpoint and args.max_views > 1:
+        print("--withhold-viewpoint: a robot that does not send its camera sends no next views' either: give "
+              "it without --max-views")
+        return 2
     sweep = sorted({round(float(k), 3) for k in args.k_u_sweep.split(",")} | {round(args.k_u, 3)})
     start = time.perf_counter()
     cases = test_cases(load_dataset(args.dataset), args.limit)
     if args.pair_views:
         cases = paired(cases)
+    views = withheld([case.view for case in cases], args.withhold_viewpoint)
+    cases = [dataclasses.replace(case, view=view) for case, view in zip(cases, views, strict=True)]
     rows: list[dict] = []
     for n, case in enumerate(cases, 1):
         case_rows = evaluate_case(case, args.gripper, args.transfer, args.epsilon, sweep)
@@ -263,6 +282,7 @@ def run(args: argparse.Namespace) -> int:
     report = {
         "dataset": str(args.dataset), "gripper": args.gripper, "transfer": args.transfer, "k_u": args.k_u,
         "epsilon": args.epsilon, "max_views": args.max_views, "pair_views": args.pair_views,
+        "withhold_viewpoint": args.withhold_viewpoint,
         "seconds": time.perf_counter() - start,
         "overall": summarise(headline),
         "per_class": {c: {**summarise([r for r in headline if r["class"] == c]),
@@ -282,6 +302,8 @@ def run(args: argparse.Namespace) -> int:
 
 def to_markdown(report: dict) -> str:
     views = "two views merged" if report.get("pair_views") else f"up to {report.get('max_views', 1)} view(s)"
+    if report.get("withhold_viewpoint"):
+        views += " without their cameras (estimated)"
     lines = [f"# Grasp part success (class transfer, {report['gripper']}, transfer {report['transfer']}, "
              f"K_u = {report['k_u']}, epsilon = {report['epsilon']}, {views} per request)", "",
              "| class | requests | top-1 % | top-5 % | no grasp % | top-1 given a grasp % | feasible | "

@@ -17,7 +17,14 @@ import argparse
 import time
 from typing import TYPE_CHECKING
 
-from bench.arguments import add_pair_views, dataset_folder, output_file, pick_objects
+from bench.arguments import (
+    add_pair_views,
+    add_withhold_viewpoint,
+    dataset_folder,
+    output_file,
+    pick_objects,
+    withheld,
+)
 from bench.report import pct, refusal, write_report
 
 if TYPE_CHECKING:
@@ -38,6 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--modes", default=",".join(MODES), help="self, class or both")
     parser.add_argument("--objects", nargs="*", default=None, help="only these test objects")
     add_pair_views(parser)
+    add_withhold_viewpoint(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -58,7 +66,9 @@ def run(args: argparse.Namespace) -> int:
     check_scored(objects, args.objects)
     with threadpool_limits(limits=1):  # as a worker does: BLAS threads oversubscribe busy cores badly
         report = evaluate(objects, methods, modes, args.objects,
-                          progress=lambda line: print(line, flush=True), pair_views=args.pair_views)
+                          progress=lambda line: print(line, flush=True), pair_views=args.pair_views,
+                          withhold_viewpoint=args.withhold_viewpoint)
+        report["withhold_viewpoint"] = args.withhold_viewpoint
     markdown = write_report(args.out, report, to_markdown(report))
     print(to_markdown(report))
     print(f"wrote {args.out} and {markdown}")
@@ -78,9 +88,10 @@ def check_scored(objects: list, only: list[str] | None = None) -> None:
 
 
 def evaluate(objects: list, methods: list[str], modes: list[str], only: list[str] | None = None,
-             progress=None, pair_views: bool = False) -> dict:
+             progress=None, pair_views: bool = False, withhold_viewpoint: bool = False) -> dict:
     """Run the study on DatasetObjects; returns {"summary", "table1", "cases", "views", "failed"}. pair_views:
-    each view is planned together with the object's next one (bench.dataset.View.merged_with)."""
+    each view is planned together with the object's next one (bench.dataset.View.merged_with);
+    withhold_viewpoint: the views' requests leave their cameras out (bench.dataset.View.camera_withheld)."""
     from bench.cases import test_objects
     from bench.dataset import by_name, paired_views
     from pipeline.errors import PipelineError
@@ -98,7 +109,8 @@ def evaluate(objects: list, methods: list[str], modes: list[str], only: list[str
 
     cases, views, failed = [], [], []
     for obj in test_objects(objects, only):
-        for view in (paired_views(obj.views()) if pair_views else obj.views()) + obj.cuts():
+        views_of = paired_views(obj.views()) if pair_views else obj.views()
+        for view in withheld(views_of, withhold_viewpoint) + obj.cuts():
             try:
                 entry, view_cases = evaluate_view(obj, view, named[obj.reference], model, methods, modes,
                                                   progress)
@@ -123,13 +135,14 @@ def evaluate_view(obj, view, reference, model, methods: list[str], modes: list[s
     from bench.cases import view_params
     from bench.dataset import chamfer_mm, function_mae
     from pipeline.cloud import Cloud
-    from pipeline.run import observe
+    from pipeline.run import observe, resolve_viewpoint
     from pipeline.transfer import transfer
 
     true_vertices = np.asarray(obj.mesh.vertices)
     is_cut = view.T_world_camera is None
     start = time.perf_counter()
-    cloud, recon, seen_free = observe(Cloud(view.points), view_params(view))
+    params, _ = resolve_viewpoint(Cloud(view.points), view_params(view))  # a withheld camera: estimated
+    cloud, recon, seen_free = observe(Cloud(view.points), params)
     seconds_recon = time.perf_counter() - start
     observed_object = view.to_object(view.points)
     recon_object = view.to_object(recon.vertices)
@@ -147,7 +160,7 @@ def evaluate_view(obj, view, reference, model, methods: list[str], modes: list[s
         values = np.stack([ref.function(t) for t in tasks], axis=1)
         for method in methods:
             result = transfer(model(ref.name), values, recon, cloud.points, view.support_plane, method,
-                              viewpoint=view.viewpoint, up=up, scale=mode == "class", cache=cache,
+                              viewpoint=params.camera, up=up, scale=mode == "class", cache=cache,
                               free=seen_free)
             for i, task in enumerate(tasks):
                 mae, mae_full = function_mae(observed_object, recon_object, result.values[:, i],
@@ -241,7 +254,8 @@ def to_markdown(report: dict) -> str:
     def fmt(x) -> str:
         return "-" if x is None else f"{x:.3f}"
 
-    lines = ["## Function MAE (median over views x tasks; observed points / all true vertices)", "",
+    cameras = ", views sent without their cameras" if report.get("withhold_viewpoint") else ""
+    lines = [f"## Function MAE (median over views x tasks; observed points / all true vertices{cameras})", "",
              "| mode | method | views | views (full) | cuts | median s | median CPU s |",
              "|---|---|---|---|---|---|---|"]
     for key, s in report["summary"].items():

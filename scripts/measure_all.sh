@@ -52,6 +52,13 @@ done
 measure frame_check_camera_pg70 .venv/bin/python scripts/frame_check.py --camera-frame --gripper pg70 --compare
 measure frame_check_camera_wsg50 .venv/bin/python scripts/frame_check.py --camera-frame --gripper wsg50 --compare
 measure frame_check_far_no_table .venv/bin/python scripts/frame_check.py --far 1 --no-table --compare
+measure viewpoint_check .venv/bin/python scripts/viewpoint_check.py
+measure eval_transfer_withheld $tigrasp eval transfer --dataset $DATASET --modes class --methods default,icp \
+    --withhold-viewpoint --out "$OUT/eval_transfer_withheld.json"
+measure eval_grasps_wsg50_withheld $tigrasp eval grasps --dataset $DATASET --gripper wsg50 --k-u-sweep 0.8 \
+    --withhold-viewpoint --out "$OUT/eval_grasps_wsg50_withheld.json"
+measure eval_grasps_pg70_withheld $tigrasp eval grasps --dataset $DATASET --withhold-viewpoint \
+    --out "$OUT/eval_grasps_pg70_withheld.json"
 for gripper in pg70 wsg50; do
     for fault in "noise-mm 0" "noise-mm 1.5" "noise-mm 3" "flying 0.03" "edge-flying 0.5"; do
         read -r option value <<< "$fault"

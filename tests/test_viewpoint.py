@@ -85,3 +85,16 @@ def test_a_cup_sent_without_its_camera_gets_its_size_from_the_estimate(dataset):
     given = stack_mae(view_params(view))
     assert without > 0.12
     assert estimated < 0.05 and estimated < given + 0.02
+
+
+def test_withheld_views_keep_their_table_and_lose_their_cameras(dataset):
+    from bench.arguments import withheld
+    from bench.dataset import paired_views
+
+    views = dataset["ycb_025_mug"].views()
+    assert withheld(views, False) is views
+    for view in withheld(views + paired_views(views), True):
+        params = view_params(view)
+        assert view.viewpoint is None and params.viewpoint is None and params.views is None
+        assert params.support_plane == (0.0, 0.0, 1.0, 0.0)
+        assert view.T_world_camera is not None  # still a rendered view, not a cut
