@@ -34,11 +34,12 @@ def fibonacci_sphere(n: int) -> np.ndarray:
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
-def visible_fraction(cloud, n_points: int, camera: np.ndarray) -> float:
+def visible_fraction(cloud, camera: np.ndarray) -> float:
     """Share of an open3d cloud's points that hidden-point removal keeps from camera (3,)."""
-    reach = float(np.linalg.norm(np.asarray(cloud.points) - camera, axis=1).max())
+    points = np.asarray(cloud.points)
+    reach = float(np.linalg.norm(points - camera, axis=1).max())
     _, kept = cloud.hidden_point_removal(camera, RADIUS_FACTOR * reach)
-    return len(kept) / n_points
+    return len(kept) / len(points)
 
 
 def estimate_viewpoint(points: np.ndarray, plane: np.ndarray) -> np.ndarray:
@@ -56,9 +57,8 @@ def estimate_viewpoint(points: np.ndarray, plane: np.ndarray) -> np.ndarray:
     distance = max(DISTANCE, DIAMETERS * float(np.linalg.norm(np.ptp(points, axis=0))))
 
     def best_of(directions: np.ndarray) -> np.ndarray:
-        # only cameras above the table, and never level with the cloud's centre on the far side of it
-        directions = directions[directions @ up >= 0.0]
-        seen = [visible_fraction(cloud, len(points), centre + distance * d) for d in directions]
+        directions = directions[directions @ up >= 0.0]  # above the table (module docstring)
+        seen = [visible_fraction(cloud, centre + distance * d) for d in directions]
         return directions[int(np.argmax(seen))]
 
     direction = best_of(fibonacci_sphere(2 * N_COARSE))
