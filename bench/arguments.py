@@ -84,6 +84,14 @@ def add_withhold_viewpoint(parser: argparse.ArgumentParser) -> None:
                              "(the pipeline estimates one: pipeline.viewpoint)")
 
 
+def withheld_with_more_views(args: argparse.Namespace) -> str | None:
+    """What is wrong with --withhold-viewpoint next to --max-views above 1, or None."""
+    if args.withhold_viewpoint and args.max_views > 1:
+        return ("--withhold-viewpoint: a robot that does not send its camera sends no next views' either: "
+                "give it without --max-views")
+    return None
+
+
 def withheld(views: list, withhold: bool) -> list:
     """The views (bench.dataset.View) with their cameras withheld from the requests, when withhold."""
     import dataclasses

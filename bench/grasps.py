@@ -23,6 +23,7 @@ from bench.arguments import (
     output_file,
     view_count,
     withheld,
+    withheld_with_more_views,
 )
 from bench.dataset import DEFAULT_DATASET
 from bench.report import pct, write_report
@@ -107,10 +108,13 @@ def refused(code: str) -> dict:
 def plan_view(view, reference, tasks: list[str], params, true_vertices, region) -> dict[str, dict]:
     """grasp_outcome per task of one view (one transfer for all): reference a bench.cases.PreparedReference,
     true_vertices (V, 3) object frame, region(task) -> (V,) bool the true part."""
+    from pipeline.cloud import Cloud
     from pipeline.errors import PipelineError
     from pipeline.nograsp import posed_part
+    from pipeline.run import resolve_viewpoint
 
     try:
+        params, _ = resolve_viewpoint(Cloud(view.points), params)  # a withheld camera: estimated
         cleaned, recon, g_all, moved, seen_free = transferred(view, reference, tasks, params)
     except PipelineError as exc:
         return {task: refused(exc.code) for task in tasks}
@@ -255,9 +259,8 @@ def run(args: argparse.Namespace) -> int:
     if args.pair_views and args.max_views > 1:
         print("--pair-views plans two views already: give it without --max-views")
         return 2
-    if args.withhold_viewpoint and args.max_views > 1:
-        print("--withhold-viewpoint: a robot that does not send its camera sends no next views' either: give "
-              "it without --max-views")
+    if withheld_with_more_views(args):
+        print(withheld_with_more_views(args))
         return 2
     sweep = sorted({round(float(k), 3) for k in args.k_u_sweep.split(",")} | {round(args.k_u, 3)})
     start = time.perf_counter()

@@ -18,7 +18,14 @@ import argparse
 from collections import Counter
 from pathlib import Path
 
-from bench.arguments import dataset_folder, gripper_names, output_file, view_count
+from bench.arguments import (
+    add_withhold_viewpoint,
+    dataset_folder,
+    gripper_names,
+    output_file,
+    view_count,
+    withheld_with_more_views,
+)
 from bench.dataset import DEFAULT_DATASET
 from bench.grasps import summarise
 from bench.procedural import CLASSES
@@ -71,21 +78,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="views per request: after an answer with a suggested viewpoint (no grasp, or "
                              "grasps on a pose the view left open), look again from there (default 1: each "
                              "rendered view on its own)")
+    add_withhold_viewpoint(parser)
 
 
 def evaluate_view(instance, reference, T_world_object, T_world_camera, points, feasible: dict[str, bool],
-                  gripper: str) -> list[dict]:
+                  gripper: str, withhold_viewpoint: bool = False) -> list[dict]:
     """One row per task of one rendered view: top-1 / top-5 part success, grasps found, the no-grasp reason
     and the answer's suggested_viewpoint.
 
     reference: a bench.cases.PreparedReference of the class; points: (N, 3) world frame; feasible: task ->
-    whether the hand can grasp the true part at all."""
+    whether the hand can grasp the true part at all; withhold_viewpoint: the request leaves the camera out."""
     import numpy as np
 
     from bench.dataset import View
     from bench.grasps import plan_view
 
-    view = View(instance.name, "view", 0, points, T_world_object, T_world_camera)
+    view = View(instance.name, "view", 0, points, T_world_object, T_world_camera,
+                camera_withheld=withhold_viewpoint)
     tasks = [t for t in instance.regions if t in reference.task_values]
     outcomes = plan_view(view, reference, tasks, params_for(gripper)(view),
                          np.asarray(instance.mesh.vertices), instance.region)
@@ -119,10 +128,11 @@ def scene_rng(seed: int, instance):
 
 def evaluate(references: dict, counts: dict[str, int], n_views: int, seed: int, gripper: str,
              progress=None, elevation: tuple[float, float] = (20.0, 60.0),
-             max_views: int = 1) -> tuple[list[dict], list[dict]]:
+             max_views: int = 1, withhold_viewpoint: bool = False) -> tuple[list[dict], list[dict]]:
     """Build, place, render (cameras ``elevation`` degrees above the table) and plan every instance; with
     max_views > 1 a request answered with a suggested viewpoint (bench.grasps.wants_view) looks again from
-    there (the first views are the same either way). references: class -> PreparedReference. Returns
+    there (the first views are the same either way); withhold_viewpoint: the requests leave the cameras
+    out (the pipeline estimates them). references: class -> PreparedReference. Returns
     (rows, objects): a row per view and task, and each object's drawn parameters and placement."""
     import math
     import tempfile
@@ -149,7 +159,7 @@ def evaluate(references: dict, counts: dict[str, int], n_views: int, seed: int, 
                 views = [stage.random_view(rng, elevation) for _ in range(n_views)]
                 for v, (T_world_camera, points) in enumerate(views):
                     first = evaluate_view(instance, reference, T_world_object, T_world_camera, points,
-                                          feasible, gripper)
+                                          feasible, gripper, withhold_viewpoint)
                     seen = (points, T_world_camera[:3, 3])
                     view_rows = [look_again(stage, {**r, "view": v}, seen, reference, params_for(gripper),
                                             true_vertices, instance.region, rng, max_views) for r in first]
@@ -193,14 +203,17 @@ def run(args: argparse.Namespace) -> int:
 
     from threadpoolctl import threadpool_limits
 
+    if withheld_with_more_views(args):
+        print(withheld_with_more_views(args))
+        return 2
     start = time.perf_counter()
     with threadpool_limits(limits=1):  # as a worker does: BLAS threads oversubscribe busy cores badly
         references = load_references(args.dataset, args.objects_per_class)
         rows, objects = evaluate(references, args.objects_per_class, args.views, args.seed, args.gripper,
                                  progress=lambda line: print(line, flush=True), elevation=args.elevation,
-                                 max_views=args.max_views)
+                                 max_views=args.max_views, withhold_viewpoint=args.withhold_viewpoint)
     settings = {"dataset": str(args.dataset), "gripper": args.gripper, "seed": args.seed, "views": args.views,
-                "max_views": args.max_views,
+                "max_views": args.max_views, "withhold_viewpoint": args.withhold_viewpoint,
                 "elevation_deg": list(args.elevation),
                 "objects_per_class": args.objects_per_class,
                 "references": {c: REFERENCES[c] for c in references}, "seconds": time.perf_counter() - start}
@@ -228,9 +241,10 @@ def to_markdown(result: dict) -> str:
     rule = "|---" * 12 + "|"
     counts = ", ".join(f"{n} {c}" for c, n in s["objects_per_class"].items())
     low, high = s["elevation_deg"]
+    cameras = ", sent without their cameras" if s.get("withhold_viewpoint") else ""
     lines = [f"# Grasp part success on procedural objects ({s['gripper']}, seed {s['seed']}: {counts}; "
              f"{s['views']} views each from {low:g}-{high:g} degrees above the table, up to "
-             f"{s.get('max_views', 1)} per request; {s['seconds']:.0f} s)",
+             f"{s.get('max_views', 1)} per request{cameras}; {s['seconds']:.0f} s)",
              "",
              "| class " + head, rule]
     lines += [_line(c, v) for c, v in result["per_class"].items()] + [_line("overall", s), ""]

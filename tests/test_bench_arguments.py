@@ -38,6 +38,14 @@ def test_bad_arguments_are_refused_with_the_choices(argv, says, tmp_path, capsys
     assert not (tmp_path / "out.json").exists()
 
 
+@pytest.mark.parametrize("command", [["eval", "grasps"], ["eval", "novel"]])
+def test_withheld_cameras_and_more_views_are_refused_together(command, tmp_path, capsys):
+    out = tmp_path / "out.json"
+    assert main([*command, "--withhold-viewpoint", "--max-views", "2", "--out", str(out)]) == 2
+    assert "give it without --max-views" in capsys.readouterr().out
+    assert not out.exists()
+
+
 @pytest.mark.parametrize("argv", [["eval", "transfer"], ["bench", "reconstruct"], ["sim"]])
 def test_unknown_objects_are_named_with_the_choices(argv, tmp_path):
     with pytest.raises(SystemExit) as stop:
