@@ -59,6 +59,12 @@ measure eval_grasps_wsg50_withheld $tigrasp eval grasps --dataset $DATASET --gri
     --withhold-viewpoint --out "$OUT/eval_grasps_wsg50_withheld.json"
 measure eval_grasps_pg70_withheld $tigrasp eval grasps --dataset $DATASET --withhold-viewpoint \
     --out "$OUT/eval_grasps_pg70_withheld.json"
+measure eval_transfer_pairs_withheld $tigrasp eval transfer --dataset $DATASET --pair-views --modes class \
+    --methods default --withhold-viewpoint --out "$OUT/eval_transfer_pairs_withheld.json"
+for gripper in pg70 wsg50; do
+    measure "eval_novel_${gripper}_withheld" $tigrasp eval novel --dataset $DATASET --gripper $gripper \
+        --withhold-viewpoint --out "$OUT/eval_novel_${gripper}_withheld.json"
+done
 for gripper in pg70 wsg50; do
     for fault in "noise-mm 0" "noise-mm 1.5" "noise-mm 3" "flying 0.03" "edge-flying 0.5"; do
         read -r option value <<< "$fault"
