@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from bench.arguments import dataset_folder, gripper_names, output_file
+from bench.arguments import add_withhold_viewpoint, dataset_folder, gripper_names, output_file, withheld
 from bench.dataset import DEFAULT_DATASET
 from bench.report import refusal, write_report
 
@@ -20,9 +20,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gripper", default="pg70", choices=gripper_names())
     parser.add_argument("--all-tasks", action="store_true", help="one request per task, not per view")
     parser.add_argument("--limit", type=int, help="only the first N test views")
+    add_withhold_viewpoint(parser)
 
 
 def run(args: argparse.Namespace) -> int:
+    import dataclasses
     import os
     import platform
     import resource
@@ -36,6 +38,8 @@ def run(args: argparse.Namespace) -> int:
 
     start = time.perf_counter()
     cases = test_cases(load_dataset(args.dataset), args.limit, groundtruth=False)
+    views = withheld([case.view for case in cases], args.withhold_viewpoint)
+    cases = [dataclasses.replace(case, view=view) for case, view in zip(cases, views, strict=True)]
     requests, failed = [], []
     for case in cases:
         params = view_params(case.view, gripper=args.gripper)
@@ -58,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     report = {
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
                     "python": platform.python_version()},
-        "n_requests": len(requests), "gripper": args.gripper,
+        "n_requests": len(requests), "gripper": args.gripper, "withhold_viewpoint": args.withhold_viewpoint,
         "end_to_end": percentiles([r["timings"]["total"] for r in requests]),
         "stages": {s: percentiles([r["timings"][s] for r in requests if s in r["timings"]]) for s in stages},
         "reference_preparation_cold": {"per_reference": references,
@@ -74,8 +78,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def to_markdown(report: dict) -> str:
+    cameras = ", views sent without their cameras" if report.get("withhold_viewpoint") else ""
     lines = [f"# Pipeline speed ({report['n_requests']} requests, {report['machine']['cpus']} CPUs, "
-             f"reference precomputed)", "", "| stage | median s | p90 s | max s |", "|---|---|---|---|"]
+             f"reference precomputed{cameras})", "",
+             "| stage | median s | p90 s | max s |", "|---|---|---|---|"]
     rows = [*report["stages"].items(), ("end to end", report["end_to_end"])]
     lines += [f"| {name} | {s['median']:.3f} | {s['p90']:.3f} | {s['max']:.3f} |"
               for name, s in rows if s["n"]]

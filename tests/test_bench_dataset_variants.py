@@ -162,6 +162,15 @@ def test_a_refused_view_is_listed_and_the_others_are_measured(sparse, tmp_path, 
     assert "too_few_points" in (tmp_path / "out" / "report.md").read_text()
 
 
+def test_views_sent_without_their_cameras_are_planned_on_an_estimate(fruit, tmp_path):
+    code, given = run(["bench", "pipeline"], fruit, tmp_path)
+    assert code == 0 and not any("estimate_viewpoint" in r["timings"] for r in given["requests"])
+    code, withheld = run(["bench", "pipeline", "--withhold-viewpoint"], fruit, tmp_path)
+    assert code == 0 and withheld["withhold_viewpoint"] and len(withheld["requests"]) == 1
+    assert withheld["stages"]["estimate_viewpoint"]["median"] > 0.0
+    assert "without their cameras" in (tmp_path / "out" / "report.md").read_text()
+
+
 def test_eval_grasps_counts_a_refused_view_as_no_grasp(sparse, tmp_path):
     code, report = run(["eval", "grasps", "--k-u-sweep", "0.8"], sparse, tmp_path)
     assert code == 0
