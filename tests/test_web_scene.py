@@ -177,6 +177,9 @@ def test_a_job_of_several_views_shows_each_camera() -> None:
     guessed = {"suggested_viewpoint": [0.0, 0.4, 0.5], "pose_ambiguous": True, "pose_spread_deg": 140.0,
                "pose_support": 0.07}
     assert job_cameras(views, guessed)[-1][2] == "look from here: the pose is a guess"
+    estimated = job_cameras({"viewpoint": None}, {"estimated_viewpoint": [0.3, 0.3, 0.5]})
+    assert [(key, label) for key, _, label, _ in estimated] == [
+        ("estimated_viewpoint", "camera (estimated: none was sent)")]
     assert pose_warning(guessed) == (
         ". **The pose is a guess:** the view leaves the object's turn open by ±140°, and the best grasp "
         "stays on the task's part for 7 % of those turns")

@@ -72,10 +72,13 @@ def region_rule(params: dict) -> str:
 
 def job_cameras(params: dict, stats: dict) -> list[tuple[str, list[float], str, tuple[int, int, int]]]:
     """(scene name, position, label, colour) of each camera to draw for a job: the request's camera, or each
-    view's for a cloud of several views, and where the answer suggests to look from: the part was hidden,
-    or the grasps rest on a pose the view left open. params, stats: the Result's."""
+    view's for a cloud of several views, the camera the service estimated for a view sent without it, and
+    where the answer suggests to look from: the part was hidden, or the grasps rest on a pose the view left
+    open. params, stats: the Result's."""
     grey, green = (120, 120, 120), (20, 160, 60)
-    cameras = [("viewpoint", params.get("viewpoint"), "camera", grey)]
+    cameras = [("viewpoint", params.get("viewpoint"), "camera", grey),
+               ("estimated_viewpoint", stats.get("estimated_viewpoint"), "camera (estimated: none was sent)",
+                grey)]
     cameras += [(f"views/{k}", view["viewpoint"], f"camera of view {k}", grey)
                 for k, view in enumerate(params.get("views") or [])]
     why = "the pose is a guess" if stats.get("pose_ambiguous") else "the part was hidden"
