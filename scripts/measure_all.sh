@@ -23,6 +23,8 @@ tigrasp=.venv/bin/tigrasp
 measure bench_reconstruct $tigrasp bench reconstruct --dataset $DATASET --out "$OUT/bench_reconstruct.json"
 measure bench_pipeline $tigrasp bench pipeline --dataset $DATASET --out "$OUT/bench_pipeline.json"
 measure bench_service $tigrasp bench service --out "$OUT/bench_service.json"
+measure bench_pipeline_withheld $tigrasp bench pipeline --dataset $DATASET --withhold-viewpoint \
+    --out "$OUT/bench_pipeline_withheld.json"
 measure bench_reconstruct_pairs $tigrasp bench reconstruct --dataset $DATASET --pair-views \
     --out "$OUT/bench_reconstruct_pairs.json"
 measure eval_transfer $tigrasp eval transfer --dataset $DATASET --out "$OUT/eval_transfer.json"
