@@ -46,25 +46,27 @@ def estimate_viewpoint(points: np.ndarray, plane: np.ndarray) -> np.ndarray:
     """The camera position (3,) of a single-view cloud (N, 3) resting on the support plane (4,)."""
     import open3d as o3d
 
-    from pipeline.cloud import voxel_downsample, voxel_for_count
+    from pipeline.cloud import scene_frame, voxel_downsample, voxel_for_count
 
-    points = np.asarray(points, float)
+    # searched in the scene's frame (the table's normal up), so the estimate turns with the scene, whatever
+    # the robot's axes
+    frame = scene_frame(np.asarray(points, float), plane, None)
+    points = frame.to_canonical(np.asarray(points, float))
     if len(points) > N_POINTS:
         points = points[voxel_downsample(points, voxel_for_count(points, N_POINTS))]
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     centre = points.mean(axis=0)
-    up = plane[:3]
     distance = max(DISTANCE, DIAMETERS * float(np.linalg.norm(np.ptp(points, axis=0))))
 
     def best_of(directions: np.ndarray) -> np.ndarray:
-        directions = directions[directions @ up >= 0.0]  # above the table (module docstring)
+        directions = directions[directions[:, 2] >= 0.0]  # above the table (module docstring)
         seen = [visible_fraction(cloud, centre + distance * d) for d in directions]
         return directions[int(np.argmax(seen))]
 
     direction = best_of(fibonacci_sphere(2 * N_COARSE))
     for half_angle, count in REFINE:
         direction = best_of(np.vstack([direction, cone(direction, half_angle, count)]))
-    return centre + distance * direction
+    return frame.from_canonical((centre + distance * direction)[None])[0]
 
 
 def cone(axis: np.ndarray, half_angle_deg: float, n: int) -> np.ndarray:

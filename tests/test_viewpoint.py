@@ -98,3 +98,17 @@ def test_withheld_views_keep_their_table_and_lose_their_cameras(dataset):
         assert view.viewpoint is None and params.viewpoint is None and params.views is None
         assert params.support_plane == (0.0, 0.0, 1.0, 0.0)
         assert view.T_world_camera is not None  # still a rendered view, not a cut
+
+
+def test_the_estimate_turns_with_the_robots_frame(dataset):
+    """The same scene in a frame turned 137 deg about the table's normal and raised 0.75 m: the estimate is
+    the same camera, moved with it."""
+    from scipy.spatial.transform import Rotation
+
+    view = dataset["ycb_025_mug"].views()[1]
+    R, t = Rotation.from_euler("z", 137, degrees=True).as_matrix(), np.array([0.3, -0.2, 0.75])
+    points = clean_cloud(Cloud(view.points), 600, None, TABLE).points
+    moved_points = points @ R.T + t
+    moved_table = np.array([0.0, 0.0, 1.0, -0.75])
+    camera = estimate_viewpoint(points, TABLE)
+    assert np.allclose(estimate_viewpoint(moved_points, moved_table), R @ camera + t, atol=1e-6)
