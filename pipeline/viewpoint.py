@@ -7,7 +7,7 @@ fine. From below, a single view's shell is as visible as from the front (its inn
 only positions above the support plane are tried: the table hides everything under it. The distance is not
 measured (a view's perspective says little about it); the estimate is placed at ``DISTANCE``, or further for
 a large object, as cameras look at tabletop objects. Measured (README, "Without the camera's position"):
-the estimate's direction is a median 10.7 deg off the camera's over the dataset's views, and the class
+the estimate's direction is a median 9.4 deg off the camera's over the dataset's views, and the class
 transfer and the grasps are then as good as with the true camera.
 
 Arrays: points (N, 3) metres in the cloud frame; plane (4,) [nx, ny, nz, d] with a unit normal pointing up.
