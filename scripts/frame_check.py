@@ -3,13 +3,15 @@ planned as ``tigrasp eval grasps`` plans them (class transfer, K_u = 0.8, epsilo
 moved into a robot frame: turned by YAW degrees about the table's normal and raised by HEIGHT metres, or, with
 --camera-frame, into each view's camera optical frame (z forward, y down: what a depth driver publishes, the
 table tilted in it); the table plane and the camera move with the cloud. --far KM puts the robot frame's
-origin KM kilometres away (a map frame); --no-table sends no support plane (gravity is then the frame's z).
+origin KM kilometres away (a map frame); --no-table sends no support plane (gravity is then the frame's z);
+--withhold-viewpoint sends no camera position (the pipeline estimates one on the table).
 Prints top-1 part success and the no-grasp rate. With --compare the requests are also planned in the
 dataset's own frame (with the same table option), and those whose answer differs are listed.
 
     .venv/bin/python scripts/frame_check.py --yaw 137 --height 0.75 [--gripper pg70] [--compare]
     .venv/bin/python scripts/frame_check.py --camera-frame [--gripper pg70] [--compare]
     .venv/bin/python scripts/frame_check.py --far 1 --no-table [--compare]
+    .venv/bin/python scripts/frame_check.py --yaw 137 --height 0.75 --withhold-viewpoint [--compare]
 """
 
 from __future__ import annotations
@@ -42,9 +44,10 @@ def camera_frame(view: View) -> np.ndarray:
 
 
 def outcomes(cases: list, robot_frame: Callable[[View], np.ndarray], gripper: str,
-             table: bool = True) -> dict[tuple[str, str, str], str]:
+             table: bool = True, camera: bool = True) -> dict[tuple[str, str, str], str]:
     """Per request (object, view, task): "right part", "wrong part" or "no grasp", planned with the scene
-    moved by robot_frame(view) (4, 4: world -> the frame the robot sends); table: send the support plane."""
+    moved by robot_frame(view) (4, 4: world -> the frame the robot sends); table: send the support plane;
+    camera: send the viewpoint."""
     answers = {}
     for case in cases:
         view = case.view
@@ -52,7 +55,8 @@ def outcomes(cases: list, robot_frame: Callable[[View], np.ndarray], gripper: st
         rotation, shift = T[:3, :3], T[:3, 3]
         normal = rotation @ [0.0, 0.0, 1.0]
         params = PlanParams(support_plane=[*normal.tolist(), float(-normal @ shift)] if table else None,
-                            viewpoint=(rotation @ view.viewpoint + shift).tolist(), gripper=gripper,
+                            viewpoint=(rotation @ view.viewpoint + shift).tolist() if camera else None,
+                            gripper=gripper,
                             max_grasps=5)
         cloud = Cloud(view.points @ rotation.T + shift)
         for task in case.tasks:
@@ -80,6 +84,7 @@ def main() -> None:
     parser.add_argument("--height", type=float, default=0.0, help="metres the table is raised")
     parser.add_argument("--far", type=float, default=0.0, help="kilometres from the frame's origin")
     parser.add_argument("--no-table", action="store_true", help="send no support plane")
+    parser.add_argument("--withhold-viewpoint", action="store_true", help="send no camera position")
     parser.add_argument("--camera-frame", action="store_true",
                         help="each view in its camera's optical frame instead (--yaw and --height unused)")
     parser.add_argument("--compare", action="store_true",
@@ -93,11 +98,12 @@ def main() -> None:
         frame, robot_frame = (f"turned {args.yaw:g} deg, table +{args.height:g} m, {args.far:g} km away",
                               turned_and_raised(args.yaw, args.height, 1000.0 * args.far))
     table = not args.no_table
-    without = "" if table else ", no support plane"
-    moved = outcomes(cases, robot_frame, args.gripper, table)
+    camera = not args.withhold_viewpoint
+    without = ("" if table else ", no support plane") + ("" if camera else ", no viewpoint")
+    moved = outcomes(cases, robot_frame, args.gripper, table, camera)
     print(summary(moved, frame + without, args.gripper))
     if args.compare:
-        own = outcomes(cases, turned_and_raised(0.0, 0.0), args.gripper, table)
+        own = outcomes(cases, turned_and_raised(0.0, 0.0), args.gripper, table, camera)
         print(summary(own, "the dataset's frame" + without, args.gripper))
         differing = [key for key in own if own[key] != moved[key]]
         for obj, view, task in differing:

@@ -55,6 +55,10 @@ measure frame_check_camera_pg70 .venv/bin/python scripts/frame_check.py --camera
 measure frame_check_camera_wsg50 .venv/bin/python scripts/frame_check.py --camera-frame --gripper wsg50 --compare
 measure frame_check_far_no_table .venv/bin/python scripts/frame_check.py --far 1 --no-table --compare
 measure viewpoint_check .venv/bin/python scripts/viewpoint_check.py
+measure frame_check_withheld .venv/bin/python scripts/frame_check.py --yaw 137 --height 0.75 --withhold-viewpoint \
+    --compare
+measure frame_check_camera_withheld .venv/bin/python scripts/frame_check.py --camera-frame --withhold-viewpoint \
+    --compare
 measure eval_transfer_withheld $tigrasp eval transfer --dataset $DATASET --modes class --methods default,icp \
     --withhold-viewpoint --out "$OUT/eval_transfer_withheld.json"
 measure eval_grasps_wsg50_withheld $tigrasp eval grasps --dataset $DATASET --gripper wsg50 --k-u-sweep 0.8 \
