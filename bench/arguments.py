@@ -99,6 +99,14 @@ def withheld(views: list, withhold: bool) -> list:
     return [dataclasses.replace(v, camera_withheld=True) for v in views] if withhold else views
 
 
+def withheld_cases(cases: list, withhold: bool) -> list:
+    """The cases (bench.cases.Case: a view each) with their views' cameras withheld, when withhold."""
+    import dataclasses
+
+    views = withheld([case.view for case in cases], withhold)
+    return [dataclasses.replace(case, view=view) for case, view in zip(cases, views, strict=True)]
+
+
 def view_count(value: str) -> int:
     """argparse type of --views and --max-views: an integer in [1, 20]."""
     try:

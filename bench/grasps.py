@@ -22,7 +22,7 @@ from bench.arguments import (
     gripper_names,
     output_file,
     view_count,
-    withheld,
+    withheld_cases,
     withheld_with_more_views,
 )
 from bench.dataset import DEFAULT_DATASET
@@ -250,7 +250,6 @@ def paired(cases: list) -> list:
 
 
 def run(args: argparse.Namespace) -> int:
-    import dataclasses
     import time
 
     from bench.cases import PAPER_PART_SUCCESS, test_cases
@@ -259,16 +258,16 @@ def run(args: argparse.Namespace) -> int:
     if args.pair_views and args.max_views > 1:
         print("--pair-views plans two views already: give it without --max-views")
         return 2
-    if withheld_with_more_views(args):
-        print(withheld_with_more_views(args))
+    conflict = withheld_with_more_views(args)
+    if conflict:
+        print(conflict)
         return 2
     sweep = sorted({round(float(k), 3) for k in args.k_u_sweep.split(",")} | {round(args.k_u, 3)})
     start = time.perf_counter()
     cases = test_cases(load_dataset(args.dataset), args.limit)
     if args.pair_views:
         cases = paired(cases)
-    views = withheld([case.view for case in cases], args.withhold_viewpoint)
-    cases = [dataclasses.replace(case, view=view) for case, view in zip(cases, views, strict=True)]
+    cases = withheld_cases(cases, args.withhold_viewpoint)
     rows: list[dict] = []
     for n, case in enumerate(cases, 1):
         case_rows = evaluate_case(case, args.gripper, args.transfer, args.epsilon, sweep)

@@ -203,8 +203,9 @@ def run(args: argparse.Namespace) -> int:
 
     from threadpoolctl import threadpool_limits
 
-    if withheld_with_more_views(args):
-        print(withheld_with_more_views(args))
+    conflict = withheld_with_more_views(args)
+    if conflict:
+        print(conflict)
         return 2
     start = time.perf_counter()
     with threadpool_limits(limits=1):  # as a worker does: BLAS threads oversubscribe busy cores badly

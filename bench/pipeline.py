@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from bench.arguments import add_withhold_viewpoint, dataset_folder, gripper_names, output_file, withheld
+from bench.arguments import add_withhold_viewpoint, dataset_folder, gripper_names, output_file, withheld_cases
 from bench.dataset import DEFAULT_DATASET
 from bench.report import refusal, write_report
 
@@ -24,7 +24,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import dataclasses
     import os
     import platform
     import resource
@@ -38,8 +37,7 @@ def run(args: argparse.Namespace) -> int:
 
     start = time.perf_counter()
     cases = test_cases(load_dataset(args.dataset), args.limit, groundtruth=False)
-    views = withheld([case.view for case in cases], args.withhold_viewpoint)
-    cases = [dataclasses.replace(case, view=view) for case, view in zip(cases, views, strict=True)]
+    cases = withheld_cases(cases, args.withhold_viewpoint)
     requests, failed = [], []
     for case in cases:
         params = view_params(case.view, gripper=args.gripper)

@@ -25,13 +25,19 @@ REFINE = ((12.0, 24), (4.0, 24))  # (cone half-angle in degrees, directions) of 
 RADIUS_FACTOR = 100.0  # hidden-point removal's flipping radius, in camera-to-point distances
 
 
-def fibonacci_sphere(n: int) -> np.ndarray:
-    """n unit vectors (n, 3) spread evenly over the sphere (a Fibonacci lattice)."""
+def fibonacci_cap(n: int, depth: float) -> np.ndarray:
+    """n unit vectors (n, 3) spread evenly (a Fibonacci lattice) over the cap of the sphere about +z down to
+    z = 1 - depth (depth 2: the whole sphere)."""
     i = np.arange(n) + 0.5
-    z = 1.0 - 2.0 * i / n
+    z = 1.0 - depth * i / n  # uniform in area over the cap
     r = np.sqrt(1.0 - z * z)
     phi = np.pi * (1.0 + np.sqrt(5.0)) * i
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+def fibonacci_sphere(n: int) -> np.ndarray:
+    """n unit vectors (n, 3) spread evenly over the sphere."""
+    return fibonacci_cap(n, 2.0)
 
 
 def visible_fraction(cloud, camera: np.ndarray) -> float:
@@ -71,12 +77,7 @@ def estimate_viewpoint(points: np.ndarray, plane: np.ndarray) -> np.ndarray:
 
 def cone(axis: np.ndarray, half_angle_deg: float, n: int) -> np.ndarray:
     """n unit vectors (n, 3) spread over the cap of half_angle_deg about the unit axis (3,)."""
-    cap = 1.0 - np.cos(np.radians(half_angle_deg))
-    i = np.arange(n) + 0.5
-    z = 1.0 - cap * i / n  # uniform in area over the cap
-    r = np.sqrt(1.0 - z * z)
-    phi = np.pi * (1.0 + np.sqrt(5.0)) * i
-    local = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+    local = fibonacci_cap(n, 1.0 - np.cos(np.radians(half_angle_deg)))
     helper = np.eye(3)[np.argmin(np.abs(axis))]
     e1 = np.cross(axis, helper)
     e1 /= np.linalg.norm(e1)
