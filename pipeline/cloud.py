@@ -386,6 +386,22 @@ def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | 
     give spikes or mixed edge pixels; off by default, since a clean view loses 0.1-0.7 % of its points to it
     too.
     """
+    points, normals = clean_points(cloud, target_points, viewpoint, support_plane, drop_flying_pixels)
+    if normals is None:
+        return Cloud(points, estimate_normals(points, viewpoint=viewpoint))
+    length = np.linalg.norm(normals, axis=1)
+    normals = normals / np.maximum(length, 1e-12)[:, None]
+    if (length < 1e-9).any():  # zero normals in the input: estimate those
+        normals[length < 1e-9] = estimate_normals(points, viewpoint=viewpoint)[length < 1e-9]
+    # Given normals are trusted as outward unless a camera position says otherwise.
+    return Cloud(points, normals if viewpoint is None else orient_normals(points, normals, viewpoint))
+
+
+def clean_points(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | None = None,
+                 support_plane: np.ndarray | None = None,
+                 drop_flying_pixels: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+    """clean_cloud's points (n, 3) and the given normals of those points (n, 3), or None when the cloud came
+    without: what is left of the cloud before any normal is estimated or oriented."""
     points = validate_cloud(cloud).points
     normals = cloud.normals
     plane = unit_plane(support_plane)
@@ -404,11 +420,4 @@ def clean_cloud(cloud: Cloud, target_points: int = 600, viewpoint: np.ndarray | 
     points, normals = _take(points, normals, np.flatnonzero(remove_outliers(points)))
     if len(points) > target_points:
         points, normals = _take(points, normals, thin_in_scene(points, target_points, plane, viewpoint))
-    if normals is None:
-        return Cloud(points, estimate_normals(points, viewpoint=viewpoint))
-    length = np.linalg.norm(normals, axis=1)
-    normals = normals / np.maximum(length, 1e-12)[:, None]
-    if (length < 1e-9).any():  # zero normals in the input: estimate those
-        normals[length < 1e-9] = estimate_normals(points, viewpoint=viewpoint)[length < 1e-9]
-    # Given normals are trusted as outward unless a camera position says otherwise.
-    return Cloud(points, normals if viewpoint is None else orient_normals(points, normals, viewpoint))
+    return points, normals

@@ -23,9 +23,10 @@ from pipeline import fmap
 from pipeline.meshmap import closest_points, sample_surface, vertex_normals
 from pipeline.nextview import arc_middle, turn_arc
 from pipeline.request import Request, TransferError, prepare_request
+from pipeline.selection import view_signatures
 from pipeline.shapes import MeshError, working_mesh
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 METHODS = ("default", "fm", "icp", "cpd")
 # Model selection in the default: a per-axis scale (one more parameter) or the warp (12 more) is kept only
 # when it lowers the consistency score (score_pose) by this factor; a partial view can be fitted more closely
@@ -56,7 +57,9 @@ class ReferenceModel:
     frame_R, frame_t: the upright canonical frame (x_c = R x + t). samples (P, 3) / sample_normals: an area-
     uniform surface sample in the canonical frame, sample_face (P,) / sample_bary (P, 3) locate it on the
     stored mesh. working_*: the closed, connected working remesh (canonical frame) with maps to/from the
-    stored vertices; evals/evecs/mass: its unit-area LB spectrum; wks (W, n) its WKS.
+    stored vertices; evals/evecs/mass: its unit-area LB spectrum; wks (W, n) its WKS. view_signatures
+    (1 + D, Q): its shape distributions whole and as D virtual depth views see it (pipeline.selection), which
+    choose between the references of a category.
     """
 
     vertices: np.ndarray
@@ -77,6 +80,7 @@ class ReferenceModel:
     mass: np.ndarray
     spectral_scale: float
     wks: np.ndarray
+    view_signatures: np.ndarray
     meta: dict = field(default_factory=dict)
 
     @cached_property
@@ -185,15 +189,18 @@ def prepare_reference(vertices: np.ndarray, faces: np.ndarray, up=(0, 0, 1), n_s
     params = fm_params or fmap.FMParams()
     spec = fmap.spectrum(work.vertices, work.faces, params.k_spectrum)
     t3 = time.perf_counter()
+    signatures = view_signatures(canonical, faces, samples)
+    t4 = time.perf_counter()
     height = np.ptp(canonical[:, 2])
     return ReferenceModel(
         vertices=vertices, faces=faces, up=up, frame_R=frame.R, frame_t=frame.t, samples=samples,
         sample_normals=sample_normals, sample_face=face, sample_bary=bary, working_vertices=work.vertices,
         working_faces=work.faces, to_working=work.to_working, to_stored=work.to_stored, evals=spec.evals,
         evecs=spec.evecs, mass=spec.mass, spectral_scale=spec.scale, wks=fmap.wks(spec, params.n_wks),
+        view_signatures=signatures,
         meta={"n_stored": len(vertices), "n_working": len(work.vertices), "delta": work.delta,
               "height": float(height), "seconds": {"samples": t1 - t0, "working_mesh": t2 - t1,
-                                                   "spectrum": t3 - t2}})
+                                                   "spectrum": t3 - t2, "view_signatures": t4 - t3}})
 
 
 # ----------------------------------------------------------------------------------------------------------

@@ -55,6 +55,8 @@ measure frame_check_camera_pg70 .venv/bin/python scripts/frame_check.py --camera
 measure frame_check_camera_wsg50 .venv/bin/python scripts/frame_check.py --camera-frame --gripper wsg50 --compare
 measure frame_check_far_no_table .venv/bin/python scripts/frame_check.py --far 1 --no-table --compare
 measure viewpoint_check .venv/bin/python scripts/viewpoint_check.py
+measure selection_check .venv/bin/python scripts/selection_check.py
+measure selection_check_whole_surface .venv/bin/python scripts/selection_check.py --whole-surface
 measure frame_check_withheld .venv/bin/python scripts/frame_check.py --yaw 137 --height 0.75 --withhold-viewpoint \
     --compare
 measure frame_check_camera_withheld .venv/bin/python scripts/frame_check.py --camera-frame --withhold-viewpoint \

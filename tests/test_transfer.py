@@ -105,7 +105,7 @@ def test_reference_model_round_trips_through_bytes(shape, copy):
     data = model.to_bytes()
     assert b"pickle" not in data[:200]
     again = ReferenceModel.from_bytes(data)
-    for name in ("vertices", "faces", "samples", "evecs", "wks", "working_vertices"):
+    for name in ("vertices", "faces", "samples", "evecs", "wks", "working_vertices", "view_signatures"):
         np.testing.assert_array_equal(getattr(again, name), getattr(model, name))
     assert (again.to_working != model.to_working).nnz == 0
     assert again.meta == model.meta

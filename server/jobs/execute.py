@@ -11,6 +11,7 @@ import logging
 import math
 import threading
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -23,7 +24,6 @@ from db.models import Job, ReferenceCache, RefObject, TaskVersion
 from db.session import Database, get_database
 from server.errors import ApiError
 from server.jobs import store
-from server.jobs.selection import rank_references
 from server.services import meshes, tasks
 
 log = logging.getLogger("tigrasp.jobs")
@@ -99,6 +99,20 @@ def run_job(database_url: str, job_id: int, heartbeat_seconds: float = 5.0) -> s
         stop.set()
 
 
+@dataclass
+class Candidate:
+    """A reference object with the task, read from the database: what planning with it needs."""
+
+    id: int
+    name: str
+    mesh_hash: str
+    up: list
+    vertices: np.ndarray
+    faces: np.ndarray
+    g: np.ndarray
+    task_version: int
+
+
 def _plan(db: Database, job_id: int, report: Reporter,
           timings: dict[str, float]) -> tuple[dict, dict, int, int]:
     from pipeline.cloud import Cloud
@@ -114,62 +128,80 @@ def _plan(db: Database, job_id: int, report: Reporter,
         params = PlanParams.from_dict(dict(job.params))
         cloud = Cloud(np.ascontiguousarray(cloud_array[:, :3]),
                       np.ascontiguousarray(cloud_array[:, 3:6]) if cloud_array.shape[1] == 6 else None)
-        obj, version, selection = _choose_reference(s, job, cloud.points, report)
-        vertices, faces = meshes.mesh_arrays(obj)
-        g = tasks.vertex_values(version, len(vertices))
-        up, name, reference_id, mesh_hash = obj.up, obj.name, obj.id, obj.mesh_hash
-        task, frame_id = job.task, job.frame_id
-        task_version = version.version
+        candidates = _candidates(s, job)
+        task, frame_id, category = job.task, job.frame_id, job.category
     timings["load"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     report("prepare_reference", 0.0)
-    model = reference_model(db, mesh_hash, vertices, faces, up)
+    models = [reference_model(db, c.mesh_hash, c.vertices, c.faces, c.up) for c in candidates]
     timings["prepare_reference"] = time.perf_counter() - t0
-    reference = Reference(vertices, faces, up=tuple(up), model=model, name=name, id=reference_id)
+    best, selection = 0, None
+    if category is not None:
+        t0 = time.perf_counter()
+        report("select_reference", 0.0)
+        best, selection = _select(candidates, models, cloud, params, category)
+        timings["select_reference"] = time.perf_counter() - t0
+    chosen = candidates[best]
+    reference = Reference(chosen.vertices, chosen.faces, up=tuple(chosen.up), model=models[best],
+                          name=chosen.name, id=chosen.id)
     t0 = time.perf_counter()
-    planned = plan_grasps(reference, g, cloud, params, progress=report, task=task, frame_id=frame_id)
+    planned = plan_grasps(reference, chosen.g, cloud, params, progress=report, task=task, frame_id=frame_id)
     timings["plan_grasps"] = time.perf_counter() - t0
     timings.update({f"plan.{k}": float(v) for k, v in (planned.timings or {}).items()})
     report("store", 1.0)
     result = planned.to_dict()
-    result["reference_object_id"] = reference_id
-    result["task_version"] = task_version
+    result["reference_object_id"] = chosen.id
+    result["task_version"] = chosen.task_version
     if selection is not None:
         result["selection"] = selection
-    return _finite(result), planned.artifacts(), reference_id, task_version
+    return _finite(result), planned.artifacts(), chosen.id, chosen.task_version
 
 
-def _choose_reference(s: Session, job: Job, points: np.ndarray,
-                      report: Reporter) -> tuple[RefObject, TaskVersion, dict | None]:
-    """The requested object and task version, or the best reference of the requested category."""
+def _candidate(obj: RefObject, version: TaskVersion) -> Candidate:
+    vertices, faces = meshes.mesh_arrays(obj)
+    return Candidate(obj.id, obj.name, obj.mesh_hash, list(obj.up), vertices, faces,
+                     tasks.vertex_values(version, len(vertices)), version.version)
+
+
+def _candidates(s: Session, job: Job) -> list[Candidate]:
+    """The requested object with its task version, or every reference of the requested category that has the
+    task (its latest version)."""
     if job.object_id is not None:
         obj = s.get(RefObject, job.object_id)
         if obj is None:
             raise JobFailure("object_not_found", f"reference object {job.object_id} was deleted")
         try:
-            return obj, tasks.get_version(s, obj.id, job.task, job.task_version), None
+            return [_candidate(obj, tasks.get_version(s, obj.id, job.task, job.task_version))]
         except ApiError as exc:
             raise JobFailure("task_not_found", f"task {job.task!r} of object {obj.id} was deleted") from exc
-    report("select_reference", 0.0)
     candidates = []
     for obj in s.scalars(select(RefObject).where(RefObject.category == job.category).order_by(RefObject.id)):
         versions = tasks.active_versions(s, obj.id, job.task)
         if versions:
-            candidates.append((obj, versions[0]))
+            candidates.append(_candidate(obj, versions[0]))
     if not candidates:
         raise JobFailure("no_reference", f"no reference of category {job.category!r} has task {job.task!r}")
-    scores = rank_references(points, [meshes.mesh_arrays(o) for o, _ in candidates])
-    best = int(np.argmin(scores))
-    selection = {
+    return candidates
+
+
+def _select(candidates: list[Candidate], models: list, cloud, params, category: str) -> tuple[int, dict]:
+    """The index of the category's reference whose shape distribution, as a depth camera sees it, is nearest
+    the cleaned cloud's (pipeline.selection), and the result's account of the choice."""
+    from pipeline.cloud import clean_points
+    from pipeline.selection import signature_distances
+
+    cleaned, _ = clean_points(cloud, 600, params.camera, params.plane, params.drop_flying_pixels)
+    distances = signature_distances(cleaned, [m.view_signatures for m in models])
+    ranked = sorted(zip(candidates, distances, strict=True), key=lambda c: c[1])
+    return int(np.argmin(distances)), {
         "method": "d2_shape_distribution",
         "description": "the category's reference with this task whose distribution of distances between "
-                       "surface-point pairs (pose-invariant, size-aware) is nearest the cloud's (earth "
-                       "mover's distance, metres)",
-        "category": job.category,
-        "candidates": [{"object_id": o.id, "name": o.name, "distance": float(d)}
-                       for (o, _), d in sorted(zip(candidates, scores, strict=True), key=lambda c: c[1])],
+                       "surface-point pairs (pose-invariant, size-aware) is nearest the cleaned cloud's, the "
+                       "reference seen as a depth camera sees it from above the table (its nearest view; "
+                       "earth mover's distance, metres)",
+        "category": category,
+        "candidates": [{"object_id": c.id, "name": c.name, "distance": float(d)} for c, d in ranked],
     }
-    return candidates[best][0], candidates[best][1], selection
 
 
 def reference_model(db: Database, mesh_hash: str, vertices: np.ndarray, faces: np.ndarray, up: list) -> Any:

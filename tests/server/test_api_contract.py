@@ -7,7 +7,8 @@ import io
 import httpx
 import numpy as np
 import pytest
-from tigrasp_live import PLAN, World, live_server, middle_band, pg_schema
+import trimesh
+from tigrasp_live import HEIGHT, PLAN, RADIUS, World, live_server, middle_band, pg_schema
 
 from client import ARTIFACTS, ApiError
 
@@ -195,6 +196,30 @@ def test_category_request_names_the_chosen_reference(world: World) -> None:
     selection = result.raw["selection"]
     assert selection["method"] == "d2_shape_distribution"
     assert selection["candidates"][0]["object_id"] == world.object.id
+
+
+def test_a_category_request_plans_with_the_reference_of_the_clouds_size(world: World) -> None:
+    """Three references of one category; the robot's view (the slim bottle's side) is planned with the one of
+    its own size, and the result lists every candidate, nearest first."""
+    sizes = {"tall can": (0.03, 0.22), "slim can": (RADIUS, HEIGHT), "wide can": (0.05, 0.08)}
+    ids = {}
+    try:
+        for name, (radius, height) in sizes.items():
+            mesh = trimesh.creation.cylinder(radius=radius, height=height, sections=40).subdivide()
+            mesh.apply_translation([0.0, 0.0, height / 2])
+            obj = world.annotator.upload_object(mesh.export(file_type="ply"), name, "can",
+                                                filename=f"{name}.ply")
+            ids[name] = obj.id
+            world.annotator.put_task(obj.id, "hold", *middle_band(mesh))
+        result = world.robot.plan(world.cloud, "hold", category="can", params=PLAN, timeout=180)
+        assert result.reference_object_id == ids["slim can"]
+        candidates = result.raw["selection"]["candidates"]
+        assert {c["object_id"] for c in candidates} == set(ids.values())
+        assert candidates[0]["object_id"] == ids["slim can"]
+        assert [c["distance"] for c in candidates] == sorted(c["distance"] for c in candidates)
+    finally:
+        for object_id in ids.values():
+            world.admin.delete_object(object_id)
 
 
 def test_cancel_a_queued_or_running_job(world: World) -> None:
