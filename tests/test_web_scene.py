@@ -21,6 +21,7 @@ from web.review import (
     job_label,
     labelled_job_id,
     pose_warning,
+    reference_note,
     region_rule,
     shown_region,
     timings_markdown,
@@ -264,3 +265,17 @@ def test_job_list_labels_and_timings() -> None:
 
 def test_quaternion_identity() -> None:
     assert np.allclose(quaternion_to_matrix((1, 0, 0, 0)), np.eye(3))
+
+
+def test_the_reference_note_names_a_category_choice_and_its_rivals() -> None:
+    assert reference_note({"reference_object_id": 3}) == "reference #3"
+    chosen = {"reference_object_id": 7, "selection": {"category": "cup", "candidates": [
+        {"object_id": 7, "name": "cup e", "distance": 0.0021},
+        {"object_id": 4, "name": "cup a", "distance": 0.013}]}}
+    assert reference_note(chosen) == ("reference *cup e*, chosen from category *cup* (shape distance 2.1 mm; "
+                                      "cup a 13.0 mm)")
+    chosen["selection"]["candidates"][1]["distance"] = None  # stored non-finite
+    assert reference_note(chosen).endswith("cup a ?)")
+    alone = {"reference_object_id": 7, "selection": {"category": "cup", "candidates": [
+        {"object_id": 7, "name": "cup e", "distance": 0.0021}]}}
+    assert reference_note(alone) == "reference *cup e*, chosen from category *cup*"

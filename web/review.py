@@ -96,6 +96,27 @@ def pose_warning(stats: dict) -> str:
             f"{100 * stats['pose_support']:.0f} % of those turns")
 
 
+def reference_note(result: dict) -> str:
+    """Which reference a job was planned with (a Result as JSON): its id, and for a category request its name,
+    the category and how near its shape distribution was (mm) against the other candidates'."""
+    chosen = result.get("reference_object_id")
+    selection = result.get("selection")
+    if not selection:
+        return f"reference #{chosen}"
+    candidates = selection.get("candidates") or []
+    best = next((c for c in candidates if c.get("object_id") == chosen), {"name": f"#{chosen}"})
+    note = f"reference *{best.get('name')}*, chosen from category *{selection.get('category')}*"
+    others = [c for c in candidates if c is not best]
+    if others:
+        note += (f" (shape distance {_mm(best.get('distance'))}; "
+                 + ", ".join(f"{c.get('name')} {_mm(c.get('distance'))}" for c in others) + ")")
+    return note
+
+
+def _mm(metres: float | None) -> str:
+    return "?" if metres is None else f"{1000 * metres:.1f} mm"
+
+
 def shown_region(
     fields: dict[str, np.ndarray], params: dict, choice: str, what_if: float
 ) -> tuple[np.ndarray | None, str]:
@@ -259,7 +280,8 @@ class ReviewPanel:
             self.state.content = (
                 f"**succeeded**: task *{result.task}*, {len(result.grasps)} grasps{reason}, "
                 f"{stats.get('n_points', len(self.observed))} points observed, frame `{result.frame_id}`, "
-                f"gripper {result.gripper.get('name', '?')}; region *{params.get('region', 'uncertainty')}*: "
+                f"gripper {result.gripper.get('name', '?')}, {reference_note(result.raw)}; "
+                f"region *{params.get('region', 'uncertainty')}*: "
                 f"{region_rule(params)}{pose_warning(stats)}"
             )
             with self.quiet:  # a what-if starts from the job's own epsilon
