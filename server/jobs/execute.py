@@ -12,7 +12,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from sqlalchemy import select
@@ -25,6 +25,11 @@ from db.session import Database, get_database
 from server.errors import ApiError
 from server.jobs import store
 from server.services import meshes, tasks
+
+if TYPE_CHECKING:
+    from pipeline.cloud import Cloud
+    from pipeline.run import PlanParams
+    from pipeline.transfer import ReferenceModel
 
 log = logging.getLogger("tigrasp.jobs")
 
@@ -184,7 +189,8 @@ def _candidates(s: Session, job: Job) -> list[Candidate]:
     return candidates
 
 
-def _select(candidates: list[Candidate], models: list, cloud, params, category: str) -> tuple[int, dict]:
+def _select(candidates: list[Candidate], models: list[ReferenceModel], cloud: Cloud, params: PlanParams,
+            category: str) -> tuple[int, dict]:
     """The index of the category's reference whose shape distribution, as a depth camera sees it, is nearest
     the cleaned cloud's (pipeline.selection), and the result's account of the choice."""
     from pipeline.cloud import clean_points
