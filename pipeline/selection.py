@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial.distance import pdist
 
 N_QUANTILES = 128
-MAX_POINTS = 600  # the cleaned cloud's working size (pipeline.run.observe): pairs of at most this many
+MAX_POINTS = 600  # a cleaned cloud's size, the request's as the views' (pipeline.run.observe's too)
 ELEVATIONS_DEG = (15.0, 35.0, 55.0, 75.0)
 AZIMUTHS = 8
 # metres between neighbouring rays at the reference's centre: a depth camera's pixel there (f = 525 px at

@@ -27,7 +27,7 @@ from bench.novel import DEFAULT_COUNTS, class_counts, scene_rng
 from bench.transfer import rest_up
 from pipeline.cloud import Cloud, clean_points
 from pipeline.run import PlanParams
-from pipeline.selection import mesh_signatures, signature_distances
+from pipeline.selection import MAX_POINTS, mesh_signatures, signature_distances
 from pipeline.shapes import load_mesh
 
 PLANE = (0.0, 0.0, 1.0, 0.0)
@@ -41,7 +41,7 @@ def signatures_of(vertices: np.ndarray, faces: np.ndarray, up) -> tuple[np.ndarr
 
 def choose(points: np.ndarray, params: PlanParams, candidates: list, whole_surface: bool) -> np.ndarray:
     """Distances (K,) from a view's points to the candidates' signatures, as the service measures them."""
-    cleaned = clean_points(Cloud(points), 600, params.camera, params.plane)[0]
+    cleaned = clean_points(Cloud(points), MAX_POINTS, params.camera, params.plane)[0]
     return signature_distances(cleaned, [s[:1] if whole_surface else s for s, _ in candidates])
 
 

@@ -194,9 +194,9 @@ def _select(candidates: list[Candidate], models: list[ReferenceModel], cloud: Cl
     """The index of the category's reference whose shape distribution, as a depth camera sees it, is nearest
     the cleaned cloud's (pipeline.selection), and the result's account of the choice."""
     from pipeline.cloud import clean_points
-    from pipeline.selection import signature_distances
+    from pipeline.selection import MAX_POINTS, signature_distances
 
-    cleaned, _ = clean_points(cloud, 600, params.camera, params.plane, params.drop_flying_pixels)
+    cleaned, _ = clean_points(cloud, MAX_POINTS, params.camera, params.plane, params.drop_flying_pixels)
     distances = signature_distances(cleaned, [m.view_signatures for m in models])
     ranked = sorted(zip(candidates, distances, strict=True), key=lambda c: c[1])
     return int(np.argmin(distances)), {
