@@ -85,9 +85,14 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-15)
 
 
-def mesh_area(vertices: np.ndarray, faces: np.ndarray) -> float:
+def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area (F,) of each triangle of vertices (V, 3), faces (F, 3), in the vertices' unit squared."""
     tri = vertices[faces]
-    return float(0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum())
+    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+
+
+def mesh_area(vertices: np.ndarray, faces: np.ndarray) -> float:
+    return float(face_areas(vertices, faces).sum())
 
 
 def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int,
@@ -97,7 +102,7 @@ def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int,
     vertices (V, 3), faces (F, 3); deterministic for a seed.
     """
     tri = vertices[faces]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    area = face_areas(vertices, faces)
     rng = np.random.default_rng(seed)
     face = rng.choice(len(faces), size=n, p=area / area.sum())
     r1, r2 = rng.random((2, n))

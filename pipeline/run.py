@@ -23,6 +23,7 @@ from pipeline.errors import PipelineError
 from pipeline.freespace import SeenSpace
 from pipeline.grippers import GRIPPERS, Gripper
 from pipeline.locomo import GraspSet, LocomoParams, plan
+from pipeline.meshmap import face_areas
 from pipeline.nograsp import Surface, explain, posed_part
 from pipeline.reconstruct import Reconstruction, reconstruct
 from pipeline.region import REGION_MODES, graspable_region, normalised_variance, utility
@@ -255,8 +256,7 @@ def observation_support(vertices: np.ndarray, observed: np.ndarray, scale: float
 
 def area_fraction(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray) -> float:
     """Share of the mesh area whose faces have all three vertices in mask (M,)."""
-    tri = vertices[faces]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    area = face_areas(vertices, faces)
     total = float(area.sum())
     return float(area[mask[faces].all(axis=1)].sum() / total) if total > 0 else 0.0
 

@@ -22,7 +22,7 @@ from scipy.spatial import cKDTree
 from pipeline.cloud import Cloud, CloudError, validate_cloud
 from pipeline.cloud_formats import read_cloud
 from pipeline.errors import PipelineError
-from pipeline.meshmap import barycentric_map, mesh_area
+from pipeline.meshmap import barycentric_map, face_areas, mesh_area
 
 MESH_FORMATS = ("obj", "ply", "stl", "off", "glb")
 
@@ -107,6 +107,8 @@ def mesh_from_cloud(points: np.ndarray, normals: np.ndarray | None = None,
 
     points: (N, 3) metres covering the whole object; normals: (N, 3) outward or None (estimated, then turned
     away from the centroid). Surface the Poisson solve invents far from any point (low density) is cut away.
+    Raises MeshError ``incomplete_cloud`` when more than MAX_UNBACKED_AREA of the surface is out of the
+    cloud's reach (unbacked_area): a partial view is not a reference.
     """
     import open3d as o3d
 
@@ -126,7 +128,35 @@ def mesh_from_cloud(points: np.ndarray, normals: np.ndarray | None = None,
     vertices, faces = np.asarray(mesh.vertices, float), np.asarray(mesh.triangles, np.int64)
     if len(faces) == 0:
         raise MeshError("screened Poisson produced no surface from this cloud", "reconstruction_failed")
-    return clean_mesh(vertices, faces)
+    vertices, faces = clean_mesh(vertices, faces)
+    share, reach = unbacked_area(points, vertices, faces)
+    if share > MAX_UNBACKED_AREA:
+        raise MeshError(
+            f"{100 * share:.0f} % of the surface made from this cloud lies more than {1000 * reach:.1f} mm "
+            f"from every point: the cloud does not cover the object (a reference must be scanned from all "
+            f"sides, not one view); if it does, send a denser cloud, its normals (N x 6) or a mesh",
+            "incomplete_cloud", {"unbacked_area_fraction": round(share, 3), "reach_m": round(reach, 4)})
+    return vertices, faces
+
+
+# The share of a mesh made from a cloud that may lie out of the cloud's reach (unbacked_area). Measured on
+# the dataset's 18 objects: full clouds of 3,000 or 20,000 points, with or without normals or 0.5 mm noise,
+# at most 0.21; one depth view at least 0.10, at median 0.37 (only compact fruit and a block under 0.25,
+# whose closed-over guess is near the truth anyway); a flat sponge without its bottom 0.43 (a balloon).
+MAX_UNBACKED_AREA = 0.25
+
+
+def unbacked_area(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> tuple[float, float]:
+    """The share of the mesh's area (faces by their centroids) further than ``reach`` from every point of
+    the cloud (N, 3) it was made from, and reach (metres): three point spacings, at least 3 mm. That surface
+    was invented by the Poisson solve: the side a partial scan did not see, or walls too thin for the
+    cloud's spacing to tell apart when it came without normals."""
+    tree = cKDTree(points)
+    spacing = float(np.median(tree.query(points, k=2)[0][:, 1]))
+    reach = max(3.0 * spacing, 0.003)
+    area = face_areas(vertices, faces)
+    far = tree.query(vertices[faces].mean(axis=1), distance_upper_bound=reach)[0] > reach
+    return float(area[far].sum() / max(area.sum(), 1e-30)), reach
 
 
 # The size of an object a robot hand can grasp (bounding-box diagonal, metres): outside it the file's unit is

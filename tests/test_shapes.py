@@ -10,8 +10,16 @@ import pytest
 import trimesh
 
 from bench.dataset import DEFAULT_DATASET, by_name, load_dataset
-from pipeline.meshmap import mesh_area
-from pipeline.shapes import MeshError, clean_mesh, load_mesh, load_object, working_mesh
+from pipeline.meshmap import closest_points, mesh_area
+from pipeline.shapes import (
+    MAX_UNBACKED_AREA,
+    MeshError,
+    clean_mesh,
+    load_mesh,
+    load_object,
+    unbacked_area,
+    working_mesh,
+)
 
 
 @pytest.fixture(scope="module")
@@ -59,13 +67,33 @@ def test_load_errors(data, code):
 
 def test_a_full_cloud_becomes_a_mesh(sphere):
     points = trimesh.sample.sample_surface(sphere, 4000, seed=0)[0]
-    buffer = io.BytesIO()
-    np.save(buffer, points)
-    vertices, faces, source = load_object(buffer.getvalue())
+    vertices, faces, source = load_object(_npy(points))
     assert source == "cloud"
     radius = np.linalg.norm(vertices, axis=1)
     assert np.abs(radius - 0.05).mean() < 2e-3
     assert abs(mesh_area(vertices, faces) / sphere.area - 1.0) < 0.1
+
+
+@pytest.mark.parametrize("name", ["ycb_006_mustard_bottle", "ycb_065-a_cups"])
+def test_a_full_scan_is_a_reference_and_one_view_of_it_is_refused(objects, name):
+    obj = objects[name]
+    scan = trimesh.sample.sample_surface(obj.mesh, 5000, seed=0)[0]  # every side, no normals
+    vertices, faces, _ = load_object(_npy(scan))
+    off = closest_points(obj.mesh.vertices, obj.mesh.faces, vertices)[2]
+    assert np.quantile(off, 0.95) < 3e-3
+    assert unbacked_area(scan, vertices, faces)[0] < 0.05
+    view = obj.views()[0]
+    seen = view.to_object(view.points[view.points[:, 2] > 0.003])  # the table's points are no part of it
+    with pytest.raises(MeshError) as err:
+        load_object(_npy(seen))
+    assert err.value.code == "incomplete_cloud" and "scanned from all sides" in str(err.value)
+    assert err.value.details["unbacked_area_fraction"] > MAX_UNBACKED_AREA
+
+
+def _npy(points: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, points)
+    return buffer.getvalue()
 
 
 def test_clean_mesh_merges_duplicates_and_drops_debris(sphere):

@@ -70,8 +70,9 @@ def mesh_arrays(obj: RefObject) -> tuple[np.ndarray, np.ndarray]:
 
 def vertex_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(V,) area attributed to each vertex: a third of each adjacent triangle's area (m^2)."""
-    tri = vertices[faces]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    from pipeline.meshmap import face_areas
+
+    area = face_areas(vertices, faces)
     out = np.zeros(len(vertices))
     np.add.at(out, faces.ravel(), np.repeat(area / 3.0, 3))
     return out

@@ -11,6 +11,7 @@ import pytest
 from sqlalchemy import func, select
 from tigrasp_live import PLAN, World, live_server
 
+from bench.dataset import DEFAULT_DATASET
 from db.models import Base
 from db.session import Database
 
@@ -55,6 +56,8 @@ def cases(world: World) -> list[tuple[str, str, str, dict, int, str]]:
     nan_cloud = world.cloud.copy()
     nan_cloud[3, 1] = np.nan
     mesh_file = {"file": ("x.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "text/plain")}
+    view = np.load(DEFAULT_DATASET / "clouds" / "ycb_006_mustard_bottle__view0.npz")["points"]
+    one_view = {"file": ("scan.npy", npy(view[view[:, 2] > 0.003]), "application/octet-stream")}
     return [
         ("no key", "GET", "/v1/objects", {}, 401, "missing_api_key"),
         ("bad key", "GET", "/v1/objects", {"headers": {"X-API-Key": "tg_nope"}}, 401, "invalid_api_key"),
@@ -68,6 +71,9 @@ def cases(world: World) -> list[tuple[str, str, str, dict, int, str]]:
         ("unreadable mesh", "POST", "/v1/objects",
          {"headers": annotator, "files": {"file": ("x.bin", bytes(range(256)) * 4, "application/x")},
           "data": {"name": "junk", "category": "y"}}, 415, "unsupported_mesh_format"),
+        ("one depth view as a reference", "POST", "/v1/objects",
+         {"headers": annotator, "files": one_view, "data": {"name": "half", "category": "bottle"}}, 422,
+         "incomplete_cloud"),
         ("bad up", "POST", "/v1/objects",
          {"headers": annotator, "files": mesh_file, "data": {"name": "z", "category": "y", "up": "0,0"}},
          422, "invalid_up"),
