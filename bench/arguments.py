@@ -58,8 +58,10 @@ def check_parser(description: str) -> argparse.ArgumentParser:
 
 
 def pick_objects(objects: list, names: list[str] | None, what: str = "objects") -> list:
-    """The objects (DatasetObject-like, with .name) whose names are given, all of them when none is;
-    SystemExit naming the unknown names and the choices."""
+    """The objects (DatasetObject-like, with .name) whose names are given (separated by spaces or commas, as
+    --methods takes its list), all of them when none is; SystemExit naming the unknown names and the
+    choices."""
+    names = [name for given in names or [] for name in given.split(",") if name]
     if not names:
         return objects
     known = {o.name for o in objects}

@@ -26,11 +26,12 @@ RECORD_KEYS = ("class", "role", "mesh")  # besides "object", what every record m
 
 @dataclass(frozen=True)
 class TaskDefinition:
-    """points: (P, 3) metres, object frame; values: (P,) in [0, 1]; lengthscale: metres."""
+    """points: (P, 3) metres, object frame; values: (P,) in [0, 1]; lengthscale: metres, or None (null in the
+    record) for pipeline.taskfn's default from the object's size, as the API takes it."""
 
     points: np.ndarray
     values: np.ndarray
-    lengthscale: float
+    lengthscale: float | None
 
 
 @dataclass(frozen=True)
@@ -134,8 +135,8 @@ class DatasetObject:
     def tasks(self) -> dict[str, TaskDefinition]:
         out = {}
         for name, t in (self.record.get("tasks") or {}).items():
-            out[name] = TaskDefinition(np.asarray(t["points"], float), np.asarray(t["values"], float),
-                                       float(t["lengthscale"]))
+            ell = None if t["lengthscale"] is None else float(t["lengthscale"])
+            out[name] = TaskDefinition(np.asarray(t["points"], float), np.asarray(t["values"], float), ell)
         return out
 
     @cached_property

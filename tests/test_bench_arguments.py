@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import pytest
 
+from bench.arguments import pick_objects
+from bench.dataset import DEFAULT_DATASET, load_dataset
 from cli import main
 
 
@@ -52,6 +54,15 @@ def test_unknown_objects_are_named_with_the_choices(argv, tmp_path):
         main([*argv, "--objects", "ycb_999_nothing", "--out", str(tmp_path / "out.json")])
     assert "ycb_999_nothing" in str(stop.value.code) and "ycb_021_bleach_cleanser" in str(stop.value.code)
     assert not (tmp_path / "out.json").exists()
+
+
+def test_objects_are_named_with_spaces_or_commas():
+    objects = load_dataset(DEFAULT_DATASET)
+    chosen = pick_objects(objects, ["ycb_014_lemon,ycb_017_orange", "ycb_025_mug"])
+    assert sorted(o.name for o in chosen) == ["ycb_014_lemon", "ycb_017_orange", "ycb_025_mug"]
+    assert pick_objects(objects, None) == objects
+    with pytest.raises(SystemExit, match="ycb_999_nothing"):
+        pick_objects(objects, ["ycb_014_lemon,ycb_999_nothing"])
 
 
 @pytest.mark.parametrize("argv", [["eval", "grasps"], ["bench", "pipeline"], ["sim"], ["bench", "service"]])

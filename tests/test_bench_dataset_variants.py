@@ -18,6 +18,7 @@ from bench.transfer import table1, to_markdown
 from cli import main
 from cli.plan import read_task
 from pipeline.meshmap import sample_surface
+from pipeline.taskfn import default_lengthscale, task_function
 
 
 def copy_object(root: Path, source: str, name: str, tasks: list[str], views: list[int], role: str,
@@ -264,6 +265,18 @@ def test_a_record_with_a_null_frame_stands_up_along_z(tmp_path):
     record = {"object": "x", "class": "c", "role": "test", "mesh": "m.obj", "frame": None}
     obj = DatasetObject(tmp_path, record)
     assert obj.up.tolist() == [0.0, 0.0, 1.0]
+
+
+def test_a_task_with_a_null_lengthscale_takes_the_default_from_the_objects_size():
+    apple = DatasetObject(DEFAULT_DATASET, json.loads((DEFAULT_DATASET / "ycb_013_apple.json").read_text()))
+    given = apple.tasks["stack"]
+    record = {**apple.record, "tasks": {"stack": {"points": given.points.tolist(),
+                                                  "values": given.values.tolist(), "lengthscale": None}}}
+    task = DatasetObject(DEFAULT_DATASET, record).tasks["stack"]
+    assert task.lengthscale is None
+    values = task_function(apple.mesh.vertices, task.points, task.values, task.lengthscale)
+    assert np.allclose(values, task_function(apple.mesh.vertices, given.points, given.values,
+                                             default_lengthscale(apple.mesh.vertices)))
 
 
 def test_plan_takes_a_records_only_task_and_explains_one_without_tasks(tmp_path, capsys):
