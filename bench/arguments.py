@@ -58,10 +58,8 @@ def check_parser(description: str) -> argparse.ArgumentParser:
 
 
 def pick_objects(objects: list, names: list[str] | None, what: str = "objects") -> list:
-    """The objects (DatasetObject-like, with .name) whose names are given (separated by spaces or commas, as
-    --methods takes its list), all of them when none is; SystemExit naming the unknown names and the
-    choices."""
-    names = [name for given in names or [] for name in given.split(",") if name]
+    """The objects (DatasetObject-like, with .name) whose names are given, all of them when none is;
+    SystemExit naming the unknown names and the choices."""
     if not names:
         return objects
     known = {o.name for o in objects}
@@ -70,6 +68,20 @@ def pick_objects(objects: list, names: list[str] | None, what: str = "objects") 
         raise SystemExit(f"not {what} of the dataset: {', '.join(unknown)}; choose from "
                          f"{', '.join(sorted(known))}")
     return [o for o in objects if o.name in set(names)]
+
+
+class _Names(argparse.Action):
+    """A list option that takes its names separated by spaces or commas (as --methods takes its list)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values,
+                 option_string: str | None = None) -> None:
+        setattr(namespace, self.dest, [name for value in values for name in value.split(",") if name])
+
+
+def add_objects(parser: argparse.ArgumentParser, what: str) -> None:
+    """--objects NAME [NAME ...] (or NAME,NAME): only these objects (default: all of them)."""
+    parser.add_argument("--objects", nargs="*", default=None, action=_Names,
+                        help=f"only these {what}, separated by spaces or commas (default: all)")
 
 
 def add_pair_views(parser: argparse.ArgumentParser) -> None:

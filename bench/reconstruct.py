@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import argparse
 
-from bench.arguments import add_pair_views, dataset_folder, output_file, pick_objects
+from bench.arguments import add_objects, add_pair_views, dataset_folder, output_file, pick_objects
 from bench.report import refusal, write_report
 
 
@@ -24,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="dataset folder (default: data/dataset)")
     parser.add_argument("--out", type=output_file, required=True,
                         help="JSON file to write; a Markdown table goes next to it (same name, .md)")
-    parser.add_argument("--objects", nargs="*", default=None, help="only these object names")
+    add_objects(parser, "objects")
     add_pair_views(parser)
 
 

@@ -18,6 +18,7 @@ import time
 from typing import TYPE_CHECKING
 
 from bench.arguments import (
+    add_objects,
     add_pair_views,
     add_withhold_viewpoint,
     dataset_folder,
@@ -43,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of " +
                         ", ".join(METHODS))
     parser.add_argument("--modes", default=",".join(MODES), help="self, class or both")
-    parser.add_argument("--objects", nargs="*", default=None, help="only these test objects")
+    add_objects(parser, "test objects")
     add_pair_views(parser)
     add_withhold_viewpoint(parser)
 

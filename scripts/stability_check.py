@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from bench.arguments import check_parser, pick_objects
+from bench.arguments import add_objects, check_parser, pick_objects
 from bench.cases import view_params
 from bench.dataset import View, chamfer_mm, load_dataset
 from pipeline.cloud import Cloud
@@ -37,7 +37,7 @@ def main() -> None:
     parser = check_parser(__doc__)
     parser.add_argument("--share", type=float, default=0.01, help="share of each view's points removed")
     parser.add_argument("--seeds", type=int, default=3, help="thinned runs per view")
-    parser.add_argument("--objects", nargs="*", help="dataset objects (default: all)")
+    add_objects(parser, "dataset objects")
     args = parser.parse_args()
     if not 0.0 < args.share < 0.5 or args.seeds < 1:
         parser.error("--share must be in (0, 0.5) and --seeds at least 1")

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import argparse
 
-from bench.arguments import dataset_folder, gripper_names, output_file, pick_objects, view_count
+from bench.arguments import add_objects, dataset_folder, gripper_names, output_file, pick_objects, view_count
 from bench.dataset import DEFAULT_DATASET
 from bench.report import pct, write_report
 
@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, type=output_file,
                         help="JSON to write (and a Markdown table beside)")
     parser.add_argument("--trials", type=int, default=3, help="random placements per test object")
-    parser.add_argument("--objects", nargs="+", help="test objects (default: every test object)")
+    add_objects(parser, "test objects")
     parser.add_argument("--gripper", default="pg70", choices=gripper_names(), help="pg70 is the paper's")
     parser.add_argument("--seed", type=int, default=0, help="placements and views depend only on this")
     parser.add_argument("--max-views", type=view_count, default=2,

@@ -3,10 +3,11 @@ or output path up front."""
 
 from __future__ import annotations
 
+import argparse
+
 import pytest
 
-from bench.arguments import pick_objects
-from bench.dataset import DEFAULT_DATASET, load_dataset
+from bench.arguments import add_objects
 from cli import main
 
 
@@ -56,13 +57,16 @@ def test_unknown_objects_are_named_with_the_choices(argv, tmp_path):
     assert not (tmp_path / "out.json").exists()
 
 
-def test_objects_are_named_with_spaces_or_commas():
-    objects = load_dataset(DEFAULT_DATASET)
-    chosen = pick_objects(objects, ["ycb_014_lemon,ycb_017_orange", "ycb_025_mug"])
-    assert sorted(o.name for o in chosen) == ["ycb_014_lemon", "ycb_017_orange", "ycb_025_mug"]
-    assert pick_objects(objects, None) == objects
-    with pytest.raises(SystemExit, match="ycb_999_nothing"):
-        pick_objects(objects, ["ycb_014_lemon,ycb_999_nothing"])
+def test_objects_are_named_with_spaces_or_commas(tmp_path):
+    parser = argparse.ArgumentParser()
+    add_objects(parser, "test objects")
+    assert parser.parse_args(["--objects", "ycb_014_lemon,ycb_017_orange", "ycb_025_mug"]).objects == [
+        "ycb_014_lemon", "ycb_017_orange", "ycb_025_mug"]
+    assert parser.parse_args([]).objects is None
+    with pytest.raises(SystemExit) as stop:  # the list reaches the command whole: both names are checked
+        main(["eval", "transfer", "--objects", "ycb_014_lemon,ycb_999_nothing",
+              "--out", str(tmp_path / "o.json")])
+    assert str(stop.value.code).startswith("not test objects of the dataset: ycb_999_nothing; choose from")
 
 
 @pytest.mark.parametrize("argv", [["eval", "grasps"], ["bench", "pipeline"], ["sim"], ["bench", "service"]])
