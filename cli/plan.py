@@ -46,6 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-estimate-viewpoint", action="store_true",
                         help="without --viewpoint, plan without a camera position instead of estimating one "
                              "from the cloud (which needs --support-plane)")
+    parser.add_argument("--no-estimate-support-plane", action="store_true",
+                        help="without --support-plane, plan without a table instead of finding the one the "
+                             "object stands on among the cloud's points")
     parser.add_argument("--table-margin", type=float,
                         help="metres the hand stays above the support plane (default 0.002; more for a plane "
                              "that is an estimate)")
@@ -200,6 +203,7 @@ def run(args: argparse.Namespace) -> int:
                             support_plane=args.support_plane, transfer=args.transfer,
                             viewpoint=viewpoint, views=views, drop_flying_pixels=args.drop_flying_pixels,
                             estimate_viewpoint=not args.no_estimate_viewpoint,
+                            estimate_support_plane=not args.no_estimate_support_plane,
                             **({} if args.table_margin is None else {"table_margin": args.table_margin}))
         cloud = validate_cloud(cloud)  # a bad cloud fails before the reference's preparation
         if params.views is None:
@@ -241,6 +245,10 @@ def print_summary(result: dict, top: int = 5) -> None:
     stats, timings = result["stats"], result["timings"]
     print(f"task {result['task']!r}: {stats['n_grasps']} grasps, graspable fraction "
           f"{stats['graspable_fraction']:.2f}, {stats['n_reconstruction_vertices']} reconstruction vertices")
+    if stats.get("estimated_support_plane"):
+        nx, ny, nz, d = stats["estimated_support_plane"]
+        print(f"no support plane given: the table was found in the cloud at [{nx:.3f}, {ny:.3f}, {nz:.3f}, "
+              f"{d:.4f}]")
     if stats.get("estimated_viewpoint"):
         x, y, z = stats["estimated_viewpoint"]
         print(f"no viewpoint given: the camera was estimated at ({x:.3f}, {y:.3f}, {z:.3f})")

@@ -27,6 +27,7 @@ from pipeline.meshmap import face_areas
 from pipeline.nograsp import Surface, explain, posed_part
 from pipeline.reconstruct import Reconstruction, reconstruct
 from pipeline.region import REGION_MODES, graspable_region, normalised_variance, utility
+from pipeline.table import find_table
 from pipeline.transfer import METHODS, ReferenceModel, TransferResult, prepare_reference, transfer
 from pipeline.viewpoint import estimate_viewpoint
 from pipeline.views import CameraView, ViewsError, observe_views, parse_views
@@ -63,7 +64,9 @@ class PlanParams:
     (pipeline.cloud.isolated_points), for depth sensors that give spikes or mixed edge pixels. table_margin
     (beyond API.md): metres that every part of the hand stays above the support plane, more where the plane is
     an uncertain estimate. estimate_viewpoint (beyond API.md): without viewpoint or views, on a support plane,
-    the camera position is estimated from the cloud (pipeline.viewpoint; resolve_viewpoint)."""
+    the camera position is estimated from the cloud (pipeline.viewpoint; resolve_viewpoint).
+    estimate_support_plane (beyond API.md): without support_plane, a table left in the cloud is found and
+    taken as the support plane (pipeline.table; resolve_support_plane)."""
 
     k_u: float = 0.8
     epsilon: float = 0.5
@@ -77,6 +80,7 @@ class PlanParams:
     drop_flying_pixels: bool = False
     table_margin: float = LocomoParams.table_margin
     estimate_viewpoint: bool = True
+    estimate_support_plane: bool = True
 
     def __post_init__(self) -> None:
         self.support_plane = _vector(self.support_plane, 4, "support_plane")
@@ -99,7 +103,7 @@ class PlanParams:
                 bracket = "]" if closed else ")"
                 raise PlanError(f"{name} must be a number in [{lo}, {hi}{bracket}, got {value!r}",
                                 f"invalid_{name}", {name: value})
-        for name in ("drop_flying_pixels", "estimate_viewpoint"):
+        for name in ("drop_flying_pixels", "estimate_viewpoint", "estimate_support_plane"):
             if not isinstance(getattr(self, name), bool):
                 raise PlanError(f"{name} must be true or false, got {getattr(self, name)!r}",
                                 f"invalid_{name}", {name: getattr(self, name)})
@@ -302,6 +306,7 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
                         "invalid_task_values")
     gripper = GRIPPERS[params.gripper]
     sent = params.to_dict()
+    params, table = resolve_support_plane(cloud, params, stage)
     params, estimated = resolve_viewpoint(cloud, params, stage)
     cleaned, recon, seen_free = observe(cloud, params, stage)
     if reference.model is None:
@@ -324,7 +329,8 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
              "n_region_vertices": int(region.sum()), "max_utility": float(u.max()) if len(u) else 0.0,
              "region_observed_fraction": float(seen[region].mean()) if region.any() else 0.0,
              "n_grasps": len(grasps), "transfer_method": moved.method, "planner": grasps.diagnostics,
-             "estimated_viewpoint": None if estimated is None else estimated.tolist()}
+             "estimated_viewpoint": None if estimated is None else estimated.tolist(),
+             "estimated_support_plane": None if table is None else table.tolist()}
     stats.update(next_steps(grasps, params, Surface(recon.vertices, g, seen), u, region, moved, task_values,
                             cleaned.points,
                             lambda: posed_part(moved.posed, task_values, cleaned.points, params.camera,
@@ -359,6 +365,21 @@ def next_steps(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarr
                    suggested_viewpoint=answer.suggested_viewpoint,
                    part_unseen_fraction=answer.part_unseen_fraction)
     return out
+
+
+def resolve_support_plane(cloud: Cloud, params: PlanParams,
+                          stage: Progress | None = None) -> tuple[PlanParams, np.ndarray | None]:
+    """The parameters to plan with, and the estimated support plane (4,) or None. A cloud sent without
+    support_plane, with estimate_support_plane, that holds the table it stands on (pipeline.table.find_table)
+    is planned on that table, as if the request had given it; its points are then dropped with the table's
+    band as a given plane's are. Otherwise the parameters as they are."""
+    if params.support_plane is not None or not params.estimate_support_plane:
+        return params, None
+    (stage or (lambda name, fraction: None))("estimate_support_plane", 0.0)
+    table = find_table(cloud.points, params.camera)
+    if table is None:
+        return params, None
+    return replace(params, support_plane=tuple(table.tolist())), table
 
 
 def resolve_viewpoint(cloud: Cloud, params: PlanParams, stage: Progress | None = None,

@@ -11,13 +11,15 @@ plane given wrong or the object's base cut away, as a robot's table estimate and
 - ``--table-points S``: the cloud shows the table too, as a cropped but unsegmented view does: the real table
   within 20 cm of the object where the camera sees it (not in the object's shadow), on a 2 mm grid, with S mm
   of Gaussian depth noise along the camera's rays;
+- ``--no-plane``: the request sends no support plane (with ``--table-points`` the service then finds the
+  table among the cloud's points, pipeline.table; the figures say how often and how far off);
 - ``--table-margin M``: the request's table_margin, metres.
 
 Prints top-1 part success, the no-grasp rate and how many first grasps reach below the real table (their palm
 or open fingers, pipeline.grippers' boxes), and the requests that missed or reached it.
 
     .venv/bin/python scripts/table_check.py --offset-mm -10 [--tilt-deg 3] [--base-cut-mm 10] \
-        [--table-points 1.5] [--table-margin 0.012] [--gripper wsg50]
+        [--table-points 1.5 [--no-plane]] [--table-margin 0.012] [--gripper wsg50]
 """
 
 from __future__ import annotations
@@ -25,12 +27,12 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
-from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from bench.arguments import check_parser
 from bench.cases import test_cases, view_params
 from bench.dataset import View, load_dataset, part_success
+from bench.tabletop import with_table
 from pipeline.cloud import Cloud
 from pipeline.collision import below_plane
 from pipeline.grippers import GRIPPERS
@@ -54,25 +56,6 @@ def without_base(points: np.ndarray, height: float) -> np.ndarray:
     return points[points[:, 2] > height] if height else points
 
 
-def with_table(view: View, noise: float, rng: np.random.Generator, radius: float = 0.2,
-               spacing: float = 0.002) -> np.ndarray:
-    """The view's points (N, 3, world frame) and the real table's that its camera sees within ``radius``
-    metres of the object (grid points further than 3 mm from the object's shadow, its points cast along the
-    camera's rays onto the table, and from its footprint), ``noise`` metres of depth noise along the rays."""
-    camera, points = view.viewpoint, view.points
-    centre = points.mean(axis=0)[:2]
-    steps = np.arange(-radius, radius, spacing)
-    grid = np.stack(np.meshgrid(steps, steps), axis=-1).reshape(-1, 2) + centre
-    grid = grid[np.linalg.norm(grid - centre, axis=1) < radius]
-    rays = points - camera
-    shadow = camera[:2] + rays[:, :2] * (-camera[2] / rays[:, 2:3])  # where each ray meets z = 0
-    hidden = np.vstack([shadow, points[:, :2]])
-    table = np.c_[grid, np.zeros(len(grid))][cKDTree(hidden).query(grid)[0] > 0.003]
-    sight = table - camera
-    sight /= np.linalg.norm(sight, axis=1, keepdims=True)
-    return np.vstack([points, table + rng.normal(0.0, noise, len(table))[:, None] * sight])
-
-
 def reaches_table(grasp: dict, gripper: str) -> bool:
     """Whether the grasp's palm or open fingers come below the real table."""
     boxes = GRIPPERS[gripper].boxes(np.array([grasp["opening"]]))
@@ -86,22 +69,26 @@ def main() -> None:
     parser.add_argument("--tilt-deg", type=float, default=0.0, help="the plane turned by this much")
     parser.add_argument("--base-cut-mm", type=float, default=0.0, help="points this near the table removed")
     parser.add_argument("--table-points", type=float, help="the table in the cloud, this depth noise (mm)")
+    parser.add_argument("--no-plane", action="store_true", help="send no support plane")
     parser.add_argument("--table-margin", type=float, default=PlanParams.table_margin)
     parser.add_argument("--seed", type=int, default=1, help="of the table's depth noise")
     args = parser.parse_args()
 
     rng = np.random.default_rng(args.seed)
-    answers = []
+    answers, found = [], []
     for case in test_cases(load_dataset(args.dataset)):
         view = case.view
         points = without_base(view.points, 1e-3 * args.base_cut_mm)
         if args.table_points is not None:
             points = with_table(replace(view, points=points), 1e-3 * args.table_points, rng)
         cloud = Cloud(points)
+        plane = None if args.no_plane else misestimated_plane(view, 1e-3 * args.offset_mm, args.tilt_deg)
         params = replace(view_params(view, gripper=args.gripper, table_margin=args.table_margin),
-                         support_plane=misestimated_plane(view, 1e-3 * args.offset_mm, args.tilt_deg))
+                         support_plane=plane)
         for task in case.tasks:
             result = plan_grasps(case.reference.reference, case.reference.task_values[task], cloud, params)
+            if result.stats["estimated_support_plane"] is not None:
+                found.append(np.array(result.stats["estimated_support_plane"]))
             request = f"{case.obj.name} {view.name} {task}"
             if not result.grasps:
                 answers.append("no grasp")
@@ -120,6 +107,12 @@ def main() -> None:
              for kind in ("right part", "no grasp")}
     low = sum(a.endswith(", low") for a in answers)
     table = "" if args.table_points is None else f", the table in the cloud ({args.table_points:g} mm noise)"
+    if args.no_plane:
+        tilt = [np.degrees(np.arccos(min(1.0, p[:3] @ TABLE[:3]))) for p in found]
+        print(f"no plane sent: the table found in {len(found)} of {len(answers)} requests"
+              + (f", at most {max(tilt):.2f} deg and {1000 * max(abs(p[3]) for p in found):.2f} mm off"
+                 if found else ""))
+        table += ", no plane sent"
     print(f"plane {args.offset_mm:+g} mm, tilted {args.tilt_deg:g} deg, base cut {args.base_cut_mm:g} mm"
           f"{table}, table_margin {args.table_margin:g} m, {args.gripper}: "
           f"top-1 {share['right part']:.1f} %, no grasp {share['no grasp']:.1f} %, "

@@ -161,6 +161,9 @@ class PlanParamsIn(BaseModel):
     estimate_viewpoint: bool | None = Field(
         None, description="without viewpoint or views, on a support plane: estimate the camera position from "
         "the cloud (default true; stats.estimated_viewpoint)")
+    estimate_support_plane: bool | None = Field(
+        None, description="without support_plane: find the table the object stands on among the cloud's "
+        "points and plan on it (default true; stats.estimated_support_plane, null when none was found)")
 
 
 class GraspRequestFields(Strict):

@@ -1,0 +1,80 @@
+"""The table left in a cloud sent without support_plane (pipeline.table): found in a robot's frame on real
+dataset views with their table rendered back in (bench.tabletop), never found in a view of the object alone,
+and the grasps then planned on it land in the task's part."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from bench.dataset import by_name, load_dataset, part_success
+from bench.tabletop import with_table
+from pipeline.cloud import Cloud
+from pipeline.run import PlanError, PlanParams, Reference, plan_grasps, resolve_support_plane
+from pipeline.table import find_table
+from pipeline.taskfn import task_function
+
+TURN = Rotation.from_euler("xyz", [25, -40, 137], degrees=True).as_matrix()
+SHIFT = np.array([0.3, -0.2, 0.75])
+
+
+@pytest.fixture(scope="module")
+def dataset():
+    return by_name(load_dataset())
+
+
+def test_no_view_of_an_object_alone_is_taken_for_a_table(dataset):
+    """Flat faces (the wood block's, the sponge's), rims (cups, mugs) and bands across fruit hold as many
+    points as a table would, in any frame, with or without the camera."""
+    for obj in dataset.values():
+        for view in obj.views():
+            turned = view.points @ TURN.T + SHIFT
+            assert find_table(view.points) is None, (obj.name, view.index)
+            assert find_table(turned) is None, (obj.name, view.index)
+            assert find_table(turned, TURN @ view.viewpoint + SHIFT) is None, (obj.name, view.index)
+
+
+@pytest.mark.parametrize("name, index", [("ycb_021_bleach_cleanser", 0), ("ycb_065-g_cups", 1),
+                                         ("ycb_013_apple", 2), ("ycb_019_pitcher_base", 0),
+                                         ("ycb_036_wood_block", 1)])
+def test_the_table_left_in_a_view_is_found_in_a_robots_frame(dataset, name, index):
+    obj = dataset[name]
+    view = obj.views()[index]
+    scene = with_table(view, 0.002, np.random.default_rng(0)) @ TURN.T + SHIFT  # noisier than the dataset
+    up = TURN @ [0.0, 0.0, 1.0]
+    for camera in (None, TURN @ view.viewpoint + SHIFT):
+        plane = find_table(scene, camera)
+        assert plane is not None
+        assert np.degrees(np.arccos(plane[:3] @ up)) < 0.5
+        assert abs(plane[3] + up @ SHIFT) < 1e-3  # metres: the table through the shifted origin
+
+
+def test_a_view_with_its_table_and_no_plane_is_grasped_in_the_part(dataset):
+    """The bleach bottle with its table, no support plane and no camera: without the table found, every one
+    of the five best grasps missed the pour band (the table's points were taken for the object)."""
+    mustard, bleach = dataset["ycb_006_mustard_bottle"], dataset["ycb_021_bleach_cleanser"]
+    mesh = mustard.mesh
+    reference = Reference(np.asarray(mesh.vertices), np.asarray(mesh.faces), tuple(mustard.up))
+    t = mustard.tasks["pour"]
+    pour = task_function(reference.vertices, t.points, t.values, t.lengthscale)
+    view = bleach.views()[0]
+    scene = Cloud(with_table(view, 0.0005, np.random.default_rng(0)))
+    result = plan_grasps(reference, pour, scene, PlanParams(max_grasps=5))
+    np.testing.assert_allclose(result.stats["estimated_support_plane"], [0, 0, 1, 0], atol=1e-3)
+    assert result.stats["estimated_viewpoint"] is not None and len(result.grasps) == 5
+    contacts = view.to_object(np.array([g["contacts"] for g in result.grasps]))
+    assert part_success(contacts, np.asarray(bleach.mesh.vertices), bleach.region("pour")).all()
+    assert result.params["support_plane"] is None  # what the request sent
+
+
+def test_the_estimate_can_be_turned_off_and_a_given_plane_is_kept(dataset):
+    view = dataset["ycb_021_bleach_cleanser"].views()[0]
+    scene = Cloud(with_table(view, 0.0005, np.random.default_rng(0)))
+    off = PlanParams(estimate_support_plane=False)
+    assert resolve_support_plane(scene, off) == (off, None)
+    given = PlanParams(support_plane=(0.0, 0.0, 1.0, 0.001))
+    assert resolve_support_plane(scene, given) == (given, None)
+    with pytest.raises(PlanError) as err:
+        PlanParams(estimate_support_plane="yes")
+    assert err.value.code == "invalid_estimate_support_plane"
