@@ -24,6 +24,7 @@ from web.review import (
     reference_note,
     region_rule,
     shown_region,
+    table_note,
     timings_markdown,
 )
 from web.scene import (
@@ -185,6 +186,9 @@ def test_a_job_of_several_views_shows_each_camera() -> None:
         ". **The pose is a guess:** the view leaves the object's turn open by ±140°, and the best grasp "
         "stays on the task's part for 7 % of those turns")
     assert pose_warning({"pose_ambiguous": False, "pose_spread_deg": 10.0, "pose_support": None}) == ""
+    assert table_note({"estimated_support_plane": [0.0, 0.0, 1.0, -0.75]}) == (
+        "; no support plane was sent: the table was found in the cloud at [0.000, 0.000, 1.000, -0.750]")
+    assert table_note({"estimated_support_plane": None}) == table_note({}) == ""
 
 
 def test_objects_grouped_by_category() -> None:

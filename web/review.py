@@ -96,6 +96,16 @@ def pose_warning(stats: dict) -> str:
             f"{100 * stats['pose_support']:.0f} % of those turns")
 
 
+def table_note(stats: dict) -> str:
+    """A sentence for a reviewer when the job found its table among the cloud's points (none was sent:
+    stats.estimated_support_plane), else empty."""
+    plane = stats.get("estimated_support_plane")
+    if not plane:
+        return ""
+    return ("; no support plane was sent: the table was found in the cloud at "
+            f"[{', '.join(f'{v:.3f}' for v in plane)}]")
+
+
 def reference_note(result: dict) -> str:
     """Which reference a job was planned with (a Result as JSON): its id, and for a category request its name,
     the category and how near its shape distribution was (mm) against the other candidates'."""
@@ -280,7 +290,8 @@ class ReviewPanel:
             self.state.content = (
                 f"**succeeded**: task *{result.task}*, {len(result.grasps)} grasps{reason}, "
                 f"{stats.get('n_points', len(self.observed))} points observed, frame `{result.frame_id}`, "
-                f"gripper {result.gripper.get('name', '?')}, {reference_note(result.raw)}; "
+                f"gripper {result.gripper.get('name', '?')}, {reference_note(result.raw)}"
+                f"{table_note(stats)}; "
                 f"region *{params.get('region', 'uncertainty')}*: "
                 f"{region_rule(params)}{pose_warning(stats)}"
             )
