@@ -12,7 +12,8 @@ plane given wrong or the object's base cut away, as a robot's table estimate and
   within 20 cm of the object where the camera sees it (not in the object's shadow), on a 2 mm grid, with S mm
   of Gaussian depth noise along the camera's rays;
 - ``--no-plane``: the request sends no support plane (with ``--table-points`` the service then finds the
-  table among the cloud's points, pipeline.table; the figures say how often and how far off);
+  table among the cloud's points, pipeline.table; the figures say how often and how far off), and with
+  ``--no-estimate`` it does not look for one (as before pipeline.table);
 - ``--table-margin M``: the request's table_margin, metres.
 
 Prints top-1 part success, the no-grasp rate and how many first grasps reach below the real table (their palm
@@ -70,6 +71,7 @@ def main() -> None:
     parser.add_argument("--base-cut-mm", type=float, default=0.0, help="points this near the table removed")
     parser.add_argument("--table-points", type=float, help="the table in the cloud, this depth noise (mm)")
     parser.add_argument("--no-plane", action="store_true", help="send no support plane")
+    parser.add_argument("--no-estimate", action="store_true", help="with --no-plane: do not find the table")
     parser.add_argument("--table-margin", type=float, default=PlanParams.table_margin)
     parser.add_argument("--seed", type=int, default=1, help="of the table's depth noise")
     args = parser.parse_args()
@@ -84,7 +86,7 @@ def main() -> None:
         cloud = Cloud(points)
         plane = None if args.no_plane else misestimated_plane(view, 1e-3 * args.offset_mm, args.tilt_deg)
         params = replace(view_params(view, gripper=args.gripper, table_margin=args.table_margin),
-                         support_plane=plane)
+                         support_plane=plane, estimate_support_plane=not args.no_estimate)
         for task in case.tasks:
             result = plan_grasps(case.reference.reference, case.reference.task_values[task], cloud, params)
             if result.stats["estimated_support_plane"] is not None:
@@ -112,7 +114,7 @@ def main() -> None:
         print(f"no plane sent: the table found in {len(found)} of {len(answers)} requests"
               + (f", at most {max(tilt):.2f} deg and {1000 * max(abs(p[3]) for p in found):.2f} mm off"
                  if found else ""))
-        table += ", no plane sent"
+        table += ", no plane sent" + (", none looked for" if args.no_estimate else "")
     print(f"plane {args.offset_mm:+g} mm, tilted {args.tilt_deg:g} deg, base cut {args.base_cut_mm:g} mm"
           f"{table}, table_margin {args.table_margin:g} m, {args.gripper}: "
           f"top-1 {share['right part']:.1f} %, no grasp {share['no grasp']:.1f} %, "
