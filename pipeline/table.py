@@ -3,10 +3,10 @@ a robot that cropped its scene around the object without segmenting it.
 
 Without the plane every table point would be taken for the object: the reconstruction becomes a slab, the
 transfer aligns the reference to it and the grasps land outside the task's part. A plane is taken for the
-table only when it looks like one: it holds a good share of the points, the rest stand on one side of it
-(the camera's side, when the camera is known) and it reaches out beyond the rest in most directions. An
-object's own flat face fails the last test (the rest of the object lies along its edges, not inside a
-surrounding ring), so a cloud of the object alone keeps planning without a plane.
+table only when it looks like one (is_table): it holds a good share of the points, on a flat surface, the rest
+stand on one side of it (the camera's side, when the camera is known), and it spreads around them. An
+object's own flat face or rim covers no more than the object does, and a band across a curved side is not
+flat, so a cloud of the object alone keeps planning without a plane.
 
 Arrays: points (N, 3) metres in the cloud's frame; a plane is [nx, ny, nz, d] with n . x + d = 0 and n
 pointing to the object, unit n.
