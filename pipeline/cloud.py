@@ -12,6 +12,7 @@ from scipy.spatial import cKDTree
 
 from pipeline.baselines import Frame
 from pipeline.errors import PipelineError
+from pipeline.voxels import voxel_centroids, voxel_downsample, voxel_for_count
 
 MIN_POINTS = 50
 MAX_POINTS = 200_000
@@ -56,7 +57,7 @@ def validate_cloud(cloud: Cloud) -> Cloud:
     """Check that a cloud can be reconstructed: finite, 50 to 200,000 points, spread in at least 2-D.
 
     Raises CloudError with ``code`` in {too_few_points, too_many_points, non_finite_points, degenerate_cloud,
-    invalid_cloud_shape}.
+    invalid_cloud_shape, invalid_normals}.
     """
     points = cloud.points
     if points.ndim != 2 or points.shape[1] != 3:
@@ -79,11 +80,35 @@ def validate_cloud(cloud: Cloud) -> Cloud:
                              "invalid_cloud_shape")
         if not np.isfinite(cloud.normals).all():
             raise CloudError("normals contain NaN or infinite values", "non_finite_points")
+        check_normal_lengths(cloud.normals)
     spread = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
     if spread[0] < 1e-6 or spread[1] < 1e-3 * spread[0]:
         raise CloudError("all points lie on a line (or one spot): the cloud does not show a surface",
                          "degenerate_cloud")
     return cloud
+
+
+# Given normals are directions: scaled alike they are normalised later, but their lengths may differ from the
+# median by this much (float32 rounding, a sensor's own normalisation) in at most this share of the non-zero
+# ones. Columns 4-6 whose lengths spread wider are colours or intensities, not normals.
+LENGTH_TOLERANCE, MAX_LENGTH_SPREAD = 0.05, 0.05
+
+
+def check_normal_lengths(normals: np.ndarray) -> None:
+    """Raise CloudError ``invalid_normals`` unless the non-zero normals (N, 3) share one length (zero ones
+    are estimated later): an N x 6 array or six-column text is read as xyz + normals, and xyz + RGB is not
+    that."""
+    length = np.linalg.norm(normals, axis=1)
+    given = length[length > 1e-9]
+    if not len(given):
+        return
+    spread = float((np.abs(given / np.median(given) - 1.0) > LENGTH_TOLERANCE).mean())
+    if spread > MAX_LENGTH_SPREAD:
+        raise CloudError(
+            f"the cloud's normals are not directions of one length ({100 * spread:.0f} % of them differ from "
+            f"the median length {np.median(given):.3g} by over {100 * LENGTH_TOLERANCE:g} %): an N x 6 cloud "
+            "is xyz and normals; if the last three columns are colours or intensities, send the points alone "
+            "(N x 3)", "invalid_normals", {"spread_fraction": round(spread, 3)})
 
 
 def check_view(points: np.ndarray, support_plane: np.ndarray | None = None,
@@ -260,52 +285,6 @@ def remove_outliers(points: np.ndarray, k: int = 16, std_ratio: float = 2.5) -> 
     distances, _ = cKDTree(points).query(points, k=k + 1)
     mean_d = distances[:, 1:].mean(axis=1)
     return mean_d <= mean_d.mean() + std_ratio * mean_d.std()
-
-
-def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
-    """Indices (M,) of one representative point per voxel (the point nearest the voxel's centroid).
-
-    points: (N, 3) metres; voxel: edge length in metres. Deterministic for a given input.
-    """
-    inverse, centroids = voxel_centroids(points, voxel)
-    # Rounded to a nanometre: a sensor's pixel lattice puts several points at one distance from a voxel's
-    # centroid, and those ties go to the earlier point, not to the rounding of the cloud's frame.
-    d = np.round(np.linalg.norm(points - centroids[inverse], axis=1), 9)
-    order = np.lexsort((d, inverse))
-    first = np.ones(len(order), bool)
-    first[1:] = inverse[order][1:] != inverse[order][:-1]
-    return np.sort(order[first])
-
-
-def voxel_centroids(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
-    """(voxel index of each point (N,), centroid of each occupied voxel (V, 3)) for points (N, 3) metres on a
-    grid of ``voxel`` metres from the cloud's minimum corner; voxels in the order of their flat index."""
-    origin = points.min(axis=0)
-    keys = _voxel_keys(points, voxel, origin, points.max(axis=0) - origin)
-    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    centroids = np.zeros((len(counts), 3))
-    np.add.at(centroids, inverse, points)
-    return inverse, centroids / counts[:, None]
-
-
-def _voxel_keys(points: np.ndarray, voxel: float, origin: np.ndarray, extent: np.ndarray) -> np.ndarray:
-    """One int64 per point (N,) naming its voxel: a flat index, so np.unique sorts scalars, not rows.
-    origin, extent: (3,) the cloud's minimum corner and size, computed once by the caller."""
-    dims = np.floor(extent / voxel).astype(np.int64) + 1
-    cells = ((points - origin) * (1.0 / voxel)).astype(np.int64)
-    return (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
-
-
-def voxel_for_count(points: np.ndarray, target: int) -> float:
-    """The voxel size (metres) that leaves about ``target`` points of a surface cloud (N, 3)."""
-    origin = points.min(axis=0)
-    extent = points.max(axis=0) - origin
-    lo, hi = 1e-4, float(extent.max()) or 1.0
-    for _ in range(18):  # bisection on a log scale; the count falls monotonically with the voxel size
-        mid = np.sqrt(lo * hi)
-        count = len(np.unique(_voxel_keys(points, mid, origin, extent)))
-        lo, hi = (mid, hi) if count > target else (lo, mid)
-    return float(hi)
 
 
 def estimate_normals(points: np.ndarray, k: int = 16, viewpoint: np.ndarray | None = None) -> np.ndarray:

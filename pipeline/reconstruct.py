@@ -22,11 +22,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pipeline.cloud import Cloud, CloudError, scene_frame, voxel_downsample, voxel_for_count
+from pipeline.cloud import Cloud, CloudError, scene_frame
 from pipeline.freespace import FreeSpace, SeenSpace, Symmetry, find_symmetry, table_axes
 from pipeline.gpis import GPIS, available_workers, one_blas_thread
 from pipeline.isosurface import keep_components_near, sparse_marching_cubes
 from pipeline.meshmap import vertex_normals
+from pipeline.voxels import voxel_downsample, voxel_for_count
 
 
 @dataclass(frozen=True)

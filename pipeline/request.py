@@ -58,7 +58,7 @@ def prepare_request(target, observed_points: np.ndarray, support_plane=None, up=
     ``up`` (the base is then the lowest observed point), else the cloud frame's +z (REP 103 robot base
     frames). The seen-free space is the viewpoint's, or ``free`` (freespace.SeenSpace of several views,
     cloud frame; viewpoint then the latest camera) when given."""
-    from pipeline.cloud import voxel_downsample, voxel_for_count
+    from pipeline.voxels import voxel_downsample, voxel_for_count
 
     vertices = np.asarray(target.vertices, float)
     faces = np.asarray(target.faces, np.int64)

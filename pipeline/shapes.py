@@ -180,9 +180,13 @@ def load_object(source: str | Path | bytes, filename: str | None = None,
         if exc.code not in ("no_faces", "unsupported_mesh_format"):
             raise
     try:
-        cloud = validate_cloud(read_cloud(data))
+        cloud = read_cloud(data)
     except CloudError as exc:
         raise MeshError(f"neither a mesh nor a point cloud: {exc}", "unsupported_mesh_format") from exc
+    try:
+        cloud = validate_cloud(cloud)
+    except CloudError as exc:  # a cloud, but not one to make a reference of: its own code and message
+        raise MeshError(str(exc), exc.code, exc.details) from exc
     scale = _scale(units)
     cloud = Cloud(cloud.points * scale, cloud.normals)
     _check_size(cloud.points, units)

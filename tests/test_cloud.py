@@ -277,6 +277,30 @@ def test_bad_normals():
     assert info.value.code == "non_finite_points"
 
 
+def test_colours_in_the_normals_columns_are_refused(sample):
+    """A depth driver's xyz + RGB saved as N x 6 (0-255, or 0-1) would be read as normals: its lengths spread
+    like no normals' do. Normals of one length (scaled alike, or with a few zeros) pass."""
+    points, normals = sample
+    colours = np.random.default_rng(4).integers(0, 256, (len(points), 3)).astype(float)
+    for given in (colours, colours / 255.0):
+        with pytest.raises(CloudError) as info:
+            validate_cloud(Cloud(points, given))
+        assert info.value.code == "invalid_normals" and "send the points alone" in str(info.value)
+        with pytest.raises(CloudError) as info:
+            read_and_validate(np.hstack([points, given]))
+        assert info.value.code == "invalid_normals"
+    scaled = 3.0 * normals
+    scaled[:4] = 0.0
+    validate_cloud(Cloud(points, scaled))
+    validate_cloud(Cloud(points, normals.astype(np.float32).astype(float)))
+
+
+def read_and_validate(array: np.ndarray) -> Cloud:
+    buffer = io.BytesIO()
+    np.save(buffer, array)
+    return validate_cloud(read_cloud(buffer.getvalue()))
+
+
 # ------------------------------------------------------------------------------------------------------
 # cleaning
 # ------------------------------------------------------------------------------------------------------

@@ -90,6 +90,17 @@ def test_a_full_scan_is_a_reference_and_one_view_of_it_is_refused(objects, name)
     assert err.value.details["unbacked_area_fraction"] > MAX_UNBACKED_AREA
 
 
+def test_a_reference_cloud_that_is_refused_says_why(sphere):
+    points, face = trimesh.sample.sample_surface(sphere, 2000, seed=0)
+    colours = np.random.default_rng(1).integers(0, 256, (len(points), 3))
+    for cloud, code in ((np.hstack([points, colours]), "invalid_normals"), (points[:20], "too_few_points")):
+        with pytest.raises(MeshError) as err:
+            load_object(_npy(cloud))
+        assert err.value.code == code
+    vertices, _, source = load_object(_npy(np.hstack([points, sphere.face_normals[face]])))
+    assert source == "cloud" and np.abs(np.linalg.norm(vertices, axis=1) - 0.05).mean() < 2e-3
+
+
 def _npy(points: np.ndarray) -> bytes:
     buffer = io.BytesIO()
     np.save(buffer, points)

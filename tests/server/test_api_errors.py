@@ -90,6 +90,9 @@ def cases(world: World) -> list[tuple[str, str, str, dict, int, str]]:
         ("too many points", "POST", "/v1/grasp-requests",
          {"headers": robot, **grasp_multipart(npy(np.random.default_rng(0).random((200_001, 3))), good)},
          413, "too_many_points"),
+        ("colours in the normals' columns", "POST", "/v1/grasp-requests",
+         {"headers": robot, **grasp_multipart(npy(np.hstack([world.cloud, np.random.default_rng(0).integers(
+             0, 256, world.cloud.shape)])), good)}, 422, "invalid_normals"),
         ("NaN", "POST", "/v1/grasp-requests",
          {"headers": robot, **grasp_multipart(npy(nan_cloud), good)}, 422, "non_finite_points"),
         ("NaN in JSON", "POST", "/v1/grasp-requests",
