@@ -30,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
 
     from cli.plan import read_views
     from pipeline.cloud import CloudError
-    from pipeline.run import PlanError, PlanParams, observe, resolve_viewpoint
+    from pipeline.run import PlanError, PlanParams, observe, resolve_support_plane, resolve_viewpoint
     from pipeline.views import ViewsError
 
     missing = [str(path) for path in args.cloud if not path.is_file()]
@@ -41,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
         raw, viewpoint, views = read_views(args.cloud, args.viewpoint)
         params = PlanParams(support_plane=args.support_plane, viewpoint=viewpoint, views=views)
         start = time.perf_counter()
+        params, table = resolve_support_plane(raw, params)
         params, estimated = resolve_viewpoint(raw, params, target_points=args.points)
         cloud, result, _ = observe(raw, params, target_points=args.points)
         seconds = time.perf_counter() - start
@@ -55,6 +56,9 @@ def run(args: argparse.Namespace) -> int:
     mesh.vertex_attributes["variance"] = result.variance  # a per-vertex scalar property in the PLY
     mesh.export(args.out, file_type=args.out.suffix.lstrip(".").lower() or "ply")
     d = result.diagnostics
+    if table is not None:
+        print(f"no support plane given: the table was found in the cloud at "
+              f"[{', '.join(f'{v:.4f}' for v in table)}]")
     if estimated is not None:
         x, y, z = estimated
         print(f"no viewpoint given: the camera was estimated at ({x:.3f}, {y:.3f}, {z:.3f})")
