@@ -190,6 +190,24 @@ def test_idempotency_key_returns_the_same_job(world: World) -> None:
     assert world.robot.wait(first.id, timeout=120).status == "succeeded"
 
 
+def test_a_cloud_with_its_table_and_no_plane_is_planned_on_the_table_found(world: World) -> None:
+    """The cylinder's view with the table around it (a crop a robot did not segment), sent without
+    support_plane: the table is found, its points are not the object's, and the grasps keep above it."""
+    rng = np.random.default_rng(5)
+    ring = rng.uniform(-0.15, 0.15, (900, 2))
+    ring = ring[np.linalg.norm(ring, axis=1) > RADIUS + 0.01]
+    table = np.c_[ring, rng.normal(0.0, 3e-4, len(ring))]
+    plan = {k: v for k, v in PLAN.items() if k != "support_plane"}
+    result = world.robot.plan(np.vstack([world.cloud, table]), "pour", object_id=world.object.id, params=plan,
+                              timeout=120)
+    np.testing.assert_allclose(result.stats["estimated_support_plane"], [0, 0, 1, 0], atol=2e-3)
+    assert result.params["support_plane"] is None and result.grasps
+    assert min(np.array(g.contacts)[:, 2].min() for g in result.grasps) > 0.01
+    off = world.robot.plan(world.cloud, "pour", object_id=world.object.id,
+                           params={**plan, "estimate_support_plane": False}, timeout=120)
+    assert off.stats["estimated_support_plane"] is None
+
+
 def test_category_request_names_the_chosen_reference(world: World) -> None:
     result = world.robot.plan(world.cloud, "pour", category="bottle", params=PLAN, timeout=120)
     assert result.reference_object_id == world.object.id
