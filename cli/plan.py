@@ -241,14 +241,18 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def table_found(plane) -> str:
+    """The line that reports a support plane [nx, ny, nz, d] found in a cloud sent without one."""
+    numbers = ", ".join(f"{v:.4f}" for v in plane)
+    return f"no support plane given: the table was found in the cloud at [{numbers}]"
+
+
 def print_summary(result: dict, top: int = 5) -> None:
     stats, timings = result["stats"], result["timings"]
     print(f"task {result['task']!r}: {stats['n_grasps']} grasps, graspable fraction "
           f"{stats['graspable_fraction']:.2f}, {stats['n_reconstruction_vertices']} reconstruction vertices")
     if stats.get("estimated_support_plane"):
-        nx, ny, nz, d = stats["estimated_support_plane"]
-        print(f"no support plane given: the table was found in the cloud at [{nx:.3f}, {ny:.3f}, {nz:.3f}, "
-              f"{d:.4f}]")
+        print(table_found(stats["estimated_support_plane"]))
     if stats.get("estimated_viewpoint"):
         x, y, z = stats["estimated_viewpoint"]
         print(f"no viewpoint given: the camera was estimated at ({x:.3f}, {y:.3f}, {z:.3f})")

@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
 
     import trimesh
 
-    from cli.plan import read_views
+    from cli.plan import read_views, table_found
     from pipeline.cloud import CloudError
     from pipeline.run import PlanError, PlanParams, observe, resolve_support_plane, resolve_viewpoint
     from pipeline.views import ViewsError
@@ -57,8 +57,7 @@ def run(args: argparse.Namespace) -> int:
     mesh.export(args.out, file_type=args.out.suffix.lstrip(".").lower() or "ply")
     d = result.diagnostics
     if table is not None:
-        print(f"no support plane given: the table was found in the cloud at "
-              f"[{', '.join(f'{v:.4f}' for v in table)}]")
+        print(table_found(table))
     if estimated is not None:
         x, y, z = estimated
         print(f"no viewpoint given: the camera was estimated at ({x:.3f}, {y:.3f}, {z:.3f})")

@@ -112,9 +112,11 @@ def mesh_from_cloud(points: np.ndarray, normals: np.ndarray | None = None,
     """
     import open3d as o3d
 
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, float)))
+    points = np.asarray(points, float)
+    tree = cKDTree(points)
+    spacing = float(np.median(tree.query(points, k=2)[0][:, 1]))
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     if normals is None:
-        spacing = float(np.median(cKDTree(points).query(points, k=2)[0][:, 1]))
         pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=6 * spacing, max_nn=30))
         pcd.orient_normals_consistent_tangent_plane(12)
         n = np.asarray(pcd.normals)
@@ -129,7 +131,7 @@ def mesh_from_cloud(points: np.ndarray, normals: np.ndarray | None = None,
     if len(faces) == 0:
         raise MeshError("screened Poisson produced no surface from this cloud", "reconstruction_failed")
     vertices, faces = clean_mesh(vertices, faces)
-    share, reach = unbacked_area(points, vertices, faces)
+    share, reach = unbacked_area(tree, spacing, vertices, faces)
     if share > MAX_UNBACKED_AREA:
         raise MeshError(
             f"{100 * share:.0f} % of the surface made from this cloud lies more than {1000 * reach:.1f} mm "
@@ -146,13 +148,13 @@ def mesh_from_cloud(points: np.ndarray, normals: np.ndarray | None = None,
 MAX_UNBACKED_AREA = 0.25
 
 
-def unbacked_area(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> tuple[float, float]:
+def unbacked_area(tree: cKDTree, spacing: float, vertices: np.ndarray,
+                  faces: np.ndarray) -> tuple[float, float]:
     """The share of the mesh's area (faces by their centroids) further than ``reach`` from every point of
-    the cloud (N, 3) it was made from, and reach (metres): three point spacings, at least 3 mm. That surface
-    was invented by the Poisson solve: the side a partial scan did not see, or walls too thin for the
-    cloud's spacing to tell apart when it came without normals."""
-    tree = cKDTree(points)
-    spacing = float(np.median(tree.query(points, k=2)[0][:, 1]))
+    the cloud it was made from (tree: its KD-tree; spacing: its median nearest-neighbour distance, metres),
+    and reach (metres): three point spacings, at least 3 mm. That surface was invented by the Poisson solve:
+    the side a partial scan did not see, or walls too thin for the cloud's spacing to tell apart when it
+    came without normals."""
     reach = max(3.0 * spacing, 0.003)
     area = face_areas(vertices, faces)
     far = tree.query(vertices[faces].mean(axis=1), distance_upper_bound=reach)[0] > reach

@@ -15,6 +15,10 @@ pointing to the object, unit n.
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+from pipeline.cloud import estimate_normals
+from pipeline.freespace import table_axes
 
 HYPOTHESES = 300
 CANDIDATES = 4  # planes tried, largest first
@@ -121,27 +125,16 @@ def _flat(table: np.ndarray, normal: np.ndarray) -> bool:
     """Whether the surface the plane's points (T, 3) lie on is flat: at least MIN_FLAT of them have a local
     normal (PCA of neighbours, on up to FLAT_SAMPLE of them) within FLAT_ANGLE of the plane's (3,). A band of
     the plane's width across a curved surface (a fruit's side) holds as many points, but tilted ones."""
-    from pipeline.cloud import estimate_normals
-
     sample = table[np.random.default_rng(0).permutation(len(table))[:FLAT_SAMPLE]]
     local = estimate_normals(sample)
     return float((np.abs(local @ normal) > np.cos(np.radians(FLAT_ANGLE))).mean()) >= MIN_FLAT
-
-
-def _plane_basis(normal: np.ndarray) -> np.ndarray:
-    """(3, 2): two unit axes spanning the plane of the unit normal (3,)."""
-    axis_u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
-    axis_u /= np.linalg.norm(axis_u)
-    return np.stack([axis_u, np.cross(normal, axis_u)], axis=1)
 
 
 def _spans_wider(table: np.ndarray, rest: np.ndarray, normal: np.ndarray) -> bool:
     """Whether the plane's points (T, 3), projected on it, cover MIN_AREA_RATIO times the area of the rest's
     (R, 3) projection (convex hulls): a table spreads around what stands on it, while an object's flat side
     or rim, or a band across its curved surface, covers about as much as the object or less."""
-    from scipy.spatial import ConvexHull, QhullError
-
-    basis = _plane_basis(normal)
+    basis = table_axes(normal)[:2].T
     try:
         return ConvexHull(table @ basis).volume >= MIN_AREA_RATIO * ConvexHull(rest @ basis).volume
     except QhullError:  # points on a line: no area
@@ -151,7 +144,7 @@ def _spans_wider(table: np.ndarray, rest: np.ndarray, normal: np.ndarray) -> boo
 def _surrounded_sectors(table: np.ndarray, rest: np.ndarray, normal: np.ndarray) -> int:
     """In how many of SECTORS directions about the rest's centre (both sets projected on the plane) at least
     MIN_BEYOND of the plane's points (T, 3) reach REACH beyond the rest's (R, 3) outermost point."""
-    basis = _plane_basis(normal)
+    basis = table_axes(normal)[:2].T
     centre = rest.mean(axis=0) @ basis
 
     def polar(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -8,6 +8,7 @@ import io
 import numpy as np
 import pytest
 import trimesh
+from scipy.spatial import cKDTree
 
 from bench.dataset import DEFAULT_DATASET, by_name, load_dataset
 from pipeline.meshmap import closest_points, mesh_area
@@ -81,7 +82,9 @@ def test_a_full_scan_is_a_reference_and_one_view_of_it_is_refused(objects, name)
     vertices, faces, _ = load_object(_npy(scan))
     off = closest_points(obj.mesh.vertices, obj.mesh.faces, vertices)[2]
     assert np.quantile(off, 0.95) < 3e-3
-    assert unbacked_area(scan, vertices, faces)[0] < 0.05
+    tree = cKDTree(scan)
+    spacing = float(np.median(tree.query(scan, k=2)[0][:, 1]))
+    assert unbacked_area(tree, spacing, vertices, faces)[0] < 0.05
     view = obj.views()[0]
     seen = view.to_object(view.points[view.points[:, 2] > 0.003])  # the table's points are no part of it
     with pytest.raises(MeshError) as err:
