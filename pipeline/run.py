@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from pipeline.ambiguity import pose_doubt
-from pipeline.cloud import Cloud, clean_cloud, unit_plane
+from pipeline.cloud import Cloud, CloudError, clean_cloud, unit_plane
 from pipeline.errors import PipelineError
 from pipeline.freespace import SeenSpace
 from pipeline.grippers import GRIPPERS, Gripper
@@ -27,7 +27,7 @@ from pipeline.meshmap import face_areas
 from pipeline.nograsp import Surface, explain, posed_part
 from pipeline.reconstruct import Reconstruction, reconstruct
 from pipeline.region import REGION_MODES, graspable_region, normalised_variance, utility
-from pipeline.table import find_table
+from pipeline.table import check_up, find_table
 from pipeline.transfer import METHODS, ReferenceModel, TransferResult, prepare_reference, transfer
 from pipeline.viewpoint import estimate_viewpoint
 from pipeline.views import CameraView, ViewsError, observe_views, parse_views
@@ -139,8 +139,8 @@ class PlanParams:
 
     @property
     def up(self) -> np.ndarray:
-        """Gravity's up (3,): the support plane's normal, else the frame's +z."""
-        return np.array([0.0, 0.0, 1.0]) if self.support_plane is None else self.plane[:3]
+        """Gravity's up (3,), a unit vector: the support plane's normal, else the frame's +z."""
+        return np.array([0.0, 0.0, 1.0]) if self.support_plane is None else unit_plane(self.plane)[:3]
 
     @property
     def camera(self) -> np.ndarray | None:
@@ -149,6 +149,14 @@ class PlanParams:
         if self.views is not None:
             return np.asarray(self.views[-1].viewpoint, float)
         return None if self.viewpoint is None else np.asarray(self.viewpoint, float)
+
+    @property
+    def cameras(self) -> list[np.ndarray]:
+        """Every camera position (3,) of the cloud: each view's, or the viewpoint; empty when none is
+        known."""
+        if self.views is not None:
+            return [np.asarray(v.viewpoint, float) for v in self.views]
+        return [] if self.viewpoint is None else [np.asarray(self.viewpoint, float)]
 
     def to_dict(self) -> dict:
         out = asdict(self)
@@ -307,6 +315,8 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
     gripper = GRIPPERS[params.gripper]
     sent = params.to_dict()
     params, table = resolve_support_plane(cloud, params, stage)
+    if params.plane is None:
+        check_up(cloud.points, params.cameras)
     params, estimated = resolve_viewpoint(cloud, params, stage)
     cleaned, recon, seen_free = observe(cloud, params, stage)
     if reference.model is None:
@@ -330,7 +340,8 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
              "region_observed_fraction": float(seen[region].mean()) if region.any() else 0.0,
              "n_grasps": len(grasps), "transfer_method": moved.method, "planner": grasps.diagnostics,
              "estimated_viewpoint": None if estimated is None else estimated.tolist(),
-             "estimated_support_plane": None if table is None else table.tolist()}
+             "estimated_support_plane": None if table is None else table.tolist(),
+             "up": params.up.tolist()}
     stats.update(next_steps(grasps, params, Surface(recon.vertices, g, seen), u, region, moved, task_values,
                             cleaned.points,
                             lambda: posed_part(moved.posed, task_values, cleaned.points, params.camera,
@@ -380,6 +391,20 @@ def resolve_support_plane(cloud: Cloud, params: PlanParams,
     if table is None:
         return params, None
     return replace(params, support_plane=tuple(table.tolist())), table
+
+
+def check_gravity(cloud: Cloud, params: PlanParams) -> None:
+    """At request time, the check_up that plan_grasps makes once resolve_support_plane has run: raises
+    CloudError implausible_up for a cloud without support_plane whose frame's +z cannot be up, unless a table
+    found in it (with estimate_support_plane) says which way is. The table is looked for only when the camera
+    alone refutes +z."""
+    if params.plane is not None:
+        return
+    try:
+        check_up(cloud.points, params.cameras)
+    except CloudError:
+        if resolve_support_plane(cloud, params)[0].plane is None:
+            raise
 
 
 def resolve_viewpoint(cloud: Cloud, params: PlanParams, stage: Progress | None = None,

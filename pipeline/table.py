@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from pipeline.cloud import estimate_normals
+from pipeline.cloud import CloudError, estimate_normals
 from pipeline.freespace import table_axes
 
 HYPOTHESES = 300
@@ -36,6 +36,7 @@ FLAT_SAMPLE = 2000
 FLAT_ANGLE = 20.0  # degrees
 MIN_FLAT = 0.7
 MIN_AREA_RATIO = 2.0  # the plane's points spread over at least this times the rest's area (both projected)
+MAX_CAMERA_DROP = 0.1  # metres a camera may lie below the cloud's lowest point along the +z taken for up
 
 
 def find_table(points: np.ndarray, viewpoint: np.ndarray | None = None,
@@ -158,3 +159,25 @@ def _surrounded_sectors(table: np.ndarray, rest: np.ndarray, normal: np.ndarray)
     np.maximum.at(outermost, rest_sector, rest_radius)
     beyond = table_radius > outermost[table_sector] + REACH
     return int((np.bincount(table_sector[beyond], minlength=SECTORS) >= MIN_BEYOND).sum())
+
+
+def check_up(points: np.ndarray, cameras: list[np.ndarray]) -> None:
+    """For a cloud planned without a support plane, whose up is then its frame's +z (REP 103: a robot's base
+    frame has z up): raises CloudError ``implausible_up`` when a camera (3,) lies more than MAX_CAMERA_DROP
+    below the lowest of the points (N, 3) along +z. The object stands on something at or below its lowest
+    point, and no camera sees it from under that: such a frame's z is not up, as in a camera's optical frame,
+    which looks along +z. Planned as it is, the reference would be stood on its side and the grasps would
+    miss the task's part."""
+    if not cameras:
+        return
+    lowest = float(np.asarray(points, float)[:, 2].min())
+    camera = min(cameras, key=lambda c: float(c[2]))
+    drop = lowest - float(camera[2])
+    if drop > MAX_CAMERA_DROP:
+        raise CloudError(
+            "no support_plane was sent and no table was found in the cloud, so the cloud frame's +z is "
+            f"taken as up; but the camera at {np.round(camera, 3).tolist()} lies {drop:.2f} m below the "
+            "cloud's lowest point along +z, under anything the object could stand on: this frame's z is not "
+            "up (a camera's optical frame looks along +z). Send support_plane, the table as [nx, ny, nz, d] "
+            "in the cloud's frame, or the cloud in a frame whose z points up", "implausible_up",
+            {"viewpoint": np.asarray(camera, float).tolist(), "camera_below_m": drop})

@@ -3,14 +3,17 @@ planned as ``tigrasp eval grasps`` plans them (class transfer, K_u = 0.8, epsilo
 moved into a robot frame: turned by YAW degrees about the table's normal and raised by HEIGHT metres, or, with
 --camera-frame, into each view's camera optical frame (z forward, y down: what a depth driver publishes, the
 table tilted in it); the table plane and the camera move with the cloud. --far KM puts the robot frame's
-origin KM kilometres away (a map frame); --no-table sends no support plane (gravity is then the frame's z);
---withhold-viewpoint sends no camera position (the pipeline estimates one on the table).
-Prints top-1 part success and the no-grasp rate. With --compare the requests are also planned in the
-dataset's own frame (with the same table option), and those whose answer differs are listed.
+origin KM kilometres away (a map frame); --no-table sends no support plane (up is then the frame's z, or the
+table found in the cloud); --withhold-viewpoint sends no camera position (the pipeline estimates one on the
+table); --with-table renders each view's table back into its cloud.
+Prints top-1 part success and the shares of best grasps in the wrong part, of no grasp and of requests refused
+(an error answer). With --compare the requests are also planned in the dataset's own frame (with the same
+table option), and those whose answer differs are listed.
 
     .venv/bin/python scripts/frame_check.py --yaw 137 --height 0.75 [--gripper pg70] [--compare]
     .venv/bin/python scripts/frame_check.py --camera-frame [--gripper pg70] [--compare]
     .venv/bin/python scripts/frame_check.py --far 1 --no-table [--compare]
+    .venv/bin/python scripts/frame_check.py --camera-frame --no-table [--with-table] [--compare]
     .venv/bin/python scripts/frame_check.py --yaw 137 --height 0.75 --withhold-viewpoint [--compare]
 """
 
@@ -24,7 +27,9 @@ from scipy.spatial.transform import Rotation
 from bench.arguments import check_parser
 from bench.cases import test_cases
 from bench.dataset import View, load_dataset, part_success
+from bench.tabletop import with_table
 from pipeline.cloud import Cloud
+from pipeline.errors import PipelineError
 from pipeline.run import PlanParams, plan_grasps
 
 
@@ -44,10 +49,12 @@ def camera_frame(view: View) -> np.ndarray:
 
 
 def outcomes(cases: list, robot_frame: Callable[[View], np.ndarray], gripper: str,
-             table: bool = True, camera: bool = True) -> dict[tuple[str, str, str], str]:
-    """Per request (object, view, task): "right part", "wrong part" or "no grasp", planned with the scene
-    moved by robot_frame(view) (4, 4: world -> the frame the robot sends); table: send the support plane;
-    camera: send the viewpoint."""
+             table: bool = True, camera: bool = True,
+             table_points: bool = False) -> dict[tuple[str, str, str], str]:
+    """Per request (object, view, task): "right part", "wrong part", "no grasp" or "refused (code)", planned
+    with the scene moved by robot_frame(view) (4, 4: world -> the frame the robot sends); table: send the
+    support plane; camera: send the viewpoint; table_points: the view's table rendered back into the cloud
+    (bench.tabletop.with_table, 0.5 mm noise), as a robot that crops without segmenting sends it."""
     answers = {}
     for case in cases:
         view = case.view
@@ -58,9 +65,15 @@ def outcomes(cases: list, robot_frame: Callable[[View], np.ndarray], gripper: st
                             viewpoint=(rotation @ view.viewpoint + shift).tolist() if camera else None,
                             gripper=gripper,
                             max_grasps=5)
-        cloud = Cloud(view.points @ rotation.T + shift)
+        points = with_table(view, 5e-4, np.random.default_rng(0)) if table_points else view.points
+        cloud = Cloud(points @ rotation.T + shift)
+        reference = case.reference
         for task in case.tasks:
-            result = plan_grasps(case.reference.reference, case.reference.task_values[task], cloud, params)
+            try:
+                result = plan_grasps(reference.reference, reference.task_values[task], cloud, params)
+            except PipelineError as exc:  # a request the service answers with an error
+                answers[(case.obj.name, view.name, task)] = f"refused ({exc.code})"
+                continue
             answer = "no grasp"
             if result.grasps:
                 contacts = (np.array(result.grasps[0]["contacts"]) - shift) @ rotation
@@ -72,10 +85,11 @@ def outcomes(cases: list, robot_frame: Callable[[View], np.ndarray], gripper: st
 
 
 def summary(answers: dict, frame: str, gripper: str) -> str:
-    shares = {kind: 100 * sum(a == kind for a in answers.values()) / len(answers)
-              for kind in ("right part", "no grasp")}
+    shares = {kind: 100 * sum(a.startswith(kind) for a in answers.values()) / len(answers)
+              for kind in ("right part", "wrong part", "no grasp", "refused")}
     return (f"{frame}, {gripper}: top-1 {shares['right part']:.1f} %, "
-            f"no grasp {shares['no grasp']:.1f} % ({len(answers)} requests)")
+            f"wrong part {shares['wrong part']:.1f} %, no grasp {shares['no grasp']:.1f} %, "
+            f"refused {shares['refused']:.1f} % ({len(answers)} requests)")
 
 
 def main() -> None:
@@ -84,6 +98,8 @@ def main() -> None:
     parser.add_argument("--height", type=float, default=0.0, help="metres the table is raised")
     parser.add_argument("--far", type=float, default=0.0, help="kilometres from the frame's origin")
     parser.add_argument("--no-table", action="store_true", help="send no support plane")
+    parser.add_argument("--with-table", action="store_true",
+                        help="render each view's table back into its cloud (a crop, not a segmentation)")
     parser.add_argument("--withhold-viewpoint", action="store_true", help="send no camera position")
     parser.add_argument("--camera-frame", action="store_true",
                         help="each view in its camera's optical frame instead (--yaw and --height unused)")
@@ -99,11 +115,12 @@ def main() -> None:
                               turned_and_raised(args.yaw, args.height, 1000.0 * args.far))
     table = not args.no_table
     camera = not args.withhold_viewpoint
-    without = ("" if table else ", no support plane") + ("" if camera else ", no viewpoint")
-    moved = outcomes(cases, robot_frame, args.gripper, table, camera)
+    without = ("" if table else ", no support plane") + ("" if camera else ", no viewpoint") \
+        + (", the table in the cloud" if args.with_table else "")
+    moved = outcomes(cases, robot_frame, args.gripper, table, camera, args.with_table)
     print(summary(moved, frame + without, args.gripper))
     if args.compare:
-        own = outcomes(cases, turned_and_raised(0.0, 0.0), args.gripper, table, camera)
+        own = outcomes(cases, turned_and_raised(0.0, 0.0), args.gripper, table, camera, args.with_table)
         print(summary(own, "the dataset's frame" + without, args.gripper))
         differing = [key for key in own if own[key] != moved[key]]
         for obj, view, task in differing:

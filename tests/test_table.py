@@ -10,8 +10,8 @@ from scipy.spatial.transform import Rotation
 
 from bench.dataset import by_name, load_dataset, part_success
 from bench.tabletop import with_table
-from pipeline.cloud import Cloud
-from pipeline.run import PlanError, PlanParams, Reference, plan_grasps, resolve_support_plane
+from pipeline.cloud import Cloud, CloudError
+from pipeline.run import PlanError, PlanParams, Reference, check_gravity, plan_grasps, resolve_support_plane
 from pipeline.table import find_table
 from pipeline.taskfn import task_function
 
@@ -50,14 +50,21 @@ def test_the_table_left_in_a_view_is_found_in_a_robots_frame(dataset, name, inde
         assert abs(plane[3] + up @ SHIFT) < 1e-3  # metres: the table through the shifted origin
 
 
-def test_a_view_with_its_table_and_no_plane_is_grasped_in_the_part(dataset):
-    """The bleach bottle with its table, no support plane and no camera: without the table found, every one
-    of the five best grasps missed the pour band (the table's points were taken for the object)."""
-    mustard, bleach = dataset["ycb_006_mustard_bottle"], dataset["ycb_021_bleach_cleanser"]
+@pytest.fixture(scope="module")
+def mustard_pour(dataset) -> tuple[Reference, np.ndarray]:
+    """The mustard bottle as the reference, and its pour function on the stored vertices."""
+    mustard = dataset["ycb_006_mustard_bottle"]
     mesh = mustard.mesh
     reference = Reference(np.asarray(mesh.vertices), np.asarray(mesh.faces), tuple(mustard.up))
     t = mustard.tasks["pour"]
-    pour = task_function(reference.vertices, t.points, t.values, t.lengthscale)
+    return reference, task_function(reference.vertices, t.points, t.values, t.lengthscale)
+
+
+def test_a_view_with_its_table_and_no_plane_is_grasped_in_the_part(dataset, mustard_pour):
+    """The bleach bottle with its table, no support plane and no camera: without the table found, every one
+    of the five best grasps missed the pour band (the table's points were taken for the object)."""
+    reference, pour = mustard_pour
+    bleach = dataset["ycb_021_bleach_cleanser"]
     view = bleach.views()[0]
     scene = Cloud(with_table(view, 0.0005, np.random.default_rng(0)))
     result = plan_grasps(reference, pour, scene, PlanParams(max_grasps=5))
@@ -66,6 +73,30 @@ def test_a_view_with_its_table_and_no_plane_is_grasped_in_the_part(dataset):
     contacts = view.to_object(np.array([g["contacts"] for g in result.grasps]))
     assert part_success(contacts, np.asarray(bleach.mesh.vertices), bleach.region("pour")).all()
     assert result.params["support_plane"] is None  # what the request sent
+    np.testing.assert_allclose(result.stats["up"], [0, 0, 1], atol=1e-3)
+
+
+def test_a_camera_frame_cloud_without_a_plane_is_refused_unless_its_table_says_which_way_is_up(
+        dataset, mustard_pour):
+    """The object alone in its camera's optical frame (z forward), sent without support_plane: +z, taken for
+    up, is the line of sight, and the camera lies half a metre under the object. Before, it was planned
+    standing on its side, and none of the bleach bottle's three views had its best grasp in the pour band;
+    now it is refused with what to send. The same cloud with its table, or in a frame with z up, is
+    planned."""
+    reference, pour = mustard_pour
+    for view in dataset["ycb_021_bleach_cleanser"].views():
+        to_camera = np.linalg.inv(view.T_world_camera)
+        alone = view.points[view.points[:, 2] > 0.003]
+        optical = Cloud(alone @ to_camera[:3, :3].T + to_camera[:3, 3])
+        with pytest.raises(CloudError) as err:
+            plan_grasps(reference, pour, optical, PlanParams(viewpoint=(0.0, 0.0, 0.0)))
+        assert err.value.code == "implausible_up" and "support_plane" in str(err.value)
+        assert err.value.details["camera_below_m"] > 0.3
+        scene = with_table(view, 0.0005, np.random.default_rng(0)) @ to_camera[:3, :3].T + to_camera[:3, 3]
+        check_gravity(Cloud(scene), PlanParams(viewpoint=(0.0, 0.0, 0.0)))
+        check_gravity(Cloud(alone), PlanParams(viewpoint=tuple(view.viewpoint)))
+        with pytest.raises(CloudError):
+            check_gravity(Cloud(scene), PlanParams(viewpoint=(0.0, 0.0, 0.0), estimate_support_plane=False))
 
 
 def test_the_estimate_can_be_turned_off_and_a_given_plane_is_kept(dataset):

@@ -25,6 +25,7 @@ import numpy as np
 import open3d as o3d
 import pytest
 from playwright.sync_api import BrowserContext, Page, expect, sync_playwright
+from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
 from client import Job, TigraspClient
 
@@ -157,10 +158,19 @@ def _field(page: Page, label: str):
     )
 
 
-def _choose(page: Page, label: str, option: str) -> None:
-    """Pick an option of a viser dropdown (a Mantine select) by its label."""
-    page.get_by_role("combobox", name=label).click()
-    page.get_by_role("option", name=option, exact=True).click()
+def _choose(page: Page, label: str, option: str, tries: int = 6) -> None:
+    """Pick an option of a viser dropdown (a Mantine select) by its label. A click that lands while the
+    server is replacing the dropdown's options (after a save) can leave its list closed on a busy machine,
+    so the list is opened again, up to ``tries`` times 15 s; an option that never appears still fails."""
+    for attempt in range(tries):
+        page.get_by_role("combobox", name=label).click()
+        try:
+            page.get_by_role("option", name=option, exact=True).click(timeout=15_000)
+            return
+        except PlaywrightTimeout:
+            if attempt == tries - 1:
+                raise
+            page.keyboard.press("Escape")
 
 
 def _log_in(page: Page, key: str, shows: str) -> None:

@@ -165,9 +165,10 @@ def _plan_params(fields: GraspRequestFields) -> dict[str, Any]:
 
 def _check_view(cloud: Any, params: dict[str, Any]) -> None:
     """The cloud against its support plane and viewpoint, or each view's points against its own camera (a
-    flipped plane, a camera inside the cloud, a cloud in millimetres, point counts that do not add up): 422
-    now rather than a failed job later."""
+    flipped plane, a camera inside the cloud, a cloud in millimetres, point counts that do not add up), and,
+    without a support plane, whether its frame's +z can be up: 422 now rather than a failed job later."""
     from pipeline.cloud import CloudError, check_view
+    from pipeline.run import PlanParams, check_gravity
     from pipeline.views import ViewsError, check_views, parse_views
 
     try:
@@ -175,6 +176,7 @@ def _check_view(cloud: Any, params: dict[str, Any]) -> None:
             check_views(cloud.points, params.get("support_plane"), parse_views(params["views"]))
         else:
             check_view(cloud.points, params.get("support_plane"), params.get("viewpoint"))
+        check_gravity(cloud, PlanParams.from_dict(params))
     except (CloudError, ViewsError) as exc:
         raise from_pipeline(exc) from exc
 

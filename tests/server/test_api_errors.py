@@ -53,6 +53,9 @@ def cases(world: World) -> list[tuple[str, str, str, dict, int, str]]:
     cloud = world.cloud.tolist()
     two_objects = np.vstack([world.cloud, world.cloud + [0.3, 0.0, 0.0]]).tolist()  # a neighbour 30 cm away
     far_away = (world.cloud + 2e6).tolist()
+    # the camera 40 cm out along +x looking back at the cylinder, in its optical frame (z forward, y down)
+    camera_axes = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # columns x, y, z
+    optical = ((world.cloud - [0.4, 0.0, 0.06]) @ camera_axes).tolist()
     nan_cloud = world.cloud.copy()
     nan_cloud[3, 1] = np.nan
     mesh_file = {"file": ("x.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "text/plain")}
@@ -85,6 +88,9 @@ def cases(world: World) -> list[tuple[str, str, str, dict, int, str]]:
         ("a frame 2000 km away", "POST", "/v1/grasp-requests",
          {"headers": robot, "json": {**good, "params": {}, "cloud": {"points": far_away}}}, 422,
          "implausible_position"),
+        ("a camera's optical frame without support_plane", "POST", "/v1/grasp-requests",
+         {"headers": robot, "json": {**good, "params": {"viewpoint": [0.0, 0.0, 0.0]},
+                                     "cloud": {"points": optical}}}, 422, "implausible_up"),
         ("too few points", "POST", "/v1/grasp-requests",
          {"headers": robot, "json": {**good, "cloud": {"points": cloud[:49]}}}, 422, "too_few_points"),
         ("too many points", "POST", "/v1/grasp-requests",
