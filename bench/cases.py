@@ -39,7 +39,7 @@ class Case:
 def prepare(obj: DatasetObject) -> PreparedReference:
     """Precompute a reference object and its task functions (the dataset's annotator definitions)."""
     vertices, faces = np.asarray(obj.mesh.vertices, float), np.asarray(obj.mesh.faces, np.int64)
-    reference = Reference(vertices, faces, tuple(obj.up), name=obj.name)
+    reference = Reference(vertices, faces, tuple(obj.rest_up), name=obj.name)
     start = time.perf_counter()
     reference.prepared()
     seconds = time.perf_counter() - start

@@ -121,7 +121,20 @@ class DatasetObject:
 
     @property
     def up(self) -> np.ndarray:
+        """The record's ``frame.up`` (3,): the body's axis, which need not be the way it stands (rest_up)."""
         return np.asarray((self.record.get("frame") or {}).get("up", [0, 0, 1]), float)
+
+    @cached_property
+    def rest_up(self) -> np.ndarray:
+        """The object-frame direction that points up when the object rests on the table (3,): read from its
+        first view (T_world_object takes it to world z), else the record's ``frame.up``. The record's up is
+        the body axis, which can lean: the bleach cleanser's is 4 degrees off the way it stands, the
+        banana's lies flat. A reference is prepared with it, and the simulation stands an object by it."""
+        views = self.record.get("views") or []
+        if not views:
+            return self.up
+        with np.load(self.root / views[0]["file"], allow_pickle=False) as z:
+            return z["T_world_object"][:3, :3].T @ np.array([0.0, 0.0, 1.0])
 
     @property
     def mesh_path(self) -> Path:

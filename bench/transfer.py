@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from typing import TYPE_CHECKING
 
 from bench.arguments import (
     add_objects,
@@ -27,9 +26,6 @@ from bench.arguments import (
     withheld,
 )
 from bench.report import pct, refusal, write_report
-
-if TYPE_CHECKING:
-    import numpy as np
 
 METHODS = ("default", "fm", "icp", "cpd")
 MODES = ("self", "class")
@@ -105,7 +101,7 @@ def evaluate(objects: list, methods: list[str], modes: list[str], only: list[str
     def model(name: str):
         if name not in models:
             obj = named[name]
-            models[name] = prepare_reference(*load_mesh(obj.mesh_path), up=rest_up(obj))
+            models[name] = prepare_reference(*load_mesh(obj.mesh_path), up=obj.rest_up)
         return models[name]
 
     cases, views, failed = [], [], []
@@ -147,7 +143,7 @@ def evaluate_view(obj, view, reference, model, methods: list[str], modes: list[s
     seconds_recon = time.perf_counter() - start
     observed_object = view.to_object(view.points)
     recon_object = view.to_object(recon.vertices)
-    up = None if view.support_plane is not None else rest_up(obj)  # cuts: object frame
+    up = None if view.support_plane is not None else obj.rest_up  # cuts: object frame
     entry = {"object": obj.name, "view": view.index, "n_points": len(view.points),
              "chamfer_mm": chamfer_mm(recon_object, recon.faces, true_vertices, obj.mesh.faces),
              "reconstruct_seconds": seconds_recon}
@@ -176,19 +172,6 @@ def evaluate_view(obj, view, reference, model, methods: list[str], modes: list[s
                          + " ".join(f"{c['task']}={c['mae']:.3f}" for c in done)
                          + f" ({result.diagnostics['seconds']:.2f} s)")
     return entry, cases
-
-
-def rest_up(obj) -> np.ndarray:
-    """The object-frame direction that points up when the object rests on the table (3,): read from its views
-    (T_world_object takes it to world z), else the record's ``frame.up``. The record's up is the body axis,
-    which can lean: the bleach cleanser's is 4 degrees off the way it stands, the banana's lies flat."""
-    import numpy as np
-
-    views = obj.record.get("views") or []
-    if not views:
-        return obj.up
-    with np.load(obj.root / views[0]["file"], allow_pickle=False) as z:
-        return z["T_world_object"][:3, :3].T @ np.array([0.0, 0.0, 1.0])
 
 
 def _median(xs: list[float]) -> float | None:

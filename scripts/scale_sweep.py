@@ -20,7 +20,6 @@ from scipy.spatial import cKDTree
 import pipeline.baselines as bl
 from bench.cases import view_params
 from bench.dataset import DEFAULT_DATASET, by_name, function_mae, load_dataset
-from bench.transfer import rest_up
 from pipeline.cloud import Cloud
 from pipeline.request import prepare_request
 from pipeline.run import observe
@@ -33,7 +32,7 @@ FACTORS = (0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5)
 def sweep(obj, reference, model, view, factors: tuple[float, ...]) -> list[str]:
     """Lines of the table for one view or cut: factor, scale, score and its terms, MAE per task."""
     cloud, recon, seen_free = observe(Cloud(view.points), view_params(view))
-    up = None if view.support_plane is not None else rest_up(obj)
+    up = None if view.support_plane is not None else obj.rest_up
     request = prepare_request(recon, cloud.points, view.support_plane, up, view.viewpoint, free=seen_free)
     tasks = [t for t in obj.tasks if t in reference.tasks]
     values = np.stack([reference.function(t) for t in tasks], axis=1)
@@ -77,7 +76,7 @@ def main() -> None:
         raise SystemExit(f"{args.object} is not a test object of {args.dataset}")
     obj = named[args.object]
     reference = named[obj.reference]
-    model = prepare_reference(*load_mesh(reference.mesh_path), up=rest_up(reference))
+    model = prepare_reference(*load_mesh(reference.mesh_path), up=reference.rest_up)
     views = {str(v.index): v for v in obj.views() + obj.cuts()}
     unknown = [v for v in args.views if v not in views]
     if unknown:

@@ -24,7 +24,6 @@ import pipeline.baselines as bl
 from bench.cases import view_params
 from bench.dataset import DEFAULT_DATASET, load_dataset
 from bench.novel import DEFAULT_COUNTS, class_counts, scene_rng
-from bench.transfer import rest_up
 from pipeline.cloud import Cloud, clean_points
 from pipeline.run import PlanParams
 from pipeline.selection import MAX_POINTS, mesh_signatures, signature_distances
@@ -59,7 +58,7 @@ def dataset_rows(whole_surface: bool) -> list:
     rows: list = []
     for cls in dict.fromkeys(group_of[o.name] for o in objects if o.record.get("tasks")):
         group = [o for o in objects if group_of[o.name] == cls and o.record.get("tasks")]
-        candidates = [signatures_of(*load_mesh(o.mesh_path), rest_up(o)) for o in group]
+        candidates = [signatures_of(*load_mesh(o.mesh_path), o.rest_up) for o in group]
         for truth, obj in enumerate(group):
             for view in obj.views():
                 distances = choose(view.points, view_params(view), candidates, whole_surface)

@@ -52,8 +52,8 @@ def run_trial(obj: DatasetObject, reference: PreparedReference, tasks: list[str]
     r, phi = PLACEMENT_RADIUS * np.sqrt(rng.uniform()), rng.uniform(0.0, 2 * np.pi)
     client = new_world()
     try:
-        body = load_object(client, obj.mesh_path, obj.up, yaw, np.array([r * np.cos(phi), r * np.sin(phi)]),
-                           cache)
+        position = np.array([r * np.cos(phi), r * np.sin(phi)])
+        body = load_object(client, obj.mesh_path, obj.rest_up, yaw, position, cache)
         T_world_object = body.T_world_object(client)
         lo, hi = pb.getAABB(body.body, physicsClientId=client)
         centre = 0.5 * (np.asarray(lo) + np.asarray(hi))

@@ -180,6 +180,21 @@ def test_eval_grasps_counts_a_refused_view_as_no_grasp(sparse, tmp_path):
     assert report["overall"]["n"] == 2
 
 
+def test_a_reference_that_lies_on_the_table_is_prepared_as_it_rests(tmp_path):
+    """A banana as the reference of another banana: its record's ``frame.up`` is its body's long axis, while
+    it lies on the table in every view. The benchmarks prepare a reference with the up it rests by
+    (DatasetObject.rest_up, from its views), as ``eval transfer`` does; with the record's up the reference was
+    stood on its end and 2 of the 6 requests' best grasps missed their part."""
+    root = tmp_path / "bananas"
+    banana = copy_object(root, "ycb_011_banana", "banana", ["handover", "stack"], [0], "reference")
+    copy_object(root, "ycb_011_banana", "other_banana", ["handover", "stack"], [0, 1, 2], "test", "banana")
+    lying = DatasetObject(root, banana)
+    assert abs(lying.up[2]) < 0.1 and lying.rest_up[2] > 0.99  # the body axis is horizontal
+    code, report = run(["eval", "grasps", "--k-u-sweep", "0.8"], root, tmp_path)
+    assert code == 0 and report["overall"]["n"] == 6
+    assert all(r["top1"] for r in report["rows"]), [(r["view"], r["task"]) for r in report["rows"]]
+
+
 # ----------------------------------------------------------------------------------------------------------
 # a malformed folder: exit code 2 and what to fix, before any work
 # ----------------------------------------------------------------------------------------------------------

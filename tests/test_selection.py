@@ -10,7 +10,6 @@ from scipy.spatial.transform import Rotation
 
 from bench.cases import view_params
 from bench.dataset import DEFAULT_DATASET, by_name, load_dataset
-from bench.transfer import rest_up
 from pipeline.cloud import Cloud, clean_points
 from pipeline.selection import distance_quantiles, mesh_signatures, signature_distances
 from pipeline.shapes import load_mesh
@@ -46,7 +45,7 @@ def test_each_fruit_view_picks_its_own_fruit_where_whole_surfaces_pick_a_smaller
     """A view is shorter than its object: against whole surfaces, views of the orange matched the strawberry
     and views of the apple the lemon."""
     names = ["ycb_011_banana", "ycb_012_strawberry", "ycb_013_apple", "ycb_014_lemon", "ycb_017_orange"]
-    candidates = [mesh_signatures(*load_mesh(dataset[n].mesh_path), rest_up(dataset[n])) for n in names]
+    candidates = [mesh_signatures(*load_mesh(dataset[n].mesh_path), dataset[n].rest_up) for n in names]
     whole = [c[:1] for c in candidates]
     smaller = {"ycb_013_apple": ("ycb_014_lemon", "ycb_012_strawberry"),
                "ycb_017_orange": ("ycb_014_lemon", "ycb_012_strawberry")}

@@ -9,7 +9,6 @@ import pytest
 
 from bench.cases import view_params
 from bench.dataset import by_name, function_mae, load_dataset
-from bench.transfer import rest_up
 from pipeline.cloud import Cloud, clean_cloud
 from pipeline.run import PlanParams, observe, resolve_viewpoint
 from pipeline.shapes import load_mesh
@@ -68,7 +67,7 @@ def test_a_cup_sent_without_its_camera_gets_its_size_from_the_estimate(dataset):
     camera the transfer is as good as with the true one."""
     obj = dataset["ycb_065-i_cups"]
     reference = dataset[obj.reference]
-    model = prepare_reference(*load_mesh(reference.mesh_path), up=rest_up(reference))
+    model = prepare_reference(*load_mesh(reference.mesh_path), up=reference.rest_up)
     view = obj.views()[0]
     values = reference.function("stack")
 
