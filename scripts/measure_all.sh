@@ -54,6 +54,9 @@ done
 measure frame_check_camera_pg70 .venv/bin/python scripts/frame_check.py --camera-frame --gripper pg70 --compare
 measure frame_check_camera_wsg50 .venv/bin/python scripts/frame_check.py --camera-frame --gripper wsg50 --compare
 measure frame_check_far_no_table .venv/bin/python scripts/frame_check.py --far 1 --no-table --compare
+measure frame_check_camera_no_table .venv/bin/python scripts/frame_check.py --camera-frame --no-table
+measure frame_check_camera_table_in_cloud .venv/bin/python scripts/frame_check.py --camera-frame --no-table \
+    --with-table
 measure viewpoint_check .venv/bin/python scripts/viewpoint_check.py
 measure selection_check .venv/bin/python scripts/selection_check.py
 measure selection_check_whole_surface .venv/bin/python scripts/selection_check.py --whole-surface
