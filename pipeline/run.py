@@ -146,9 +146,8 @@ class PlanParams:
     def camera(self) -> np.ndarray | None:
         """The camera position (3,): viewpoint, or the last of the views (where the robot looks from now),
         or None."""
-        if self.views is not None:
-            return np.asarray(self.views[-1].viewpoint, float)
-        return None if self.viewpoint is None else np.asarray(self.viewpoint, float)
+        cameras = self.cameras
+        return cameras[-1] if cameras else None
 
     @property
     def cameras(self) -> list[np.ndarray]:

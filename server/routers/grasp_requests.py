@@ -150,33 +150,32 @@ def _checked(cloud: Any) -> Any:
         raise from_pipeline(exc) from exc
 
 
-def _plan_params(fields: GraspRequestFields) -> dict[str, Any]:
-    """The params as stored with the job, checked by the pipeline's own validation."""
+def _plan_params(fields: GraspRequestFields) -> tuple[dict[str, Any], Any]:
+    """The params as stored with the job, and the pipeline's PlanParams of them (its own validation)."""
     from pipeline.run import PlanParams
 
     params = {k: v for k, v in fields.params.model_dump().items() if v is not None}
     try:
-        PlanParams.from_dict(params)
+        return params, PlanParams.from_dict(params)
     except (ValueError, TypeError) as exc:
         raise from_pipeline(exc) if hasattr(exc, "code") else ApiError(
             422, "invalid_params", f"params: {exc}") from exc
-    return params
 
 
-def _check_view(cloud: Any, params: dict[str, Any]) -> None:
+def _check_view(cloud: Any, plan: Any) -> None:
     """The cloud against its support plane and viewpoint, or each view's points against its own camera (a
     flipped plane, a camera inside the cloud, a cloud in millimetres, point counts that do not add up), and,
     without a support plane, whether its frame's +z can be up: 422 now rather than a failed job later."""
     from pipeline.cloud import CloudError, check_view
-    from pipeline.run import PlanParams, check_gravity
-    from pipeline.views import ViewsError, check_views, parse_views
+    from pipeline.run import check_gravity
+    from pipeline.views import ViewsError, check_views
 
     try:
-        if params.get("views"):
-            check_views(cloud.points, params.get("support_plane"), parse_views(params["views"]))
+        if plan.views:
+            check_views(cloud.points, plan.support_plane, plan.views)
         else:
-            check_view(cloud.points, params.get("support_plane"), params.get("viewpoint"))
-        check_gravity(cloud, PlanParams.from_dict(params))
+            check_view(cloud.points, plan.support_plane, plan.viewpoint)
+        check_gravity(cloud, plan)
     except (CloudError, ViewsError) as exc:
         raise from_pipeline(exc) from exc
 
@@ -246,8 +245,8 @@ async def create_grasp_request(
     idempotency_key: Annotated[str | None, Header(max_length=200, pattern=r"^[\x21-\x7e]+$")] = None,
 ) -> JSONResponse:
     fields, cloud = await parse(request)
-    params = await run_in_threadpool(_plan_params, fields)
-    await run_in_threadpool(_check_view, cloud, params)
+    params, plan = await run_in_threadpool(_plan_params, fields)
+    await run_in_threadpool(_check_view, cloud, plan)
     array = cloud.points if cloud.normals is None else np.hstack([cloud.points, cloud.normals])
     blob = to_npy(np.asarray(array, np.float64))
     digest = _request_hash(fields, blob)
