@@ -49,6 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-estimate-support-plane", action="store_true",
                         help="without --support-plane, plan without a table instead of finding the one the "
                              "object stands on among the cloud's points")
+    parser.add_argument("--no-imply-support-plane", action="store_true",
+                        help="without a support plane, sent or found, let the hand pass below the cloud's "
+                             "lowest point (an object held or hanging, resting on nothing)")
     parser.add_argument("--table-margin", type=float,
                         help="metres the hand stays above the support plane (default 0.002; more for a plane "
                              "that is an estimate)")
@@ -204,6 +207,7 @@ def run(args: argparse.Namespace) -> int:
                             viewpoint=viewpoint, views=views, drop_flying_pixels=args.drop_flying_pixels,
                             estimate_viewpoint=not args.no_estimate_viewpoint,
                             estimate_support_plane=not args.no_estimate_support_plane,
+                            imply_support_plane=not args.no_imply_support_plane,
                             **({} if args.table_margin is None else {"table_margin": args.table_margin}))
         cloud = validate_cloud(cloud)  # a bad cloud fails before the reference's preparation
         if params.views is None:

@@ -27,7 +27,7 @@ from pipeline.meshmap import face_areas
 from pipeline.nograsp import Surface, explain, posed_part
 from pipeline.reconstruct import Reconstruction, reconstruct
 from pipeline.region import REGION_MODES, graspable_region, normalised_variance, utility
-from pipeline.table import check_up, find_table
+from pipeline.table import check_up, find_table, resting_plane
 from pipeline.transfer import METHODS, ReferenceModel, TransferResult, prepare_reference, transfer
 from pipeline.viewpoint import estimate_viewpoint
 from pipeline.views import CameraView, ViewsError, observe_views, parse_views
@@ -66,7 +66,10 @@ class PlanParams:
     an uncertain estimate. estimate_viewpoint (beyond API.md): without viewpoint or views, on a support plane,
     the camera position is estimated from the cloud (pipeline.viewpoint; resolve_viewpoint).
     estimate_support_plane (beyond API.md): without support_plane, a table left in the cloud is found and
-    taken as the support plane (pipeline.table; resolve_support_plane)."""
+    taken as the support plane (pipeline.table; resolve_support_plane). imply_support_plane (beyond API.md):
+    without a support plane, sent or found, the hand stays above the cloud's lowest point along up, where
+    the object rests (pipeline.table.resting_plane; collision_plane); false for an object resting on
+    nothing (held, hanging)."""
 
     k_u: float = 0.8
     epsilon: float = 0.5
@@ -81,6 +84,7 @@ class PlanParams:
     table_margin: float = LocomoParams.table_margin
     estimate_viewpoint: bool = True
     estimate_support_plane: bool = True
+    imply_support_plane: bool = True
 
     def __post_init__(self) -> None:
         self.support_plane = _vector(self.support_plane, 4, "support_plane")
@@ -103,7 +107,8 @@ class PlanParams:
                 bracket = "]" if closed else ")"
                 raise PlanError(f"{name} must be a number in [{lo}, {hi}{bracket}, got {value!r}",
                                 f"invalid_{name}", {name: value})
-        for name in ("drop_flying_pixels", "estimate_viewpoint", "estimate_support_plane"):
+        for name in ("drop_flying_pixels", "estimate_viewpoint", "estimate_support_plane",
+                     "imply_support_plane"):
             if not isinstance(getattr(self, name), bool):
                 raise PlanError(f"{name} must be true or false, got {getattr(self, name)!r}",
                                 f"invalid_{name}", {name: getattr(self, name)})
@@ -330,6 +335,7 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
     stage("grasps", 0.85)
     grasps = region_grasps(recon, cleaned.points, g, u, region, params)
     stage("answer", 0.95)
+    implied = implied_support(cleaned.points, params)
     stats = {"n_points": int(len(cloud.points)), "n_points_cleaned": int(len(cleaned.points)),
              "n_views": 1 if params.views is None else len(params.views),
              "n_reconstruction_vertices": int(len(recon.vertices)),
@@ -340,6 +346,7 @@ def plan_grasps(reference: Reference, task_values: np.ndarray, cloud: Cloud, par
              "n_grasps": len(grasps), "transfer_method": moved.method, "planner": grasps.diagnostics,
              "estimated_viewpoint": None if estimated is None else estimated.tolist(),
              "estimated_support_plane": None if table is None else table.tolist(),
+             "implied_support_plane": None if implied is None else implied.tolist(),
              "up": params.up.tolist()}
     stats.update(next_steps(grasps, params, Surface(recon.vertices, g, seen), u, region, moved, task_values,
                             cleaned.points,
@@ -371,10 +378,29 @@ def next_steps(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarr
            "pose_ambiguous": doubt.ambiguous}
     if len(grasps) == 0:
         answer = explain(grasps, params, recon, u, region, reference_part())
-        out.update(reason_code=grasps.reason_code, reason=answer.reason, part_hidden=answer.part_hidden,
+        reason = answer.reason
+        if grasps.diagnostics.get("n_table_collisions") and implied_support(observed, params) is not None:
+            reason += ("; no support_plane was sent or found, so the hand keeps above the cloud's lowest "
+                       "point, where the object is taken to rest (stats.implied_support_plane): send "
+                       "support_plane, or imply_support_plane false for an object that rests on nothing")
+        out.update(reason_code=grasps.reason_code, reason=reason, part_hidden=answer.part_hidden,
                    suggested_viewpoint=answer.suggested_viewpoint,
                    part_unseen_fraction=answer.part_unseen_fraction)
     return out
+
+
+def implied_support(observed: np.ndarray, params: PlanParams) -> np.ndarray | None:
+    """The plane (4,) the grasps keep clear of when the request has no support plane, sent or found:
+    where the object rests (pipeline.table.resting_plane of the cleaned cloud observed (N, 3) along
+    params.up), or None with a support plane or with imply_support_plane false."""
+    if params.plane is not None or not params.imply_support_plane:
+        return None
+    return resting_plane(observed, params.up)
+
+
+def collision_plane(observed: np.ndarray, params: PlanParams) -> np.ndarray | None:
+    """The plane (4,) no part of the hand may pass below: the support plane, else the implied one."""
+    return params.plane if params.plane is not None else implied_support(observed, params)
 
 
 def resolve_support_plane(cloud: Cloud, params: PlanParams,
@@ -451,8 +477,9 @@ def task_region(recon: Reconstruction, observed: np.ndarray, g: np.ndarray,
 def region_grasps(recon: Reconstruction, observed: np.ndarray, g: np.ndarray, u: np.ndarray,
                   region: np.ndarray, params: PlanParams) -> GraspSet:
     """LoCoMo grasps with contacts in the region, ranked with the utility u (or g when the region ignores
-    the uncertainty) and the observation support of each contact."""
+    the uncertainty) and the observation support of each contact; the hand stays above collision_plane."""
     weight = u if params.region == "uncertainty" else g
-    return plan(recon.vertices, recon.normals, region, GRIPPERS[params.gripper], observed, params.plane,
+    return plan(recon.vertices, recon.normals, region, GRIPPERS[params.gripper], observed,
+                collision_plane(observed, params),
                 weight, observation_support(recon.vertices, observed), params.max_grasps,
                 LocomoParams(table_margin=params.table_margin), params.camera)

@@ -181,3 +181,14 @@ def check_up(points: np.ndarray, cameras: list[np.ndarray]) -> None:
             "up (a camera's optical frame looks along +z). Send support_plane, the table as [nx, ny, nz, d] "
             "in the cloud's frame, or the cloud in a frame whose z points up", "implausible_up",
             {"viewpoint": np.asarray(camera, float).tolist(), "camera_below_m": drop})
+
+
+def resting_plane(points: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """The plane [nx, ny, nz, d] (n = up, unit (3,)) through the lowest of the points (N, 3) along up: what
+    an object standing on something rests on, when neither a support plane nor a table in the cloud says
+    where that is. A segmented view has lost its table's points, and a hand that ignores the table reaches
+    under the object into it. Seen from above, the lowest point of a round object lies above its contact,
+    so the plane errs upwards, where it costs grasps rather than a collision."""
+    up = np.asarray(up, float)
+    return np.append(up, -float((np.asarray(points, float) @ up).min()))
+

@@ -13,14 +13,17 @@ plane given wrong or the object's base cut away, as a robot's table estimate and
   of Gaussian depth noise along the camera's rays;
 - ``--no-plane``: the request sends no support plane (with ``--table-points`` the service then finds the
   table among the cloud's points, pipeline.table; the figures say how often and how far off), and with
-  ``--no-estimate`` it does not look for one (as before pipeline.table);
+  ``--no-estimate`` it does not look for one (as before pipeline.table); without a plane the hand stays above
+  the cloud's lowest point, where the object rests, and with ``--no-imply`` it does not
+  (imply_support_plane false, as before pipeline.table.resting_plane);
 - ``--table-margin M``: the request's table_margin, metres.
 
 Prints top-1 part success, the no-grasp rate and how many first grasps reach below the real table (their palm
 or open fingers, pipeline.grippers' boxes), and the requests that missed or reached it.
 
     .venv/bin/python scripts/table_check.py --offset-mm -10 [--tilt-deg 3] [--base-cut-mm 10] \
-        [--table-points 1.5 [--no-plane]] [--table-margin 0.012] [--gripper wsg50]
+        [--table-points 1.5] [--no-plane [--no-estimate] [--no-imply]] [--table-margin 0.012] \
+        [--gripper wsg50]
 """
 
 from __future__ import annotations
@@ -72,6 +75,8 @@ def main() -> None:
     parser.add_argument("--table-points", type=float, help="the table in the cloud, this depth noise (mm)")
     parser.add_argument("--no-plane", action="store_true", help="send no support plane")
     parser.add_argument("--no-estimate", action="store_true", help="with --no-plane: do not find the table")
+    parser.add_argument("--no-imply", action="store_true",
+                        help="with --no-plane: let the hand pass below the cloud's lowest point")
     parser.add_argument("--table-margin", type=float, default=PlanParams.table_margin)
     parser.add_argument("--seed", type=int, default=1, help="of the table's depth noise")
     args = parser.parse_args()
@@ -86,7 +91,8 @@ def main() -> None:
         cloud = Cloud(points)
         plane = None if args.no_plane else misestimated_plane(view, 1e-3 * args.offset_mm, args.tilt_deg)
         params = replace(view_params(view, gripper=args.gripper, table_margin=args.table_margin),
-                         support_plane=plane, estimate_support_plane=not args.no_estimate)
+                         support_plane=plane, estimate_support_plane=not args.no_estimate,
+                         imply_support_plane=not args.no_imply)
         for task in case.tasks:
             result = plan_grasps(case.reference.reference, case.reference.task_values[task], cloud, params)
             if result.stats["estimated_support_plane"] is not None:
@@ -114,7 +120,8 @@ def main() -> None:
         print(f"no plane sent: the table found in {len(found)} of {len(answers)} requests"
               + (f", at most {max(tilt):.2f} deg and {1000 * max(abs(p[3]) for p in found):.2f} mm off"
                  if found else ""))
-        table += ", no plane sent" + (", none looked for" if args.no_estimate else "")
+        table += ", no plane sent" + (", none looked for" if args.no_estimate else "") \
+            + (", none implied" if args.no_imply else "")
     print(f"plane {args.offset_mm:+g} mm, tilted {args.tilt_deg:g} deg, base cut {args.base_cut_mm:g} mm"
           f"{table}, table_margin {args.table_margin:g} m, {args.gripper}: "
           f"top-1 {share['right part']:.1f} %, no grasp {share['no grasp']:.1f} %, "

@@ -164,6 +164,10 @@ class PlanParamsIn(BaseModel):
     estimate_support_plane: bool | None = Field(
         None, description="without support_plane: find the table the object stands on among the cloud's "
         "points and plan on it (default true; stats.estimated_support_plane, null when none was found)")
+    imply_support_plane: bool | None = Field(
+        None, description="without a support plane, sent or found: keep the hand above the cloud's lowest "
+        "point, where the object rests (default true; stats.implied_support_plane); false for an object that "
+        "rests on nothing")
 
 
 class GraspRequestFields(Strict):

@@ -159,7 +159,7 @@ def test_result_names_its_effective_params(planned, view):
                       "gripper": "pg70", "support_plane": [0.0, 0.0, 1.0, 0.0],
                       "viewpoint": view.viewpoint.tolist(), "transfer": "default", "views": None,
                       "drop_flying_pixels": False, "table_margin": 0.002, "estimate_viewpoint": True,
-                      "estimate_support_plane": True}
+                      "estimate_support_plane": True, "imply_support_plane": True}
     assert PlanParams.from_dict(params).to_dict() == params  # the job can be replayed from its Result
 
 

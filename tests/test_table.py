@@ -4,6 +4,8 @@ and the grasps then planned on it land in the task's part."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -11,6 +13,8 @@ from scipy.spatial.transform import Rotation
 from bench.dataset import by_name, load_dataset, part_success
 from bench.tabletop import with_table
 from pipeline.cloud import Cloud, CloudError
+from pipeline.collision import below_plane
+from pipeline.grippers import GRIPPERS
 from pipeline.run import PlanError, PlanParams, Reference, check_gravity, plan_grasps, resolve_support_plane
 from pipeline.table import find_table
 from pipeline.taskfn import task_function
@@ -51,13 +55,22 @@ def test_the_table_left_in_a_view_is_found_in_a_robots_frame(dataset, name, inde
 
 
 @pytest.fixture(scope="module")
-def mustard_pour(dataset) -> tuple[Reference, np.ndarray]:
+def mustard(dataset) -> Reference:
+    """The mustard bottle as the reference."""
+    obj = dataset["ycb_006_mustard_bottle"]
+    return Reference(np.asarray(obj.mesh.vertices), np.asarray(obj.mesh.faces), tuple(obj.up))
+
+
+def mustard_task(dataset, reference: Reference, name: str) -> np.ndarray:
+    """The mustard bottle's task ``name`` on its stored vertices."""
+    t = dataset["ycb_006_mustard_bottle"].tasks[name]
+    return task_function(reference.vertices, t.points, t.values, t.lengthscale)
+
+
+@pytest.fixture(scope="module")
+def mustard_pour(dataset, mustard) -> tuple[Reference, np.ndarray]:
     """The mustard bottle as the reference, and its pour function on the stored vertices."""
-    mustard = dataset["ycb_006_mustard_bottle"]
-    mesh = mustard.mesh
-    reference = Reference(np.asarray(mesh.vertices), np.asarray(mesh.faces), tuple(mustard.up))
-    t = mustard.tasks["pour"]
-    return reference, task_function(reference.vertices, t.points, t.values, t.lengthscale)
+    return mustard, mustard_task(dataset, mustard, "pour")
 
 
 def test_a_view_with_its_table_and_no_plane_is_grasped_in_the_part(dataset, mustard_pour):
@@ -109,3 +122,41 @@ def test_the_estimate_can_be_turned_off_and_a_given_plane_is_kept(dataset):
     with pytest.raises(PlanError) as err:
         PlanParams(estimate_support_plane="yes")
     assert err.value.code == "invalid_estimate_support_plane"
+
+
+def reach_below(grasps: list[dict], plane: np.ndarray, gripper: str = "pg70") -> np.ndarray:
+    """(G,) whether each grasp's palm or open fingers come below the plane."""
+    if not grasps:
+        return np.zeros(0, bool)
+    boxes = GRIPPERS[gripper].boxes(np.array([g["opening"] for g in grasps]))
+    return below_plane(np.array([g["rotation"] for g in grasps]), np.array([g["position"] for g in grasps]),
+                       boxes, plane, 0.0)
+
+
+def test_a_segmented_view_without_a_plane_is_grasped_from_above_where_it_rests(dataset, mustard):
+    """The bleach bottle's views without their table (segmented) and sent without support_plane, task
+    handover (the lower body): nothing in the cloud says where the table is, so before, the hand came from
+    below the bottle, through the table, in the best grasp of views 0 and 2. The object rests at its lowest
+    point, and the hand stays above it."""
+    handover = mustard_task(dataset, mustard, "handover")
+    table = np.array([0.0, 0.0, 1.0, 0.0])
+    below_without = 0
+    for view in dataset["ycb_021_bleach_cleanser"].views():
+        cloud = Cloud(view.points)
+        params = PlanParams(viewpoint=tuple(view.viewpoint))
+        result = plan_grasps(mustard, handover, cloud, params)
+        assert result.grasps and not reach_below(result.grasps, table).any()
+        implied = np.array(result.stats["implied_support_plane"])
+        np.testing.assert_allclose(implied[:3], [0, 0, 1], atol=1e-9)
+        assert -0.01 < implied[3] <= 0.0  # the cleaned cloud's lowest point, at most 1 cm above the table
+        assert result.params["imply_support_plane"] and result.stats["estimated_support_plane"] is None
+        free = plan_grasps(mustard, handover, cloud, replace(params, imply_support_plane=False))
+        assert free.stats["implied_support_plane"] is None
+        below_without += bool(reach_below(free.grasps[:1], table).any())
+    assert below_without >= 2
+    assert plan_grasps(mustard, handover, Cloud(view.points),
+                       PlanParams(support_plane=(0.0, 0.0, 1.0, 0.0))).stats["implied_support_plane"] is None
+    with pytest.raises(PlanError) as err:
+        PlanParams(imply_support_plane=1)
+    assert err.value.code == "invalid_imply_support_plane"
+

@@ -188,7 +188,12 @@ def test_a_job_of_several_views_shows_each_camera() -> None:
     assert pose_warning({"pose_ambiguous": False, "pose_spread_deg": 10.0, "pose_support": None}) == ""
     assert table_note({"estimated_support_plane": [0.0, 0.0, 1.0, -0.75]}) == (
         "; no support plane was sent: the table was found in the cloud at [0.000, 0.000, 1.000, -0.750]")
-    assert table_note({"estimated_support_plane": None}) == table_note({}) == ""
+    rests = {"estimated_support_plane": None, "implied_support_plane": [0.0, 0.0, 1.0, -0.0064]}
+    assert table_note(rests) == (
+        "; no support plane was sent or found: the hand was kept above the cloud's lowest point, "
+        "[0.000, 0.000, 1.000, -0.006]")
+    neither = {"estimated_support_plane": None, "implied_support_plane": None}
+    assert table_note(neither) == table_note({}) == ""
 
 
 def test_objects_grouped_by_category() -> None:

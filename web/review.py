@@ -97,13 +97,20 @@ def pose_warning(stats: dict) -> str:
 
 
 def table_note(stats: dict) -> str:
-    """A sentence for a reviewer when the job found its table among the cloud's points (none was sent:
-    stats.estimated_support_plane), else empty."""
-    plane = stats.get("estimated_support_plane")
-    if not plane:
-        return ""
-    return ("; no support plane was sent: the table was found in the cloud at "
-            f"[{', '.join(f'{v:.3f}' for v in plane)}]")
+    """A sentence for a reviewer when no support plane was sent: the job found its table among the cloud's
+    points (stats.estimated_support_plane) or kept the hand above the cloud's lowest point
+    (stats.implied_support_plane); else empty."""
+    found, implied = stats.get("estimated_support_plane"), stats.get("implied_support_plane")
+    if found:
+        return f"; no support plane was sent: the table was found in the cloud at {_plane(found)}"
+    if implied:
+        return ("; no support plane was sent or found: the hand was kept above the cloud's lowest point, "
+                f"{_plane(implied)}")
+    return ""
+
+
+def _plane(plane: list[float]) -> str:
+    return f"[{', '.join(f'{v:.3f}' for v in plane)}]"
 
 
 def reference_note(result: dict) -> str:

@@ -206,6 +206,14 @@ def test_a_cloud_with_its_table_and_no_plane_is_planned_on_the_table_found(world
     off = world.robot.plan(world.cloud, "pour", object_id=world.object.id,
                            params={**plan, "estimate_support_plane": False}, timeout=120)
     assert off.stats["estimated_support_plane"] is None
+    # no plane sent or found: the cylinder rests at its lowest point, unless the request says it does not
+    lowest = float(np.asarray(world.cloud)[:, 2].min())
+    assert off.stats["implied_support_plane"][:3] == [0.0, 0.0, 1.0]
+    assert -lowest - 0.01 < off.stats["implied_support_plane"][3] <= -lowest + 1e-9
+    free = world.robot.plan(world.cloud, "pour", object_id=world.object.id,
+                            params={**plan, "estimate_support_plane": False, "imply_support_plane": False},
+                            timeout=120)
+    assert free.stats["implied_support_plane"] is None and free.params["imply_support_plane"] is False
 
 
 def test_category_request_names_the_chosen_reference(world: World) -> None:

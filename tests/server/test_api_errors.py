@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import time
 
 import httpx
 import numpy as np
@@ -24,6 +25,7 @@ def world(tmp_path_factory):
     with live_server(database_url=url, workers=1, max_body_bytes=LIMIT) as live:
         world = World(live.url, live.admin_key)
         world.db = Database(url)
+        await_reference_cache(world.db)
         yield world
         world.db.dispose()
 
@@ -31,6 +33,15 @@ def world(tmp_path_factory):
 def snapshot(db: Database) -> dict[str, int]:
     with db.session() as s:
         return {t.name: s.scalar(select(func.count()).select_from(t)) for t in Base.metadata.sorted_tables}
+
+
+def await_reference_cache(db: Database, timeout: float = 120.0) -> None:
+    """Wait for the upload's background preparation to store the reference model, so the snapshots the
+    test compares see only what the error requests change."""
+    deadline = time.monotonic() + timeout
+    while snapshot(db)["reference_cache"] == 0:
+        assert time.monotonic() < deadline, "the uploaded reference was never prepared"
+        time.sleep(0.2)
 
 
 def npy(array: np.ndarray) -> bytes:
@@ -133,6 +144,9 @@ def cases(world: World) -> list[tuple[str, str, str, dict, int, str]]:
          "invalid_k_u"),
         ("flying-pixel switch not a boolean", "POST", "/v1/grasp-requests",
          {"headers": robot, "json": {**good, "params": {"drop_flying_pixels": "perhaps"},
+                                     "cloud": {"points": cloud}}}, 422, "validation_error"),
+        ("implied-support switch not a boolean", "POST", "/v1/grasp-requests",
+         {"headers": robot, "json": {**good, "params": {"imply_support_plane": "sometimes"},
                                      "cloud": {"points": cloud}}}, 422, "validation_error"),
         ("table margin out of range", "POST", "/v1/grasp-requests",
          {"headers": robot, "json": {**good, "params": {"table_margin": 0.5}, "cloud": {"points": cloud}}},
