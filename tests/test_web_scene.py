@@ -11,22 +11,17 @@ import viser
 from client import Job, ObjectInfo
 from pipeline.grippers import GRIPPERS
 from web.glyphs import FRONT, SEGMENTS, HandShape, grasps_segments
-from web.picking import quaternion_to_matrix
-from web.review import (
-    JOB_REGION,
-    NO_JOBS,
-    NO_REGION,
-    WHAT_IF,
+from web.jobnotes import (
     job_cameras,
-    job_label,
-    labelled_job_id,
+    job_support_plane,
     pose_warning,
     reference_note,
     region_rule,
-    shown_region,
     table_note,
     timings_markdown,
 )
+from web.picking import quaternion_to_matrix
+from web.review import JOB_REGION, NO_JOBS, NO_REGION, WHAT_IF, job_label, labelled_job_id, shown_region
 from web.scene import (
     SceneDataError,
     by_category,
@@ -36,6 +31,7 @@ from web.scene import (
     show_camera,
     show_grasps,
     show_mesh,
+    show_support_plane,
 )
 
 MUG = Path(__file__).resolve().parents[1] / "data" / "dataset" / "objects" / "ycb_025_mug.obj"
@@ -259,6 +255,30 @@ def test_a_suggested_camera_looks_at_the_object(server: viser.ViserServer) -> No
     assert np.allclose(R[:, 2], forward, atol=1e-6)  # viser's frustum looks along its +z
     assert R[:, 1] @ [0.0, 0.0, 1.0] < 0  # image down is down: the picture is upright
     assert np.allclose(frustum.position, eye) and nodes["/job/next/label"].text == "look from here"
+
+
+def test_the_table_is_drawn_on_its_plane_under_the_object(server: viser.ViserServer) -> None:
+    # a robot frame's table, tilted and 0.75 m up, n not of unit length: [2n, 2d]
+    n = np.array([0.1, -0.2, 1.0]) / np.linalg.norm([0.1, -0.2, 1.0])
+    centre = np.array([0.3, 0.1, 0.82])
+    d = -float(n @ (centre - 0.06 * n))  # the object's centre 6 cm above the table
+    show_support_plane(server.scene, "/job/table", [*(2 * n), 2 * d], centre, 0.2)
+    nodes = server.scene._handle_from_node_name
+    corners = np.asarray(nodes["/job/table/plane"].vertices, float)
+    assert np.allclose(corners @ n + d, 0.0, atol=1e-6)  # on the plane
+    assert np.allclose(corners.mean(axis=0), centre - 0.06 * n, atol=1e-6)  # right under the object
+    sides = np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)
+    assert np.allclose(sides, 0.4, atol=1e-6)  # a square 2 half_width across
+    assert np.allclose(nodes["/job/table/outline"].points[:, 0], corners, atol=1e-6)
+
+
+def test_the_table_a_job_kept_the_hand_above() -> None:
+    sent, found, lowest = [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 1.0, -0.75], [0.0, 0.0, 1.0, -0.0064]
+    stats = {"estimated_support_plane": found, "implied_support_plane": None}
+    assert job_support_plane({"support_plane": sent}, stats) == sent
+    assert job_support_plane({"support_plane": None}, stats) == found
+    assert job_support_plane({}, {"estimated_support_plane": None, "implied_support_plane": lowest}) == lowest
+    assert job_support_plane({}, {"estimated_support_plane": None, "implied_support_plane": None}) is None
 
 
 def test_job_list_labels_and_timings() -> None:

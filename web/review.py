@@ -4,7 +4,8 @@ Story: a background thread polls the job list, so jobs appear as robots submit t
 follows its Server-Sent Events stream. Selecting a finished job fetches its artifacts and draws, under
 ``/job`` in this client's scene, the observed cloud, the reconstruction coloured by g, the variance or u, the
 graspable region the job used (``region.npy``, its epsilon and k_u from the Result's params; a what-if epsilon
-on u is a choice), and the ranked grasps as glyphs of the job's gripper, to size. The reviewer steps through
+on u is a choice), the cameras, the table the hand was kept above, and the ranked grasps as glyphs of the
+job's gripper, to size. The reviewer steps through
 the grasps and approves or rejects each with a comment (stored through the reviews API).
 """
 
@@ -17,6 +18,16 @@ import numpy as np
 
 from client import ApiError, Job
 from web.colormap import NEUTRAL, colorbar_html, viridis
+from web.jobnotes import (
+    DEFAULT_EPSILON,
+    job_cameras,
+    job_support_plane,
+    pose_warning,
+    reference_note,
+    region_rule,
+    table_note,
+    timings_markdown,
+)
 from web.scene import (
     SceneDataError,
     aim_camera,
@@ -27,12 +38,12 @@ from web.scene import (
     show_grasps,
     show_mesh,
     show_points,
+    show_support_plane,
 )
 from web.session import Quiet, Session
 
 FIELDS = {"u (utility)": "utility.npy", "g (task value)": "task_values.npy", "variance": "variance.npy"}
 JOB_REGION, WHAT_IF, NO_REGION = "outside the job's region", "u <= what-if epsilon", "nothing"
-DEFAULT_EPSILON = 0.5  # API.md's default, for results stored before they carried their params
 POLL_SECONDS = 2.0
 NO_JOBS = "(no jobs yet)"
 NO_GRASPS = "(no grasps)"
@@ -52,86 +63,6 @@ def labelled_job_id(label: str) -> int | None:
     """The id a list label starts with (``#12 running - ...``); None for the placeholder."""
     head = label.split(" ", 1)[0]
     return int(head[1:]) if head.startswith("#") and head[1:].isdigit() else None
-
-
-def timings_markdown(timings: dict[str, float]) -> str:
-    """Stage timings as a Markdown table (seconds, in the order the pipeline ran them)."""
-    if not timings:
-        return ""
-    rows = "\n".join(f"| {stage} | {seconds:.3f} |" for stage, seconds in timings.items())
-    return f"| stage | s |\n|---|---:|\n{rows}\n| **total** | **{sum(timings.values()):.3f}** |"
-
-
-def region_rule(params: dict) -> str:
-    """The rule that made a job's graspable region, from its Result's params (API.md's region modes)."""
-    eps, mode = float(params.get("epsilon", DEFAULT_EPSILON)), params.get("region", "uncertainty")
-    if mode == "uncertainty":
-        return f"u > {eps:.2f}, k_u = {float(params.get('k_u', 0.8)):.2f}"
-    return f"g > {eps:.2f}" + (" on observed points" if mode == "observed" else "")
-
-
-def job_cameras(params: dict, stats: dict) -> list[tuple[str, list[float], str, tuple[int, int, int]]]:
-    """(scene name, position, label, colour) of each camera to draw for a job: the request's camera, or each
-    view's for a cloud of several views, the camera the service estimated for a view sent without it, and
-    where the answer suggests to look from: the part was hidden, or the grasps rest on a pose the view left
-    open. params, stats: the Result's."""
-    grey, green = (120, 120, 120), (20, 160, 60)
-    cameras = [("viewpoint", params.get("viewpoint"), "camera", grey),
-               ("estimated_viewpoint", stats.get("estimated_viewpoint"), "camera (estimated: none was sent)",
-                grey)]
-    cameras += [(f"views/{k}", view["viewpoint"], f"camera of view {k}", grey)
-                for k, view in enumerate(params.get("views") or [])]
-    why = "the pose is a guess" if stats.get("pose_ambiguous") else "the part was hidden"
-    cameras.append(("suggested_viewpoint", stats.get("suggested_viewpoint"), f"look from here: {why}", green))
-    return [camera for camera in cameras if camera[1]]
-
-
-def pose_warning(stats: dict) -> str:
-    """A sentence for a reviewer when the grasps rest on a pose the view left open (stats.pose_ambiguous),
-    else empty."""
-    if not stats.get("pose_ambiguous"):
-        return ""
-    return (f". **The pose is a guess:** the view leaves the object's turn open by "
-            f"±{stats['pose_spread_deg']:.0f}°, and the best grasp stays on the task's part for "
-            f"{100 * stats['pose_support']:.0f} % of those turns")
-
-
-def table_note(stats: dict) -> str:
-    """A sentence for a reviewer when no support plane was sent: the job found its table among the cloud's
-    points (stats.estimated_support_plane) or kept the hand above the cloud's lowest point
-    (stats.implied_support_plane); else empty."""
-    found, implied = stats.get("estimated_support_plane"), stats.get("implied_support_plane")
-    if found:
-        return f"; no support plane was sent: the table was found in the cloud at {_plane(found)}"
-    if implied:
-        return ("; no support plane was sent or found: the hand was kept above the cloud's lowest point, "
-                f"{_plane(implied)}")
-    return ""
-
-
-def _plane(plane: list[float]) -> str:
-    return f"[{', '.join(f'{v:.3f}' for v in plane)}]"
-
-
-def reference_note(result: dict) -> str:
-    """Which reference a job was planned with (a Result as JSON): its id, and for a category request its name,
-    the category and how near its shape distribution was (mm) against the other candidates'."""
-    chosen = result.get("reference_object_id")
-    selection = result.get("selection")
-    if not selection:
-        return f"reference #{chosen}"
-    candidates = selection.get("candidates") or []
-    best = next((c for c in candidates if c.get("object_id") == chosen), {"name": f"#{chosen}"})
-    note = f"reference *{best.get('name')}*, chosen from category *{selection.get('category')}*"
-    others = [c for c in candidates if c is not best]
-    if others:
-        note += (f" (shape distance {_mm(best.get('distance'))}; "
-                 + ", ".join(f"{c.get('name')} {_mm(c.get('distance'))}" for c in others) + ")")
-    return note
-
-
-def _mm(metres: float | None) -> str:
-    return "?" if metres is None else f"{1000 * metres:.1f} mm"
 
 
 def shown_region(
@@ -332,6 +263,7 @@ class ReviewPanel:
                 )
             show_mesh(scene, "/job/data/reconstruction", self.vertices, self.faces, colors)
             self._draw_cameras()
+            self._draw_support_plane()
             if self.cloud.value:
                 size = 0.0025 * float(np.linalg.norm(np.ptp(self.vertices, axis=0)))
                 show_points(scene, "/job/data/observed", self.observed, (230, 80, 30), size)
@@ -344,6 +276,16 @@ class ReviewPanel:
         centre = 0.5 * (self.vertices.min(axis=0) + self.vertices.max(axis=0))
         for key, position, label, color in job_cameras(self.job.result.params, self.job.result.stats):
             show_camera(self.session.client.scene, f"/job/data/{key}", position, centre, label, color)
+
+    def _draw_support_plane(self) -> None:
+        """The table the grasps were kept above (job_support_plane), reaching well past the object."""
+        assert self.job is not None and self.job.result is not None
+        plane = job_support_plane(self.job.result.params, self.job.result.stats)
+        if plane is None:
+            return
+        lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
+        show_support_plane(self.session.client.scene, "/job/data/table", plane, 0.5 * (lo + hi),
+                           0.6 * float(np.linalg.norm(hi - lo)))
 
     def _draw_grasp(self) -> None:
         assert self.job is not None and self.job.result is not None

@@ -153,3 +153,24 @@ def show_camera(scene: viser.SceneApi, name: str, eye: Sequence[float], target: 
     scene.add_camera_frustum(f"{name}/frustum", fov=0.8, aspect=4 / 3, scale=scale, color=color, wxyz=wxyz,
                              position=eye_, thickness=2.0, thickness_units="screen")
     scene.add_label(f"{name}/label", label, position=eye_)
+
+
+def show_support_plane(scene: viser.SceneApi, name: str, plane: Sequence[float], centre: Sequence[float],
+                       half_width: float, color: tuple[int, int, int] = (150, 150, 150)) -> None:
+    """The plane [nx, ny, nz, d] (the points x with n . x + d = 0, n of any length) as a translucent square,
+    2 half_width metres across, centred where centre (3,) drops onto it, and outlined (a table seen edge-on is
+    still a line)."""
+    n = np.asarray(plane[:3], float)
+    norm = float(np.linalg.norm(n))
+    n, d = n / norm, float(plane[3]) / norm
+    foot = np.asarray(centre, float) - (np.asarray(centre, float) @ n + d) * n
+    helper = np.eye(3)[int(np.argmin(np.abs(n)))]  # any direction not along n
+    u = np.cross(n, helper)
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    corners = foot + half_width * np.array([u + v, -u + v, -u - v, u - v])
+    scene.add_mesh_simple(f"{name}/plane", corners.astype(np.float32), np.array([[0, 1, 2], [0, 2, 3]]),
+                          color=color, opacity=0.3, side="double", cast_shadow=False, receive_shadow=False)
+    outline = np.stack([corners, np.roll(corners, -1, axis=0)], axis=1)
+    scene.add_line_segments(f"{name}/outline", outline.astype(np.float32), colors=color, thickness=1.5,
+                            thickness_units="screen")
