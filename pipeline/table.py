@@ -191,4 +191,3 @@ def resting_plane(points: np.ndarray, up: np.ndarray) -> np.ndarray:
     so the plane errs upwards, where it costs grasps rather than a collision."""
     up = np.asarray(up, float)
     return np.append(up, -float((np.asarray(points, float) @ up).min()))
-

@@ -159,4 +159,3 @@ def test_a_segmented_view_without_a_plane_is_grasped_from_above_where_it_rests(d
     with pytest.raises(PlanError) as err:
         PlanParams(imply_support_plane=1)
     assert err.value.code == "invalid_imply_support_plane"
-
