@@ -159,3 +159,18 @@ def test_a_segmented_view_without_a_plane_is_grasped_from_above_where_it_rests(d
     with pytest.raises(PlanError) as err:
         PlanParams(imply_support_plane=1)
     assert err.value.code == "invalid_imply_support_plane"
+
+
+def test_an_answer_held_back_by_the_implied_plane_says_so(dataset):
+    """pybullet_mug's lower body (store) is wider than the PG-70's stroke except from below: with no plane
+    sent or found, the only poses reach under the mug, into the plane through its lowest point, and the
+    answer says what that plane is and how to send the real one."""
+    mug = dataset["ycb_025_mug"]
+    reference = Reference(np.asarray(mug.mesh.vertices), np.asarray(mug.mesh.faces), tuple(mug.up))
+    t = mug.tasks["store"]
+    store = task_function(reference.vertices, t.points, t.values, t.lengthscale)
+    view = dataset["pybullet_mug"].views()[1]
+    result = plan_grasps(reference, store, Cloud(view.points), PlanParams(viewpoint=tuple(view.viewpoint)))
+    assert not result.grasps and result.stats["planner"]["n_table_collisions"] > 0
+    assert result.stats["implied_support_plane"] is not None
+    assert "send support_plane, or imply_support_plane false" in result.stats["reason"]
