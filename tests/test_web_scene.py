@@ -10,16 +10,8 @@ import viser
 
 from client import Job, ObjectInfo
 from pipeline.grippers import GRIPPERS
+from web import jobnotes
 from web.glyphs import FRONT, SEGMENTS, HandShape, grasps_segments
-from web.jobnotes import (
-    job_cameras,
-    job_support_plane,
-    pose_warning,
-    reference_note,
-    region_rule,
-    table_note,
-    timings_markdown,
-)
 from web.picking import quaternion_to_matrix
 from web.review import JOB_REGION, NO_JOBS, NO_REGION, WHAT_IF, job_label, labelled_job_id, shown_region
 from web.scene import (
@@ -160,36 +152,37 @@ def test_review_greys_out_what_the_job_left_out() -> None:
     # A job from before region.npy: u > its epsilon (API.md's 0.5 when it had no params either).
     inside, caption = shown_region({"utility.npy": u}, {}, JOB_REGION, what_if=0.1)
     assert inside.tolist() == [False, False, True, True] and "predates" in caption
-    assert region_rule({"region": "observed", "epsilon": 0.3}) == "g > 0.30 on observed points"
+    assert jobnotes.region_rule({"region": "observed", "epsilon": 0.3}) == "g > 0.30 on observed points"
 
 
 def test_a_job_of_several_views_shows_each_camera() -> None:
-    one = job_cameras({"viewpoint": [0.4, 0.0, 0.5]}, {"suggested_viewpoint": None})
+    one = jobnotes.job_cameras({"viewpoint": [0.4, 0.0, 0.5]}, {"suggested_viewpoint": None})
     assert [(key, position) for key, position, *_ in one] == [("viewpoint", [0.4, 0.0, 0.5])]
     views = {"viewpoint": None, "views": [{"viewpoint": [0.4, 0.0, 0.5], "n_points": 900},
                                           {"viewpoint": [-0.3, 0.2, 0.4], "n_points": 700}]}
-    both = job_cameras(views, {"suggested_viewpoint": [0.0, 0.4, 0.5]})
+    both = jobnotes.job_cameras(views, {"suggested_viewpoint": [0.0, 0.4, 0.5]})
     assert [(key, position, label) for key, position, label, _ in both] == [
         ("views/0", [0.4, 0.0, 0.5], "camera of view 0"), ("views/1", [-0.3, 0.2, 0.4], "camera of view 1"),
         ("suggested_viewpoint", [0.0, 0.4, 0.5], "look from here: the part was hidden")]
     guessed = {"suggested_viewpoint": [0.0, 0.4, 0.5], "pose_ambiguous": True, "pose_spread_deg": 140.0,
                "pose_support": 0.07}
-    assert job_cameras(views, guessed)[-1][2] == "look from here: the pose is a guess"
-    estimated = job_cameras({"viewpoint": None}, {"estimated_viewpoint": [0.3, 0.3, 0.5]})
+    assert jobnotes.job_cameras(views, guessed)[-1][2] == "look from here: the pose is a guess"
+    estimated = jobnotes.job_cameras({"viewpoint": None}, {"estimated_viewpoint": [0.3, 0.3, 0.5]})
     assert [(key, label) for key, _, label, _ in estimated] == [
         ("estimated_viewpoint", "camera (estimated: none was sent)")]
-    assert pose_warning(guessed) == (
+    assert jobnotes.pose_warning(guessed) == (
         ". **The pose is a guess:** the view leaves the object's turn open by ±140°, and the best grasp "
         "stays on the task's part for 7 % of those turns")
-    assert pose_warning({"pose_ambiguous": False, "pose_spread_deg": 10.0, "pose_support": None}) == ""
-    assert table_note({"estimated_support_plane": [0.0, 0.0, 1.0, -0.75]}) == (
+    settled = {"pose_ambiguous": False, "pose_spread_deg": 10.0, "pose_support": None}
+    assert jobnotes.pose_warning(settled) == ""
+    assert jobnotes.table_note({"estimated_support_plane": [0.0, 0.0, 1.0, -0.75]}) == (
         "; no support plane was sent: the table was found in the cloud at [0.000, 0.000, 1.000, -0.750]")
     rests = {"estimated_support_plane": None, "implied_support_plane": [0.0, 0.0, 1.0, -0.0064]}
-    assert table_note(rests) == (
+    assert jobnotes.table_note(rests) == (
         "; no support plane was sent or found: the hand was kept above the cloud's lowest point, "
         "[0.000, 0.000, 1.000, -0.006]")
     neither = {"estimated_support_plane": None, "implied_support_plane": None}
-    assert table_note(neither) == table_note({}) == ""
+    assert jobnotes.table_note(neither) == jobnotes.table_note({}) == ""
 
 
 def test_objects_grouped_by_category() -> None:
@@ -275,10 +268,12 @@ def test_the_table_is_drawn_on_its_plane_under_the_object(server: viser.ViserSer
 def test_the_table_a_job_kept_the_hand_above() -> None:
     sent, found, lowest = [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 1.0, -0.75], [0.0, 0.0, 1.0, -0.0064]
     stats = {"estimated_support_plane": found, "implied_support_plane": None}
-    assert job_support_plane({"support_plane": sent}, stats) == sent
-    assert job_support_plane({"support_plane": None}, stats) == found
-    assert job_support_plane({}, {"estimated_support_plane": None, "implied_support_plane": lowest}) == lowest
-    assert job_support_plane({}, {"estimated_support_plane": None, "implied_support_plane": None}) is None
+    assert jobnotes.job_support_plane({"support_plane": sent}, stats) == sent
+    assert jobnotes.job_support_plane({"support_plane": None}, stats) == found
+    rests = {"estimated_support_plane": None, "implied_support_plane": lowest}
+    assert jobnotes.job_support_plane({}, rests) == lowest
+    held = {"estimated_support_plane": None, "implied_support_plane": None}
+    assert jobnotes.job_support_plane({}, held) is None
 
 
 def test_job_list_labels_and_timings() -> None:
@@ -287,9 +282,9 @@ def test_job_list_labels_and_timings() -> None:
     # the panel finds a job by the id its label starts with: a stale label still names the right job
     assert labelled_job_id(job_label(running)) == 7 == labelled_job_id(job_label(_job(_result(3))))
     assert labelled_job_id(NO_JOBS) is None
-    table = timings_markdown(running.timings)
+    table = jobnotes.timings_markdown(running.timings)
     assert "| reconstruct | 0.910 |" in table and "**1.110**" in table
-    assert timings_markdown({}) == ""
+    assert jobnotes.timings_markdown({}) == ""
 
 
 def test_quaternion_identity() -> None:
@@ -297,14 +292,14 @@ def test_quaternion_identity() -> None:
 
 
 def test_the_reference_note_names_a_category_choice_and_its_rivals() -> None:
-    assert reference_note({"reference_object_id": 3}) == "reference #3"
+    assert jobnotes.reference_note({"reference_object_id": 3}) == "reference #3"
     chosen = {"reference_object_id": 7, "selection": {"category": "cup", "candidates": [
         {"object_id": 7, "name": "cup e", "distance": 0.0021},
         {"object_id": 4, "name": "cup a", "distance": 0.013}]}}
-    assert reference_note(chosen) == ("reference *cup e*, chosen from category *cup* (shape distance 2.1 mm; "
-                                      "cup a 13.0 mm)")
+    assert jobnotes.reference_note(chosen) == (
+        "reference *cup e*, chosen from category *cup* (shape distance 2.1 mm; cup a 13.0 mm)")
     chosen["selection"]["candidates"][1]["distance"] = None  # stored non-finite
-    assert reference_note(chosen).endswith("cup a ?)")
+    assert jobnotes.reference_note(chosen).endswith("cup a ?)")
     alone = {"reference_object_id": 7, "selection": {"category": "cup", "candidates": [
         {"object_id": 7, "name": "cup e", "distance": 0.0021}]}}
-    assert reference_note(alone) == "reference *cup e*, chosen from category *cup*"
+    assert jobnotes.reference_note(alone) == "reference *cup e*, chosen from category *cup*"
