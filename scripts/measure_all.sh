@@ -103,5 +103,16 @@ for gripper in pg70 wsg50; do
             --table-points $noise
     done
 done
+for gripper in pg70 wsg50; do  # the object alone, no plane sent: the hand above its lowest point, or free
+    measure "table_${gripper}_no-plane" .venv/bin/python scripts/table_check.py --gripper $gripper --no-plane
+    measure "table_${gripper}_no-plane_no-imply" .venv/bin/python scripts/table_check.py --gripper $gripper \
+        --no-plane --no-imply
+done
+for noise in 0.5 1.5 3; do
+    measure "table_pg70_table-points_${noise}_no-plane" .venv/bin/python scripts/table_check.py \
+        --table-points $noise --no-plane
+done
+measure table_pg70_table-points_0.5_no-plane_no-estimate .venv/bin/python scripts/table_check.py \
+    --table-points 0.5 --no-plane --no-estimate
 measure table_pg70_tilt-deg_-3 .venv/bin/python scripts/table_check.py --tilt-deg -3
 measure table_pg70_base-cut-mm_20 .venv/bin/python scripts/table_check.py --base-cut-mm 20
