@@ -143,6 +143,12 @@ class PlanParams:
         return None if self.support_plane is None else np.asarray(self.support_plane, float)
 
     @property
+    def implies_support(self) -> bool:
+        """Whether the hand keeps above the cloud's lowest point: no support plane (sent or, once
+        resolve_support_plane has run, found) and imply_support_plane on (implied_support)."""
+        return self.support_plane is None and self.imply_support_plane
+
+    @property
     def up(self) -> np.ndarray:
         """Gravity's up (3,), a unit vector: the support plane's normal, else the frame's +z."""
         return np.array([0.0, 0.0, 1.0]) if self.support_plane is None else unit_plane(self.plane)[:3]
@@ -379,7 +385,7 @@ def next_steps(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarr
     if len(grasps) == 0:
         answer = explain(grasps, params, recon, u, region, reference_part())
         reason = answer.reason
-        if grasps.diagnostics.get("n_table_collisions") and implied_support(observed, params) is not None:
+        if grasps.diagnostics.get("n_table_collisions") and params.implies_support:
             reason += ("; no support_plane was sent or found, so the hand keeps above the cloud's lowest "
                        "point, where the object is taken to rest (stats.implied_support_plane): send "
                        "support_plane, or imply_support_plane false for an object that rests on nothing")
@@ -393,9 +399,7 @@ def implied_support(observed: np.ndarray, params: PlanParams) -> np.ndarray | No
     """The plane (4,) the grasps keep clear of when the request has no support plane, sent or found:
     where the object rests (pipeline.table.resting_plane of the cleaned cloud observed (N, 3) along
     params.up), or None with a support plane or with imply_support_plane false."""
-    if params.plane is not None or not params.imply_support_plane:
-        return None
-    return resting_plane(observed, params.up)
+    return resting_plane(observed, params.up) if params.implies_support else None
 
 
 def collision_plane(observed: np.ndarray, params: PlanParams) -> np.ndarray | None:

@@ -16,6 +16,7 @@ import viser
 from scipy.spatial.transform import Rotation
 
 from client import ObjectInfo, Result
+from pipeline.freespace import table_axes
 from web.glyphs import FRONT, LABEL_SEGMENT, SEGMENTS, HandShape, grasps_segments
 
 
@@ -160,14 +161,10 @@ def show_support_plane(scene: viser.SceneApi, name: str, plane: Sequence[float],
     """The plane [nx, ny, nz, d] (the points x with n . x + d = 0, n of any length) as a translucent square,
     2 half_width metres across, centred where centre (3,) drops onto it, and outlined (a table seen edge-on is
     still a line)."""
-    n = np.asarray(plane[:3], float)
-    norm = float(np.linalg.norm(n))
-    n, d = n / norm, float(plane[3]) / norm
+    norm = float(np.linalg.norm(plane[:3]))
+    u, v, n = table_axes(np.asarray(plane[:3], float))
+    d = float(plane[3]) / norm
     foot = np.asarray(centre, float) - (np.asarray(centre, float) @ n + d) * n
-    helper = np.eye(3)[int(np.argmin(np.abs(n)))]  # any direction not along n
-    u = np.cross(n, helper)
-    u /= np.linalg.norm(u)
-    v = np.cross(n, u)
     corners = foot + half_width * np.array([u + v, -u + v, -u - v, u - v])
     scene.add_mesh_simple(f"{name}/plane", corners.astype(np.float32), np.array([[0, 1, 2], [0, 2, 3]]),
                           color=color, opacity=0.3, side="double", cast_shadow=False, receive_shadow=False)
