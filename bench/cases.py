@@ -9,7 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from bench.dataset import DatasetError, DatasetObject, View, by_name, check_objects
-from pipeline.run import PlanParams, Reference
+from pipeline.params import PlanParams
+from pipeline.run import Reference
 from pipeline.taskfn import task_function
 
 # the paper's Table II (simulation): grasps in the right part, per class

@@ -75,7 +75,8 @@ def direct_plan_seconds(vertices: np.ndarray, faces: np.ndarray, g: np.ndarray, 
     """Median seconds of plan_grasps in this process, reference precomputed (as the service caches it) and
     BLAS threads pinned as in a worker."""
     from pipeline.cloud import Cloud
-    from pipeline.run import PlanParams, Reference, plan_grasps
+    from pipeline.params import PlanParams
+    from pipeline.run import Reference, plan_grasps
     from server.jobs.runners import pin_threads
 
     pin_threads(blas_threads)

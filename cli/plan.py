@@ -192,7 +192,8 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from pipeline.cloud import CloudError, check_view, validate_cloud
-    from pipeline.run import PlanError, PlanParams, plan_grasps
+    from pipeline.params import PlanError, PlanParams
+    from pipeline.run import plan_grasps
     from pipeline.shapes import MeshError
     from pipeline.taskfn import TaskError, task_function
     from pipeline.transfer import TransferError

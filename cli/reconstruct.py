@@ -30,7 +30,8 @@ def run(args: argparse.Namespace) -> int:
 
     from cli.plan import read_views, table_found
     from pipeline.cloud import CloudError
-    from pipeline.run import PlanError, PlanParams, observe, resolve_support_plane, resolve_viewpoint
+    from pipeline.params import PlanError, PlanParams
+    from pipeline.run import observe, resolve_support_plane, resolve_viewpoint
     from pipeline.views import ViewsError
 
     missing = [str(path) for path in args.cloud if not path.is_file()]

@@ -8,7 +8,6 @@ handle that the reconstruction has no surface for (it then lies mostly far from 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -17,9 +16,7 @@ from pipeline.baselines import Frame, body_axis
 from pipeline.freespace import FreeSpace, SeenSpace
 from pipeline.locomo import GraspSet
 from pipeline.nextview import arc_middle_turn, suggest_viewpoint, turned
-
-if TYPE_CHECKING:
-    from pipeline.run import PlanParams
+from pipeline.params import PlanParams
 
 # below this share of observed region vertices (or of the vertices where the task's weight is highest, when
 # the region is empty), a failed plan says the part may be out of sight

@@ -30,7 +30,8 @@ from bench.dataset import View, load_dataset, part_success
 from bench.tabletop import with_table
 from pipeline.cloud import Cloud
 from pipeline.errors import PipelineError
-from pipeline.run import PlanParams, plan_grasps
+from pipeline.params import PlanParams
+from pipeline.run import plan_grasps
 
 
 def turned_and_raised(yaw: float, height: float, far: float = 0.0) -> Callable[[View], np.ndarray]:

@@ -40,7 +40,8 @@ from bench.tabletop import with_table
 from pipeline.cloud import Cloud
 from pipeline.collision import below_plane
 from pipeline.grippers import GRIPPERS
-from pipeline.run import PlanParams, plan_grasps
+from pipeline.params import PlanParams
+from pipeline.run import plan_grasps
 
 TABLE = np.array([0.0, 0.0, 1.0, 0.0])  # the dataset's real table, world frame
 

@@ -26,7 +26,8 @@ from bench.cases import PreparedReference
 from bench.dataset import DatasetObject, part_grasps, part_success
 from pipeline.cloud import Cloud, CloudError
 from pipeline.grippers import GRIPPERS
-from pipeline.run import PlanParams, plan_grasps
+from pipeline.params import PlanParams
+from pipeline.run import plan_grasps
 from pipeline.views import stack_views
 from sim.camera import capture, look_at, sample_viewpoint
 from sim.gripper import grip_force

@@ -89,7 +89,7 @@ def _explain(cylinder, part: np.ndarray, seen: np.ndarray):
     reference (here the cylinder itself) and the reconstruction the seen half of it."""
     from pipeline.locomo import GraspSet
     from pipeline.nograsp import Surface, explain
-    from pipeline.run import PlanParams
+    from pipeline.params import PlanParams
 
     vertices = cylinder
     values = part.astype(float)

@@ -14,7 +14,8 @@ from scipy.spatial.transform import Rotation
 
 from bench.dataset import by_name, load_dataset, part_success
 from pipeline.cloud import Cloud
-from pipeline.run import PlanError, PlanParams, Reference, plan_grasps
+from pipeline.params import PlanError, PlanParams
+from pipeline.run import Reference, plan_grasps
 from pipeline.taskfn import task_function
 
 API_RESULT_KEYS = {"task", "frame_id", "units", "quaternion_order", "gripper", "params", "grasps", "stats"}

@@ -15,7 +15,8 @@ from bench.tabletop import with_table
 from pipeline.cloud import Cloud, CloudError
 from pipeline.collision import below_plane
 from pipeline.grippers import GRIPPERS
-from pipeline.run import PlanError, PlanParams, Reference, check_gravity, plan_grasps, resolve_support_plane
+from pipeline.params import PlanError, PlanParams
+from pipeline.run import Reference, check_gravity, plan_grasps, resolve_support_plane
 from pipeline.table import find_table
 from pipeline.taskfn import task_function
 

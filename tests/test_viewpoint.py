@@ -10,7 +10,8 @@ import pytest
 from bench.cases import view_params
 from bench.dataset import by_name, function_mae, load_dataset
 from pipeline.cloud import Cloud, clean_cloud
-from pipeline.run import PlanParams, observe, resolve_viewpoint
+from pipeline.params import PlanParams
+from pipeline.run import observe, resolve_viewpoint
 from pipeline.shapes import load_mesh
 from pipeline.transfer import prepare_reference, transfer
 from pipeline.viewpoint import DISTANCE, cone, estimate_viewpoint, fibonacci_sphere

@@ -28,7 +28,7 @@ from server.services import meshes, tasks
 
 if TYPE_CHECKING:
     from pipeline.cloud import Cloud
-    from pipeline.run import PlanParams
+    from pipeline.params import PlanParams
     from pipeline.transfer import ReferenceModel
 
 log = logging.getLogger("tigrasp.jobs")
@@ -121,7 +121,8 @@ class Candidate:
 def _plan(db: Database, job_id: int, report: Reporter,
           timings: dict[str, float]) -> tuple[dict, dict, int, int]:
     from pipeline.cloud import Cloud
-    from pipeline.run import PlanParams, Reference, plan_grasps
+    from pipeline.params import PlanParams
+    from pipeline.run import Reference, plan_grasps
 
     t0 = time.perf_counter()
     report("load", 0.0)

@@ -152,7 +152,7 @@ def _checked(cloud: Any) -> Any:
 
 def _plan_params(fields: GraspRequestFields) -> tuple[dict[str, Any], Any]:
     """The params as stored with the job, and the pipeline's PlanParams of them (its own validation)."""
-    from pipeline.run import PlanParams
+    from pipeline.params import PlanParams
 
     params = {k: v for k, v in fields.params.model_dump().items() if v is not None}
     try:
