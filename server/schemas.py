@@ -146,7 +146,7 @@ class PlanParamsIn(BaseModel):
     k_u: Finite | None = None
     epsilon: Finite | None = None
     region: Literal["uncertainty", "observed", "reconstruction"] | None = None
-    max_grasps: Annotated[int, Field(ge=1, le=1000)] | None = None
+    max_grasps: int | None = Field(None, description="the most grasps to return, 1 to 100 (default 20)")
     gripper: str | None = Field(None, max_length=64)
     support_plane: Annotated[list[Finite], Field(min_length=4, max_length=4)] | None = Field(
         None, description="[nx, ny, nz, d], n.x + d = 0, n up")
