@@ -149,11 +149,21 @@ def check_view(points: np.ndarray, support_plane: np.ndarray | None = None,
                          "invalid_viewpoint", {"viewpoint": camera.tolist()})
 
 
+def unit_vector(vector) -> np.ndarray:
+    """A non-zero finite vector (3,) scaled to unit length; the largest component is divided out first, since
+    the norm of huge components (1e200) is past float range."""
+    vector = np.asarray(vector, float)
+    vector = vector / np.abs(vector).max()
+    return vector / np.linalg.norm(vector)
+
+
 def unit_plane(support_plane) -> np.ndarray | None:
-    """support_plane [nx, ny, nz, d] scaled to a unit normal (4,), or None."""
+    """support_plane [nx, ny, nz, d] scaled to a unit normal (4,), or None (the normal's largest component
+    divided out first, as in unit_vector)."""
     if support_plane is None:
         return None
     plane = np.asarray(support_plane, float)
+    plane = plane / np.abs(plane[:3]).max()
     return plane / np.linalg.norm(plane[:3])
 
 

@@ -289,7 +289,11 @@ def _read_pcd(data: bytes) -> Cloud:
             column = {f: table[f] for f in fields}
         elif mode == "binary_compressed":
             compressed, raw = np.frombuffer(data, dtype="<u4", count=2, offset=offset)
-            payload = _lzf_decompress(data[offset + 8: offset + 8 + int(compressed)], int(raw))
+            expected = sum(s * c * n for s, c in zip(sizes, counts, strict=True))
+            if int(raw) != expected:
+                raise CloudError(f"binary_compressed PCD declares {int(raw)} bytes of data, its header's "
+                                 f"{n} points need {expected}", "unreadable_cloud")
+            payload = _lzf_decompress(data[offset + 8: offset + 8 + int(compressed)], expected)
             column, cursor = {}, 0
             for f, s, t, c in zip(fields, sizes, types, counts, strict=True):  # column-major layout
                 width = s * c * n
@@ -308,7 +312,9 @@ def _read_pcd(data: bytes) -> Cloud:
 
 
 def _lzf_decompress(src: bytes, size: int) -> bytes:
-    """LZF, as PCL's binary_compressed uses it (no external dependency)."""
+    """LZF, as PCL's binary_compressed uses it (no external dependency), into exactly ``size`` bytes: data
+    that would decompress past them is corrupt (or a decompression bomb) and stops there."""
+    corrupt = CloudError("corrupt LZF data in a binary_compressed PCD", "unreadable_cloud")
     out = bytearray()
     i = 0
     while i < len(src):
@@ -318,19 +324,22 @@ def _lzf_decompress(src: bytes, size: int) -> bytes:
             out += src[i: i + ctrl + 1]
             i += ctrl + 1
         else:
-            length = ctrl >> 5
-            if length == 7:
+            length = (ctrl >> 5) + 2
+            if length == 9:
                 length += src[i]
                 i += 1
-            ref = len(out) - ((ctrl & 0x1F) << 8) - src[i] - 1
+            distance = ((ctrl & 0x1F) << 8) + src[i] + 1
             i += 1
-            if ref < 0:
-                raise CloudError("corrupt LZF data in a binary_compressed PCD", "unreadable_cloud")
-            for _ in range(length + 2):
-                out.append(out[ref])
-                ref += 1
+            if distance > len(out):
+                raise corrupt
+            # a back-reference closer than its length repeats the bytes it has just written
+            repeats = -(-length // distance)
+            out += (out[len(out) - distance:] * repeats)[:length] if distance < length \
+                else out[len(out) - distance: len(out) - distance + length]
+        if len(out) > size:
+            raise corrupt
     if len(out) != size:
-        raise CloudError("corrupt LZF data in a binary_compressed PCD", "unreadable_cloud")
+        raise corrupt
     return bytes(out)
 
 

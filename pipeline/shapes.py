@@ -115,21 +115,21 @@ def mesh_from_cloud(points: np.ndarray, normals: np.ndarray | None = None,
     points = np.asarray(points, float)
     tree = cKDTree(points)
     spacing = float(np.median(tree.query(points, k=2)[0][:, 1]))
+    failed = MeshError("screened Poisson produced no surface from this cloud: a reference cloud must cover "
+                       "the whole object from all sides (this one may be flat or one view)",
+                       "reconstruction_failed")
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    if normals is None:
-        pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=6 * spacing, max_nn=30))
-        pcd.orient_normals_consistent_tangent_plane(12)
-        n = np.asarray(pcd.normals)
-        if np.einsum("ni,ni->", n, points - points.mean(axis=0)) < 0:
-            pcd.normals = o3d.utility.Vector3dVector(-n)
-    else:
-        pcd.normals = o3d.utility.Vector3dVector(np.asarray(normals, float))
-    mesh, density = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pcd, depth=depth)
+    try:  # open3d's normal orientation raises on a flat cloud (Qhull: cocircular input)
+        pcd.normals = o3d.utility.Vector3dVector(cloud_normals(pcd, spacing, normals))
+        mesh, density = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pcd, depth=depth)
+    except RuntimeError as exc:
+        raise failed from exc
     density = np.asarray(density)
-    mesh.remove_vertices_by_mask(density < np.quantile(density, 0.02))
+    if len(density):
+        mesh.remove_vertices_by_mask(density < np.quantile(density, 0.02))
     vertices, faces = np.asarray(mesh.vertices, float), np.asarray(mesh.triangles, np.int64)
     if len(faces) == 0:
-        raise MeshError("screened Poisson produced no surface from this cloud", "reconstruction_failed")
+        raise failed
     vertices, faces = clean_mesh(vertices, faces)
     share, reach = unbacked_area(tree, spacing, vertices, faces)
     if share > MAX_UNBACKED_AREA:
@@ -139,6 +139,36 @@ def mesh_from_cloud(points: np.ndarray, normals: np.ndarray | None = None,
             f"sides, not one view); if it does, send a denser cloud, its normals (N x 6) or a mesh",
             "incomplete_cloud", {"unbacked_area_fraction": round(share, 3), "reach_m": round(reach, 4)})
     return vertices, faces
+
+
+def cloud_normals(pcd, spacing: float, normals: np.ndarray | None) -> np.ndarray:
+    """Outward normals (N, 3) of a full cloud (pcd: its open3d cloud; spacing: its median nearest-neighbour
+    distance, metres): the given normals (N, 3) when none is zero; else unit normals, each the given direction
+    where non-zero and an estimate where zero.
+    An estimate is turned to agree with the nearest given normal, or, with none given, oriented consistently
+    over the cloud and away from its centroid."""
+    import open3d as o3d
+
+    points = np.asarray(pcd.points)
+    given = np.zeros_like(points) if normals is None else np.asarray(normals, float)
+    length = np.linalg.norm(given, axis=1)
+    known = length > 1e-9
+    if known.all():
+        return given
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=6 * spacing, max_nn=30))
+    estimated = np.asarray(pcd.normals).copy()
+    if known.any():
+        unit = given[known] / length[known, None]
+        nearest = cKDTree(points[known]).query(points[~known])[1]
+        flip = np.einsum("ni,ni->n", estimated[~known], unit[nearest]) < 0
+        estimated[np.flatnonzero(~known)[flip]] *= -1
+        estimated[known] = unit
+        return estimated
+    pcd.orient_normals_consistent_tangent_plane(12)
+    estimated = np.asarray(pcd.normals).copy()
+    if np.einsum("ni,ni->", estimated, points - points.mean(axis=0)) < 0:
+        estimated = -estimated
+    return estimated
 
 
 # The share of a mesh made from a cloud that may lie out of the cloud's reach (unbacked_area). Measured on
@@ -213,6 +243,9 @@ def _check_size(vertices: np.ndarray, units: str) -> None:
 # cleaning
 # ----------------------------------------------------------------------------------------------------------
 
+MIN_FACES = 4  # a tetrahedron: the fewest faces that close a volume
+
+
 def clean_mesh(vertices: np.ndarray, faces: np.ndarray,
                min_component_area: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
     """Merge duplicate vertices, drop degenerate and duplicate faces, components with less than
@@ -225,14 +258,16 @@ def clean_mesh(vertices: np.ndarray, faces: np.ndarray,
     mesh.merge_vertices(digits_vertex=9)
     mesh.update_faces(mesh.nondegenerate_faces(height=1e-12))
     mesh.update_faces(mesh.unique_faces())
-    if len(mesh.faces) == 0:
-        raise MeshError("no usable (non-degenerate) faces in the mesh", "degenerate_mesh")
     parts = mesh.split(only_watertight=False)
     if len(parts) > 1:
         total = mesh.area
         keep = [p for p in parts if p.area >= min_component_area * total]
         mesh = trimesh.util.concatenate(keep)
     mesh.remove_unreferenced_vertices()
+    if len(mesh.faces) < MIN_FACES:
+        raise MeshError(f"the mesh has {len(mesh.faces)} usable (non-degenerate, distinct) faces; a "
+                        f"reference needs at least {MIN_FACES}: send the whole object's surface",
+                        "degenerate_mesh", {"n_faces": len(mesh.faces), "min": MIN_FACES})
     return np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
 
 

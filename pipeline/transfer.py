@@ -20,11 +20,12 @@ from scipy.spatial import cKDTree
 
 from pipeline import baselines as bl
 from pipeline import fmap
+from pipeline.cloud import unit_vector
 from pipeline.meshmap import closest_points, sample_surface, vertex_normals
 from pipeline.nextview import arc_middle, turn_arc
 from pipeline.request import Request, TransferError, prepare_request
 from pipeline.selection import view_signatures
-from pipeline.shapes import MeshError, working_mesh
+from pipeline.shapes import MIN_FACES, MeshError, working_mesh
 
 FORMAT_VERSION = 2
 METHODS = ("default", "fm", "icp", "cpd")
@@ -172,11 +173,11 @@ def prepare_reference(vertices: np.ndarray, faces: np.ndarray, up=(0, 0, 1), n_s
     vertices = np.asarray(vertices, float)
     faces = np.asarray(faces, np.int64)
     up = np.asarray(up, float)
-    if up.shape != (3,) or not np.isfinite(up).all() or np.linalg.norm(up) < 1e-9:
+    if up.shape != (3,) or not np.isfinite(up).all() or np.abs(up).max() < 1e-9:
         raise MeshError(f"up must be a non-zero 3-vector, got {up.tolist()}", "invalid_up")
-    if len(faces) < 4:
-        raise MeshError("the reference mesh needs at least 4 faces", "degenerate_mesh")
-    up = up / np.linalg.norm(up)
+    if len(faces) < MIN_FACES:
+        raise MeshError(f"the reference mesh needs at least {MIN_FACES} faces", "degenerate_mesh")
+    up = unit_vector(up)
     frame = bl.Frame.upright(vertices, up)
     canonical = frame.to_canonical(vertices)
     samples, face, bary = sample_surface(canonical, faces, n_samples)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -32,9 +33,21 @@ class ApiError(Exception):
         self.headers = headers
 
 
+def _finite(value: Any) -> Any:
+    """``value`` with every non-finite float as its text ("inf", "nan"): JSON has no such numbers, and a huge
+    but finite input (a cloud scaled by 1e200) overflows into them in a message's details."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
 def error_response(status: int, code: str, message: str, details: dict | None = None,
                    headers: dict[str, str] | None = None) -> JSONResponse:
-    body = {"error": {"code": code, "message": message, "details": details or {}}}
+    body = {"error": {"code": code, "message": message, "details": _finite(details or {})}}
     return JSONResponse(body, status_code=status, headers=headers)
 
 

@@ -223,6 +223,39 @@ def test_corrupt_binary_compressed_pcd(tmp_path, sample):
     assert info.value.code == "unreadable_cloud"
 
 
+def _compressed_pcd(n: int, raw: int, payload: bytes) -> bytes:
+    header = (f"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\n"
+              f"POINTS {n}\nDATA binary_compressed\n").encode()
+    return header + np.array([len(payload), raw], "<u4").tobytes() + payload
+
+
+def test_compressed_pcd_back_references_repeat_what_they_just_wrote():
+    """LZF: a reference closer than its length repeats the bytes before it (x y z of 2 points, 24 bytes:
+    4 literal bytes, then one reference 4 back of length 20)."""
+    first = np.array([0.5], "<f4").tobytes()
+    payload = bytes([3]) + first + bytes([7 << 5, 20 - 9, 3])
+    cloud = read_cloud(_compressed_pcd(2, 24, payload))
+    np.testing.assert_array_equal(cloud.points, np.full((2, 3), 0.5))
+
+
+def test_compressed_pcd_stops_at_its_declared_size():
+    """A decompression bomb (each 3 bytes a 264-byte back-reference) stops once it passes the header's
+    size instead of inflating 300 KB into 26 MB; a declared size the header's points do not need is refused
+    before decompressing."""
+    import tracemalloc
+
+    bomb = bytes([0, 0]) + bytes([0xE0, 0xFF, 0x00]) * 100_000
+    tracemalloc.start()
+    with pytest.raises(CloudError, match="corrupt LZF") as info:
+        read_cloud(_compressed_pcd(100, 1200, bomb))
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert info.value.code == "unreadable_cloud"
+    assert peak < 5e6
+    with pytest.raises(CloudError, match="declares 1000000000 bytes of data, its header.s 100 points need"):
+        read_cloud(_compressed_pcd(100, 10**9, bomb))
+
+
 def test_bad_shapes_and_archives():
     with pytest.raises(CloudError, match="N x 3") as info:
         read_cloud(_npy(np.zeros((100, 4))))

@@ -104,6 +104,27 @@ def test_a_reference_cloud_that_is_refused_says_why(sphere):
     assert source == "cloud" and np.abs(np.linalg.norm(vertices, axis=1) - 0.05).mean() < 2e-3
 
 
+def test_zero_normals_in_a_reference_cloud_are_estimated(sphere):
+    """An N x 6 cloud whose normals are all zero, or zero for half its points (a sensor that gives none
+    there), is made into the sphere, the missing normals estimated and turned like their neighbours'."""
+    points, face = trimesh.sample.sample_surface(sphere, 2000, seed=0)
+    given = sphere.face_normals[face]
+    missing = np.random.default_rng(2).random(len(points)) < 0.5
+    for normals in (np.zeros_like(points), np.where(missing[:, None], 0.0, given)):
+        vertices, _, source = load_object(_npy(np.hstack([points, normals])))
+        assert source == "cloud" and np.abs(np.linalg.norm(vertices, axis=1) - 0.05).mean() < 2e-3
+
+
+def test_a_flat_cloud_or_a_lone_triangle_is_no_reference():
+    square = np.random.default_rng(3).uniform(-0.05, 0.05, (500, 3)) * [1.0, 1.0, 0.0]
+    with pytest.raises(MeshError, match="cover the whole object") as err:
+        load_object(_npy(square))
+    assert err.value.code == "reconstruction_failed"
+    with pytest.raises(MeshError, match="has 1 usable") as err:
+        load_object(b"v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nf 1 2 3\n", filename="one.obj")
+    assert err.value.code == "degenerate_mesh" and err.value.details == {"n_faces": 1, "min": 4}
+
+
 def _npy(points: np.ndarray) -> bytes:
     buffer = io.BytesIO()
     np.save(buffer, points)

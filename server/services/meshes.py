@@ -15,14 +15,16 @@ from server.errors import ApiError, from_pipeline
 
 def parse_up(text: str) -> np.ndarray:
     """``"0,0,1"`` -> unit (3,) vector; 422 unless three finite numbers, not all zero."""
+    from pipeline.cloud import unit_vector
+
     try:
         up = np.array([float(v) for v in text.replace(" ", "").split(",")], float)
     except ValueError:
         up = np.zeros(0)
-    if up.shape != (3,) or not np.isfinite(up).all() or np.linalg.norm(up) < 1e-9:
+    if up.shape != (3,) or not np.isfinite(up).all() or np.abs(up).max() < 1e-9:
         raise ApiError(422, "invalid_up", "up must be three numbers such as '0,0,1' (the object's up axis)",
                        {"up": text[:100]})
-    return up / np.linalg.norm(up)
+    return unit_vector(up)
 
 
 def ingest(data: bytes, filename: str | None, units: str) -> tuple[np.ndarray, np.ndarray, str]:
