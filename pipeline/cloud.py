@@ -33,6 +33,10 @@ TABLE_SHARE = 0.05  # of a cloud's points below its support plane: the table's n
 # at least OBJECT_SHARE of the points (a stray speck or a glimpse of a neighbour is left to the outlier test)
 OBJECT_GAP = 0.03
 OBJECT_SHARE = 0.1
+# ... or this many point spacings, when more: a sparse view (a few hundred points) of an open vessel joins
+# its near wall to the far inside wall by a rim with holes 6-8 spacings wide (procedural mugs and cups, 100 to
+# 500 random points of a rendered view)
+OBJECT_GAP_SPACINGS = 12.0
 
 
 class CloudError(PipelineError):
@@ -183,11 +187,19 @@ def separate_groups(points: np.ndarray, gap: float = OBJECT_GAP) -> list[np.ndar
     return sorted(groups, key=len, reverse=True)
 
 
+def point_spacing(points: np.ndarray, sample: int = 2000) -> float:
+    """The cloud's typical point spacing (metres): the median distance from a point (of at most ``sample``
+    drawn evenly) to its nearest other point; points (N, 3), N >= 2."""
+    distance = cKDTree(points).query(points[:: max(1, len(points) // sample)], k=2)[0][:, 1]
+    return float(np.median(distance))
+
+
 def check_one_object(points: np.ndarray) -> None:
     """Raise CloudError ``several_objects`` when the points (N, 3, the table's already dropped) fall into two
     or more groups OBJECT_GAP apart of which the second holds at least OBJECT_SHARE of them: the transfer
-    would take the neighbour for part of the object."""
-    groups = separate_groups(points)
+    would take the neighbour for part of the object. The gap widens to OBJECT_GAP_SPACINGS point spacings
+    in a sparse cloud, where holes that wide are sampling, not space."""
+    groups = separate_groups(points, max(OBJECT_GAP, OBJECT_GAP_SPACINGS * point_spacing(points)))
     if len(groups) < 2 or len(groups[1]) < OBJECT_SHARE * len(points):
         return
     apart = float(cKDTree(points[groups[0]]).query(points[groups[1]])[0].min())

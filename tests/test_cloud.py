@@ -473,3 +473,21 @@ def test_a_cloud_of_two_objects_is_refused_and_says_how_far_apart():
         clean_cloud(Cloud(beside(0.06)), viewpoint=view.viewpoint, support_plane=table)
     assert len(separate_groups(beside(0.5 * OBJECT_GAP))) == 1  # close neighbours are not told apart
     check_one_object(beside(0.06)[: len(view.points) + len(apple) // 20])  # a glimpse of a neighbour passes
+    for seed in range(5):  # thinned to 300 points, where the gap widens to 12 spacings (4 cm), still two
+        thinned = beside(0.06)[np.random.default_rng(seed).choice(len(view.points) + len(apple), 300,
+                                                                        replace=False)]
+        with pytest.raises(CloudError, match="2 separate objects"):
+            check_view(thinned, table, view.viewpoint)
+
+
+def test_a_sparse_view_of_a_cup_is_one_object():
+    """A cup's view thinned to 100-300 points keeps few rim points between its near wall and the far inside
+    wall: holes 3 cm wide there are sampling, not space, so the grouping gap widens with the spacing."""
+    from bench.dataset import by_name, load_dataset
+    from pipeline.cloud import check_view
+
+    view = by_name(load_dataset())["ycb_065-i_cups"].views()[2]
+    for n in (100, 200, 300):
+        for seed in range(20):
+            thinned = view.points[np.random.default_rng(seed).choice(len(view.points), n, replace=False)]
+            check_view(thinned, np.array([0, 0, 1.0, 0]), view.viewpoint)
