@@ -23,6 +23,9 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 ROLES = ("admin", "annotator", "reviewer", "robot")
 JOB_STATUSES = ("queued", "running", "succeeded", "failed", "cancelled")
 TERMINAL_STATUSES = ("succeeded", "failed", "cancelled")
+# SQLite reuses the highest deleted rowid unless the key is AUTOINCREMENT: a queued job, a result or a review
+# naming a deleted object (or key, job...) would then name its successor. PostgreSQL sequences never reuse.
+NO_REUSED_IDS = {"sqlite_autoincrement": True}
 
 
 def utcnow() -> datetime:
@@ -37,6 +40,7 @@ class ApiKey(Base):
     """A key, stored only as the SHA-256 of its secret; ``source``: ``api`` or ``env`` (TIGRASP_ADMIN_KEY)."""
 
     __tablename__ = "api_keys"
+    __table_args__ = NO_REUSED_IDS
 
     id: Mapped[int] = mapped_column(primary_key=True)
     name: Mapped[str] = mapped_column(String(200))
@@ -51,6 +55,7 @@ class RefObject(Base):
     """A reference object: its mesh (object frame, metres) and the metadata the API reports."""
 
     __tablename__ = "objects"
+    __table_args__ = NO_REUSED_IDS
 
     id: Mapped[int] = mapped_column(primary_key=True)
     name: Mapped[str] = mapped_column(String(200), unique=True)
@@ -88,7 +93,7 @@ class TaskVersion(Base):
     """One version of a task function: the annotation and the values it yields on every stored vertex."""
 
     __tablename__ = "task_versions"
-    __table_args__ = (UniqueConstraint("object_id", "task", "version"),)
+    __table_args__ = (UniqueConstraint("object_id", "task", "version"), NO_REUSED_IDS)
 
     id: Mapped[int] = mapped_column(primary_key=True)
     object_id: Mapped[int] = mapped_column(ForeignKey("objects.id", ondelete="CASCADE"))
@@ -114,7 +119,8 @@ class Job(Base):
     """
 
     __tablename__ = "jobs"
-    __table_args__ = (UniqueConstraint("owner_key_id", "idempotency_key"), Index("ix_jobs_status", "status"))
+    __table_args__ = (UniqueConstraint("owner_key_id", "idempotency_key"), Index("ix_jobs_status", "status"),
+                      NO_REUSED_IDS)
 
     id: Mapped[int] = mapped_column(primary_key=True)
     owner_key_id: Mapped[int | None] = mapped_column(ForeignKey("api_keys.id", ondelete="SET NULL"))
@@ -155,6 +161,7 @@ class Artifact(Base):
 
 class Review(Base):
     __tablename__ = "reviews"
+    __table_args__ = NO_REUSED_IDS
 
     id: Mapped[int] = mapped_column(primary_key=True)
     job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), index=True)

@@ -139,13 +139,17 @@ def _plan(db: Database, job_id: int, report: Reporter,
     timings["load"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     report("prepare_reference", 0.0)
-    models = [reference_model(db, c.mesh_hash, c.vertices, c.faces, c.up) for c in candidates]
+    skipped: list[dict] = []
+    if category is None:
+        models = [reference_model(db, c.mesh_hash, c.vertices, c.faces, c.up) for c in candidates]
+    else:
+        candidates, models, skipped = _prepare_category(db, job_id, candidates, category, task)
     timings["prepare_reference"] = time.perf_counter() - t0
     best, selection = 0, None
     if category is not None:
         t0 = time.perf_counter()
         report("select_reference", 0.0)
-        best, selection = _select(candidates, models, cloud, params, category)
+        best, selection = _select(candidates, models, cloud, params, category, skipped)
         timings["select_reference"] = time.perf_counter() - t0
     chosen = candidates[best]
     reference = Reference(chosen.vertices, chosen.faces, up=tuple(chosen.up), model=models[best],
@@ -190,10 +194,39 @@ def _candidates(s: Session, job: Job) -> list[Candidate]:
     return candidates
 
 
+def _prepare_category(db: Database, job_id: int, candidates: list[Candidate], category: str,
+                      task: str) -> tuple[list[Candidate], list[ReferenceModel], list[dict]]:
+    """The category's references that can be prepared, their models, and the others with the reason each
+    failed: one unusable reference (a mesh or up axis stored before uploads were checked) must not fail
+    requests that another reference can serve. Fails the job only when none can be prepared."""
+    usable, models, skipped = [], [], []
+    for c in candidates:
+        try:
+            models.append(reference_model(db, c.mesh_hash, c.vertices, c.faces, c.up))
+            usable.append(c)
+        except Exception as exc:  # whatever the reason, the other references can still serve the request
+            code = getattr(exc, "code", None)
+            if isinstance(code, str):
+                message = str(exc)
+                log.warning("job %s: reference object %s (%r) skipped: %s: %s", job_id, c.id, c.name, code,
+                            message)
+            else:
+                code, message = "internal_error", f"{type(exc).__name__}: {exc}"
+                log.exception("job %s: reference object %s (%r) skipped", job_id, c.id, c.name)
+            skipped.append({"object_id": c.id, "name": c.name, "code": code, "message": message})
+    if not usable:
+        reasons = "; ".join(f"object {r['object_id']} {r['name']!r} ({r['code']}: {r['message']})"
+                            for r in skipped)
+        raise JobFailure("no_reference", f"no reference of category {category!r} with task {task!r} could be "
+                         f"prepared: {reasons}")
+    return usable, models, skipped
+
+
 def _select(candidates: list[Candidate], models: list[ReferenceModel], cloud: Cloud, params: PlanParams,
-            category: str) -> tuple[int, dict]:
+            category: str, skipped: list[dict]) -> tuple[int, dict]:
     """The index of the category's reference whose shape distribution, as a depth camera sees it, is nearest
-    the cleaned cloud's (pipeline.selection), and the result's account of the choice."""
+    the cleaned cloud's (pipeline.selection), and the result's account of the choice (the references that
+    could not be prepared apart: they were not compared)."""
     from pipeline.cloud import clean_points
     from pipeline.selection import MAX_POINTS, signature_distances
 
@@ -208,6 +241,7 @@ def _select(candidates: list[Candidate], models: list[ReferenceModel], cloud: Cl
                        "earth mover's distance, metres)",
         "category": category,
         "candidates": [{"object_id": c.id, "name": c.name, "distance": float(d)} for c, d in ranked],
+        "skipped": skipped,
     }
 
 

@@ -1,5 +1,6 @@
 """The local runner under load and after crashes: concurrent requests all complete; a killed worker's job, and
-jobs left running by a dead server, are retried or failed with a reason."""
+jobs left running by a dead server, are retried or failed with a reason; a category request gets past its
+references that cannot be prepared."""
 
 from __future__ import annotations
 
@@ -17,13 +18,14 @@ import numpy as np
 import psutil
 import pytest
 from sqlalchemy import select
-from tigrasp_live import PLAN, World, live_server
+from tigrasp_live import PLAN, World, cylinder, live_server, middle_band
 
 from client import TigraspClient
 from db.arrays import to_npy
-from db.models import TERMINAL_STATUSES, Job, ReferenceCache, RefObject
+from db.models import TERMINAL_STATUSES, Job, ReferenceCache, RefObject, TaskVersion
 from db.session import Database
 from server.jobs.store import worker_id
+from server.services.meshes import new_object
 
 FAST = {"watch_seconds": 0.5, "stale_after_seconds": 30.0}
 
@@ -200,3 +202,52 @@ def test_an_uploaded_reference_is_precomputed_in_the_background(world: World, db
     with db.session() as s:
         assert len(s.get(ReferenceCache, mesh_hash).data) > 1000
     db.dispose()
+
+
+def _broken_references(db: Database, category: str) -> dict[str, int]:
+    """Two references with the task 'lift' that the pipeline cannot prepare, stored as rows (the upload path
+    refuses them): a single triangle (degenerate_mesh), a tetrahedron whose up axis is zero (invalid_up)."""
+    triangle = (np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]], float), np.array([[0, 1, 2]]))
+    tetrahedron = (np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]], float),
+                   np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]))
+    ids = {}
+    with db.write() as s:
+        for code, (vertices, faces), up in (("degenerate_mesh", triangle, [0.0, 0.0, 1.0]),
+                                            ("invalid_up", tetrahedron, [0.0, 0.0, 0.0])):
+            obj = new_object(f"{category} {code}", category, vertices, faces, np.array(up), "mesh", "x.ply")
+            s.add(obj)
+            s.flush()
+            s.add(TaskVersion(object_id=obj.id, task="lift", version=1, points=vertices.tolist(),
+                              values=[1.0] * len(vertices), lengthscale=0.02,
+                              vertex_values=to_npy(np.ones(len(vertices))), graspable_fraction=1.0))
+            ids[code] = obj.id
+    return ids
+
+
+def test_a_category_request_skips_the_references_that_cannot_be_prepared(world: World, db_url: str) -> None:
+    db = Database(db_url)
+    mesh = cylinder()
+    valid = world.annotator.upload_object(mesh.export(file_type="ply"), "toy bottle", "toy",
+                                          filename="toy.ply")
+    world.annotator.put_task(valid.id, "lift", *middle_band(mesh))
+    broken = _broken_references(db, "toy")
+    hopeless = _broken_references(db, "junk")  # a category with no usable reference at all
+    try:
+        job = world.robot.request_grasps(world.cloud, "lift", category="toy", params=PLAN)
+        final = world.robot.wait(job.id, timeout=180)
+        assert final.status == "succeeded", final.error
+        assert final.result.reference_object_id == valid.id and final.result.grasps
+        selection = final.result.raw["selection"]
+        assert [c["object_id"] for c in selection["candidates"]] == [valid.id]  # only what was compared
+        assert {s["object_id"]: s["code"] for s in selection["skipped"]} == {v: k for k, v in broken.items()}
+        assert all(s["message"] for s in selection["skipped"])
+
+        job = world.robot.request_grasps(world.cloud, "lift", category="junk", params=PLAN)
+        final = world.robot.wait(job.id, timeout=60)
+        assert final.status == "failed" and final.error["code"] == "no_reference"
+        for code, object_id in hopeless.items():  # each reference named, with why it failed
+            assert f"object {object_id} 'junk {code}' ({code}: " in final.error["message"]
+    finally:
+        for object_id in (valid.id, *broken.values(), *hopeless.values()):
+            world.admin.delete_object(object_id)
+        db.dispose()
