@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 
 from bench.errors import DatasetError
@@ -35,8 +36,18 @@ GROUPS: dict[str, list[tuple[str, str, str]]] = {
 }
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse that takes ``-1e-3`` for a number, as it takes ``-0.001``: its own pattern knows neither an
+    exponent nor ``-1.``, and read them as options (``--viewpoint -0.3 -1e-3 0.35``: "expected 3
+    arguments"). Sub-command parsers are made of the same class."""
+
+    def __init__(self, *args, **kwargs) -> None:  # noqa: ANN002, ANN003 (argparse's own signature)
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="tigrasp", description="Task-informed grasping of partial objects")
+    parser = Parser(prog="tigrasp", description="Task-informed grasping of partial objects")
     sub = parser.add_subparsers(dest="command", required=True)
     for name, module, help_text in COMMANDS:
         cmd = sub.add_parser(name, help=help_text, description=help_text)

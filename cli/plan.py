@@ -114,7 +114,11 @@ def read_task(path: Path, name: str | None) -> tuple[str, dict]:
     when it has one and no name is given)."""
     import json
 
-    record = json.loads(path.read_text())
+    try:
+        record = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f'{path} is not valid JSON ({exc}): the task file holds {{"points", "values", '
+                         '"lengthscale"}} or a dataset record') from exc
     if not isinstance(record, dict):
         raise ValueError(f'{path} must hold a JSON object {{"points", "values", "lengthscale"}} or a dataset '
                          "record")
@@ -223,6 +227,9 @@ def run(args: argparse.Namespace) -> int:
                              progress=lambda stage, fraction: print(f"  {fraction:4.0%} {stage}", flush=True))
     except (PlanError, CloudError, MeshError, TaskError, TransferError, ViewsError) as exc:
         print(f"error ({exc.code}): {exc}")
+        if exc.code == "point_off_surface" and args.units == "mm":
+            print("  the task's points are metres in the reference's frame: --units mm scales the reference "
+                  "file only")
         return 2
     except (ValueError, OSError) as exc:
         print(f"error: {exc}")
