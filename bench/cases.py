@@ -44,7 +44,7 @@ def prepare(obj: DatasetObject) -> PreparedReference:
     start = time.perf_counter()
     reference.prepared()
     seconds = time.perf_counter() - start
-    values = {name: task_function(vertices, t.points, t.values, t.lengthscale)
+    values = {name: task_function(vertices, t.points, t.values, t.lengthscale, faces)
               for name, t in obj.tasks.items()}
     return PreparedReference(obj, reference, values, seconds)
 

@@ -222,7 +222,8 @@ def run(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         reference, cached = load_reference(args.reference, args.up, not args.no_cache, args.units)
         t_reference = time.perf_counter() - t0
-        values = task_function(reference.vertices, task["points"], task["values"], task.get("lengthscale"))
+        values = task_function(reference.vertices, task["points"], task["values"], task.get("lengthscale"),
+                               reference.faces)
         result = plan_grasps(reference, values, cloud, params, task=task_name, frame_id=args.frame_id,
                              progress=lambda stage, fraction: print(f"  {fraction:4.0%} {stage}", flush=True))
     except (PlanError, CloudError, MeshError, TaskError, TransferError, ViewsError) as exc:

@@ -6,6 +6,8 @@ Zero prior mean: far from every labelled point f -> 0 (not graspable). Arrays ar
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -14,6 +16,13 @@ from pipeline.errors import PipelineError
 MAX_POINTS = 100
 MAX_SURFACE_DISTANCE = 0.02  # metres: a labelled point further than this from the mesh was clicked in the air
 NOISE_VARIANCE = 1e-4
+# The function is stored at the vertices: with a length-scale below the mesh's vertex spacing (vertex_spacing)
+# a painted value reaches its nearest vertex only (a vertex one spacing away gets exp(-1/2) of it at the
+# bound, then it falls fast), and the function is zero between the painted points. Beyond
+# MAX_LENGTHSCALE_DIAGONALS bounding-box diagonals the kernel is 1 to within 1 - exp(-1/2e4) = 5e-5 (less
+# than NOISE_VARIANCE) across the whole object: the function is one constant everywhere, whatever the points.
+# Further out l^2 overflows past 1e154 (OverflowError), and below 1e-154 it underflows to 0 (NaN values).
+MAX_LENGTHSCALE_DIAGONALS = 100.0
 # Two labelled points closer than this fraction of the length-scale whose values differ by CONFLICT_JUMP or
 # more ask the function to jump where the kernel cannot (a double click, a slip): the fit rings around them.
 # Careful annotations keep such jumps 0.85 length-scales apart or more (the dataset's tasks).
@@ -27,13 +36,75 @@ class TaskError(PipelineError):
     default_code = "invalid_task"
 
 
-def default_lengthscale(vertices: np.ndarray) -> float:
-    """Length-scale (metres) for an object: 8 % of its bounding-box diagonal, within [5 mm, 5 cm].
+def default_lengthscale(vertices: np.ndarray, spacing: float | None = None) -> float:
+    """Length-scale (metres) for an object: 8 % of its bounding-box diagonal, within [5 mm, 5 cm], and at
+    least the mesh's vertex spacing (so that the vertices carry the function, see vertex_spacing).
 
-    vertices: (V, 3). A mug (diagonal ~0.15 m) gets 1.2 cm: a few clicks then cover a part such as the handle.
+    vertices: (V, 3); spacing: vertex_spacing(vertices) when already known. A mug (diagonal ~0.15 m) gets
+    1.2 cm: a few clicks then cover a part such as the handle. Only coarse meshes (a 10 cm tetrahedron, its
+    vertices 10 cm apart) get their spacing instead.
     """
-    diagonal = float(np.linalg.norm(np.ptp(np.asarray(vertices, float), axis=0)))
-    return float(np.clip(0.08 * diagonal, 0.005, 0.05))
+    vertices = np.asarray(vertices, float)
+    diagonal = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    spacing = vertex_spacing(vertices) if spacing is None else spacing
+    return max(float(np.clip(0.08 * diagonal, 0.005, 0.05)), spacing)
+
+
+def vertex_spacing(vertices: np.ndarray) -> float:
+    """The mesh's typical vertex spacing (metres): the median distance from a vertex to its nearest other
+    vertex (coincident copies skipped; at most 20,000 vertices sampled); 0 under 2 distinct vertices.
+
+    On a mesh whose triangles are long and thin this is the short side: a lower bound on the resolution.
+    """
+    vertices = np.asarray(vertices, float).reshape(-1, 3)
+    if len(vertices) < 2:
+        return 0.0
+    sample = vertices[::max(1, len(vertices) // 20_000)]
+    distance, _ = cKDTree(vertices).query(sample, k=min(8, len(vertices)))
+    distance = np.where(distance > 0.0, distance, np.inf).min(axis=1)  # the nearest vertex not a copy
+    distance = distance[np.isfinite(distance)]
+    if len(distance) < len(sample) // 2:  # a triangle soup: every vertex has many copies
+        unique = np.unique(vertices, axis=0)
+        if len(unique) < 2:
+            return 0.0
+        distance = cKDTree(unique).query(unique[::max(1, len(unique) // 20_000)], k=2)[0][:, 1]
+    return float(np.median(distance))
+
+
+def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
+                     upper: np.ndarray | float = np.inf) -> np.ndarray:
+    """(P,) distance (metres) from each point (P, 3) to the closest point of the triangles faces (F, 3) over
+    vertices (V, 3), where that distance is at most upper (scalar or (P,)); inf where it is more.
+
+    Triangles are prefiltered by a KD-tree on their centroids (a triangle within d of p has its centroid
+    within d + the triangle's radius about its centroid), so a point costs the triangles near it, not all F.
+    """
+    import trimesh
+
+    vertices = np.asarray(vertices, float)
+    points = np.asarray(points, float).reshape(-1, 3)
+    upper = np.broadcast_to(np.asarray(upper, float), (len(points),))
+    out = np.full(len(points), np.inf)
+    faces = np.asarray(faces, np.int64).reshape(-1, 3)
+    if len(faces) == 0 or len(points) == 0:
+        return out
+    triangles = vertices[faces]
+    centre = triangles.mean(axis=1)
+    radius = np.linalg.norm(triangles - centre[:, None], axis=2).max(axis=1)
+    tree = cKDTree(centre)
+    reach = float(radius.max())
+    for i, p in enumerate(points):
+        near = (np.asarray(tree.query_ball_point(p, upper[i] + reach), np.int64) if np.isfinite(upper[i])
+                else np.arange(len(faces)))
+        near = near[np.linalg.norm(centre[near] - p, axis=1) <= upper[i] + radius[near]]
+        if len(near) == 0:
+            continue
+        closest = trimesh.triangles.closest_point(triangles[near], np.tile(p, (len(near), 1)))
+        d = np.linalg.norm(closest - p, axis=1)
+        d = d[np.isfinite(d)]  # a degenerate triangle; its vertices are in its neighbours
+        if len(d) and d.min() <= upper[i]:
+            out[i] = float(d.min())
+    return out
 
 
 def se_kernel(a: np.ndarray, b: np.ndarray, lengthscale: float) -> np.ndarray:
@@ -41,13 +112,17 @@ def se_kernel(a: np.ndarray, b: np.ndarray, lengthscale: float) -> np.ndarray:
     centre = b.mean(axis=0)  # the expanded square distance below loses precision far from the origin
     a, b = a - centre, b - centre
     d2 = (a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T
-    return np.exp(-np.maximum(d2, 0.0) / (2.0 * lengthscale**2))
+    return np.exp(-np.maximum(d2, 0.0) / (2.0 * np.square(np.float64(lengthscale))))  # inf, not OverflowError
 
 
-def validate_task(vertices: np.ndarray, points: np.ndarray, values: np.ndarray,
-                  lengthscale: float | None) -> tuple[np.ndarray, np.ndarray, float]:
+def validate_task(vertices: np.ndarray, points: np.ndarray, values: np.ndarray, lengthscale: float | None,
+                  faces: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
     """Checked (points (P, 3), values (P,), lengthscale) or TaskError.
 
+    faces: (F, 3) the mesh's triangles: a point's distance to the surface is then to the closest point on
+    them; without faces, to the nearest vertex (an upper bound, too strict on meshes with big triangles).
+    lengthscale: None for default_lengthscale; else between vertex_spacing and MAX_LENGTHSCALE_DIAGONALS
+    bounding-box diagonals.
     codes: invalid_task_points, too_many_task_points, point_off_surface, invalid_task_values,
     invalid_lengthscale, conflicting_task_points.
     """
@@ -71,23 +146,73 @@ def validate_task(vertices: np.ndarray, points: np.ndarray, values: np.ndarray,
         index = int(np.flatnonzero(bad)[0])
         raise TaskError(f"value {index} is {values[index]}; values must lie in [0, 1]", "invalid_task_values",
                         {"index": index, "value": float(values[index])})
-    distance, _ = cKDTree(vertices).query(points)
-    far = distance > MAX_SURFACE_DISTANCE
-    if far.any():
-        index = int(np.flatnonzero(far)[0])
-        raise TaskError(
-            f"point {index} {points[index].round(4).tolist()} is {distance[index] * 100:.1f} cm from the "
-            "surface; "
-            f"each point must lie within {MAX_SURFACE_DISTANCE * 100:.0f} cm of it (object frame, metres)",
-            "point_off_surface", {"index": index, "distance": float(distance[index])})
+    check_on_surface(vertices, faces, points)
+    lengthscale = check_lengthscale(vertices, lengthscale)
+    check_conflicts(points, values, lengthscale)
+    return points, values, lengthscale
+
+
+def check_on_surface(vertices: np.ndarray, faces: np.ndarray | None, points: np.ndarray) -> None:
+    """TaskError ``point_off_surface`` naming the first point (P, 3) further than MAX_SURFACE_DISTANCE from
+    the triangles faces (F, 3) over vertices (V, 3) (from the nearest vertex without faces)."""
+    outside = np.maximum(np.maximum(vertices.min(axis=0) - points, points - vertices.max(axis=0)), 0.0)
+    distance = np.hypot(np.hypot(outside[:, 0], outside[:, 1]), outside[:, 2])  # to the bounding box
+    sane = distance < 1e6  # metres: further out a KD-tree's squared distances overflow (a point at 1e200)
+    distance[sane] = cKDTree(vertices).query(points[sane])[0]  # vertices lie on the surface: an upper bound
+    if faces is not None and len(faces):
+        check = np.flatnonzero((distance > MAX_SURFACE_DISTANCE) & sane)  # the others are near a vertex
+        if len(check):
+            exact = surface_distance(vertices, faces, points[check], MAX_SURFACE_DISTANCE)
+            distance[check] = np.minimum(distance[check], exact)
+    far = np.flatnonzero(distance > MAX_SURFACE_DISTANCE)
+    if len(far) == 0:
+        return
+    index = int(far[0])
+    if faces is not None and len(faces) and sane[index]:  # the exact distance of the one point named
+        distance[index] = min(distance[index], float(surface_distance(
+            vertices, faces, points[index:index + 1], distance[index] * (1 + 1e-9))[0]))
+    what = "" if faces is not None and len(faces) else " (its nearest vertex)"
+    raise TaskError(
+        f"point {index} {points[index].round(4).tolist()} is {_length(distance[index])} from the surface"
+        f"{what}; "
+        f"each point must lie within {MAX_SURFACE_DISTANCE * 100:.0f} cm of it (object frame, metres)",
+        "point_off_surface", {"index": index, "distance": float(distance[index])})
+
+
+def _length(metres: float) -> str:
+    return f"{metres * 100:.1f} cm" if metres < 10.0 else f"{metres:.3g} m"
+
+
+def check_lengthscale(vertices: np.ndarray, lengthscale: float | None) -> float:
+    """The length-scale to use (metres): the default for None, else the given one if the mesh vertices (V, 3)
+    can carry a function of it, between vertex_spacing and MAX_LENGTHSCALE_DIAGONALS bounding-box diagonals;
+    TaskError ``invalid_lengthscale`` otherwise (details: lengthscale and the bound it breaks)."""
+    spacing = vertex_spacing(vertices)
     if lengthscale is None:
-        lengthscale = default_lengthscale(vertices)
+        return default_lengthscale(vertices, spacing)
     lengthscale = float(lengthscale)
     if not (np.isfinite(lengthscale) and lengthscale > 0.0):
         raise TaskError(f"lengthscale must be a positive number of metres, got {lengthscale}",
                         "invalid_lengthscale", {"lengthscale": lengthscale})
-    check_conflicts(points, values, lengthscale)
-    return points, values, lengthscale
+    default = default_lengthscale(vertices, spacing)
+    if lengthscale < spacing:
+        at_least = math.ceil(spacing * 1e4) / 1e4  # 0.1 mm up: what the message advises passes
+        raise TaskError(
+            f"lengthscale {lengthscale:g} m is smaller than the mesh's vertex spacing "
+            f"({spacing * 1000:.3g} mm, the median distance between neighbouring vertices): a painted value "
+            "would reach its nearest vertex only and the function would be zero between the painted points; "
+            f"use at least {at_least:g} m (this object's default is {default:.4g} m), or a finer mesh",
+            "invalid_lengthscale", {"lengthscale": lengthscale, "min": spacing, "default": default})
+    diagonal = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    largest = MAX_LENGTHSCALE_DIAGONALS * diagonal
+    if diagonal > 0.0 and lengthscale > largest:
+        raise TaskError(
+            f"lengthscale {lengthscale:g} m is more than {MAX_LENGTHSCALE_DIAGONALS:g} times the object's "
+            f"size (bounding-box diagonal {diagonal:.4g} m): the function would be one constant over the "
+            f"whole object; use at most {math.floor(largest * 1e3) / 1e3:g} m (this object's default is "
+            f"{default:.4g} m)", "invalid_lengthscale", {"lengthscale": lengthscale, "max": largest,
+                                                         "default": default})
+    return lengthscale
 
 
 def check_conflicts(points: np.ndarray, values: np.ndarray, lengthscale: float) -> None:
@@ -107,19 +232,38 @@ def check_conflicts(points: np.ndarray, values: np.ndarray, lengthscale: float) 
 
 
 def task_function(vertices: np.ndarray, points: np.ndarray, values: np.ndarray,
-                  lengthscale: float | None = None) -> np.ndarray:
+                  lengthscale: float | None = None, faces: np.ndarray | None = None) -> np.ndarray:
     """The task function at every vertex, (V,) in [0, 1].
 
     vertices: (V, 3) mesh vertices (object frame, metres); points: (P, 3) labelled points, 1 <= P <= 100, each
-    within 2 cm of a vertex; values: (P,) labels in [0, 1]; lengthscale: metres (default:
-    default_lengthscale). Raises TaskError.
+    within 2 cm of the surface (of the triangles faces (F, 3) when given, else of the nearest vertex); values:
+    (P,) labels in [0, 1]; lengthscale: metres (default: default_lengthscale; see check_lengthscale for the
+    range). Raises TaskError.
     """
-    points, values, ell = validate_task(vertices, points, values, lengthscale)
-    K = se_kernel(points, points, ell) + NOISE_VARIANCE * np.eye(len(points))
-    alpha = np.linalg.solve(K, values)
+    return solve_task(vertices, points, values, lengthscale, faces)[0]
+
+
+def solve_task(vertices: np.ndarray, points: np.ndarray, values: np.ndarray, lengthscale: float | None = None,
+               faces: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """(task_function's values (V,) in [0, 1], the length-scale used in metres). Raises TaskError, also
+    ``task_function_not_finite`` should the numbers overflow (never stores NaN)."""
     vertices = np.asarray(vertices, float)
-    out = np.empty(len(vertices))
-    for start in range(0, len(vertices), 20_000):  # bounded memory for large meshes
-        chunk = vertices[start:start + 20_000]
-        out[start:start + 20_000] = se_kernel(chunk, points, ell) @ alpha
-    return np.clip(out, 0.0, 1.0)
+    points, values, ell = validate_task(vertices, points, values, lengthscale, faces)
+    with np.errstate(all="ignore"):  # an under- or overflow is caught below, not warned about
+        K = se_kernel(points, points, ell) + NOISE_VARIANCE * np.eye(len(points))
+        if not np.isfinite(K).all():
+            raise _not_finite(ell, "between the points")
+        alpha = np.linalg.solve(K, values)  # K is positive definite: SE kernel + noise
+        out = np.empty(len(vertices))
+        for start in range(0, len(vertices), 20_000):  # bounded memory for large meshes
+            chunk = vertices[start:start + 20_000]
+            out[start:start + 20_000] = se_kernel(chunk, points, ell) @ alpha
+    if not np.isfinite(out).all():  # np.clip would keep NaN
+        raise _not_finite(ell, f"at {int((~np.isfinite(out)).sum())} vertices")
+    return np.clip(out, 0.0, 1.0), ell
+
+
+def _not_finite(lengthscale: float, where: str) -> TaskError:
+    return TaskError(f"the task function came out non-finite {where}: the kernel under- or overflows at a "
+                     f"lengthscale of {lengthscale:g} m on this mesh; check the units of the mesh, the "
+                     "points and the lengthscale", "task_function_not_finite", {"lengthscale": lengthscale})

@@ -103,7 +103,10 @@ class TaskIn(Strict):
     points: Annotated[list[Vec3], Field(min_length=1, max_length=100,
                                         description="annotated points, object frame, metres")]
     values: Annotated[list[Annotated[float, Field(ge=0.0, le=1.0)]], Field(min_length=1, max_length=100)]
-    lengthscale: Annotated[float, Field(gt=0.0, le=10.0, allow_inf_nan=False)] | None = None
+    # the range depends on the mesh: pipeline.taskfn.check_lengthscale says it (422 invalid_lengthscale)
+    lengthscale: Finite | None = Field(
+        None, description="metres: at least the mesh's vertex spacing, at most 100 times its bounding-box "
+        "diagonal (default: 8 % of the diagonal within 5 mm to 5 cm, at least the vertex spacing)")
     description: text_field(2000) = ""  # type: ignore[valid-type]
 
 

@@ -167,7 +167,7 @@ class PaintPanel:
         d = self.draft
         if len(d.points):
             try:
-                g = task_function(self.browse.vertices, d.points, d.values, d.lengthscale)
+                g = task_function(self.browse.vertices, d.points, d.values, d.lengthscale, self.browse.faces)
             except TaskError as exc:
                 self.status.content = f"**Cannot compute:** {exc}"
                 return

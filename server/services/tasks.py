@@ -14,20 +14,23 @@ from server.services.meshes import vertex_areas
 
 def compute(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, values: np.ndarray,
             lengthscale: float | None) -> tuple[np.ndarray, float, float]:
-    """(per-vertex values (V,) in [0, 1], the length-scale used (m), graspable area fraction)."""
-    from pipeline.taskfn import TaskError, default_lengthscale, task_function
+    """(per-vertex values (V,) in [0, 1], the length-scale used (m), graspable area fraction).
+
+    Points are checked against the triangles (within 2 cm of the surface, not of a vertex); 422 with the
+    pipeline's code for what it refuses, and never a non-finite value to store."""
+    from pipeline.taskfn import TaskError, solve_task
 
     if len(points) != len(values):
         raise ApiError(422, "length_mismatch", f"{len(points)} points but {len(values)} values: give one "
                        "value per point", {"n_points": len(points), "n_values": len(values)})
-    ell = float(lengthscale) if lengthscale is not None else float(default_lengthscale(vertices))
     try:
-        g = np.asarray(task_function(vertices, points, values, ell), np.float64)
+        g, ell = solve_task(vertices, points, values, lengthscale, faces)
     except TaskError as exc:
         raise from_pipeline(exc) from exc
+    g = np.asarray(g, np.float64)
     area = vertex_areas(vertices, faces)
     fraction = float(area[g > 0.5].sum() / max(area.sum(), 1e-30))
-    return g, ell, fraction
+    return g, float(ell), fraction
 
 
 def active_versions(session: Session, object_id: int, task: str | None = None) -> list[TaskVersion]:
