@@ -107,3 +107,15 @@ def percentiles(values: list[float]) -> dict:
         return {"n": 0}
     return {"n": int(len(a)), "median": float(np.median(a)), "p90": float(np.percentile(a, 90)),
             "mean": float(a.mean()), "min": float(a.min()), "max": float(a.max())}
+
+
+def with_neighbour(points: np.ndarray, neighbour: np.ndarray, gap: float) -> np.ndarray:
+    """A view's points (N, 3, world frame, table z = 0) with another object's view (M, 3) set down on the
+    table ``gap`` metres from it along +y: (N + M, 3), a crop that left a neighbour in."""
+    from scipy.spatial import cKDTree
+
+    moved = neighbour - neighbour.mean(axis=0) + [*points.mean(axis=0)[:2], neighbour.mean(axis=0)[2]]
+    moved[:, 1] += points[:, 1].max() - moved[:, 1].min()
+    for _ in range(3):  # touching extents leave a gap where the shapes curve away: close it
+        moved[:, 1] -= cKDTree(points).query(moved)[0].min() - gap
+    return np.vstack([points, moved])

@@ -88,6 +88,7 @@ done
 measure handle_yaw .venv/bin/python scripts/handle_yaw.py
 measure scale_sweep .venv/bin/python scripts/scale_sweep.py
 measure stability_check .venv/bin/python scripts/stability_check.py
+measure sparse_check .venv/bin/python scripts/sparse_check.py
 for gripper in pg70 wsg50; do
     for fault in "offset-mm 0" "offset-mm -5" "offset-mm -10" "offset-mm 5" "tilt-deg 3" "base-cut-mm 10"; do
         read -r option value <<< "$fault"

@@ -447,6 +447,7 @@ def test_a_cloud_of_two_objects_is_refused_and_says_how_far_apart():
     """A real view with a neighbour in the crop (the apple's view 15 cm to the side): the transfer would take
     it for part of the object, so the request is refused with both objects' sizes and the gap. A neighbour
     nearer than OBJECT_GAP joins the object; the dataset's views are each one group."""
+    from bench.cases import with_neighbour
     from bench.dataset import by_name, load_dataset
     from pipeline.cloud import OBJECT_GAP, check_one_object, check_view, separate_groups
 
@@ -458,11 +459,7 @@ def test_a_cloud_of_two_objects_is_refused_and_says_how_far_apart():
 
     def beside(gap: float) -> np.ndarray:
         """The cloud with the apple set down ``gap`` metres from the bleach bottle (along +y)."""
-        moved = apple - apple.mean(axis=0) + [*view.points.mean(axis=0)[:2], apple.mean(axis=0)[2]]
-        moved[:, 1] += view.points[:, 1].max() - moved[:, 1].min()
-        for _ in range(3):  # touching extents leave a gap where the shapes curve away: close it
-            moved[:, 1] -= cKDTree(view.points).query(moved)[0].min() - gap
-        return np.vstack([view.points, moved])
+        return with_neighbour(view.points, apple, gap)
 
     with pytest.raises(CloudError) as info:
         check_view(beside(0.06), table, view.viewpoint)
