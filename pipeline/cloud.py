@@ -229,13 +229,13 @@ def check_scene(points: np.ndarray, plane: np.ndarray | None) -> np.ndarray | No
     their frame's origin (``implausible_position``), one object (check_one_object) standing on the unit
     support plane (check_resting). Returns the mask (N,) of the points above the table's band, None without
     a plane."""
-    size = float(np.linalg.norm(np.ptp(points, axis=0)))
+    size = float(np.hypot.reduce(np.ptp(points, axis=0)))  # hypot: no overflow for a cloud x 1e160
     if size > MAX_CLOUD_SIZE:
         raise CloudError(f"the cloud spans {size:.4g} m (bounding-box diagonal), more than "
                          f"{MAX_CLOUD_SIZE:g} m: send metres (a cloud in millimetres? divide it by 1000)",
                          "implausible_size",
                          {"size_m": size, "max_m": MAX_CLOUD_SIZE})
-    distance = float(np.linalg.norm(points.mean(axis=0)))
+    distance = float(np.hypot.reduce(points.mean(axis=0)))
     if distance > MAX_CLOUD_DISTANCE:
         raise CloudError(f"the cloud lies {distance / 1000:.4g} km from its frame's origin, more than "
                          f"{MAX_CLOUD_DISTANCE / 1000:g} km: send it in a frame near the robot (its base or "

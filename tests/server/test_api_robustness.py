@@ -133,11 +133,17 @@ def test_reference_in_the_wrong_unit_is_refused_with_the_fix(world):
     assert np.allclose(response.json()["bbox_max"], [0.025, 0.025, 0.12], atol=1e-6)
 
 
+def _stored(world: World) -> dict[str, int]:
+    """Row counts of what a request could add; the earlier tests' jobs and uploads still fill artifacts and
+    the reference cache in the background."""
+    return {k: v for k, v in snapshot(world.db).items() if k in ("objects", "task_versions", "jobs")}
+
+
 def test_huge_flat_or_lone_geometry_is_a_422_not_a_500(world):
     """Finite input whose size overflows to inf in an error's details (JSON has no inf), a flat cloud or a
     single triangle as a reference: each a 422 that says what is wrong, on a connection that stays usable;
     an up axis of huge components is normalised, not zeroed."""
-    before = snapshot(world.db)
+    before = _stored(world)
     annotator = {"X-API-Key": world.keys["annotator"].key}
     square = np.random.default_rng(3).uniform(-0.05, 0.05, (500, 3)) * [1.0, 1.0, 0.0]
     triangle = b"v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nf 1 2 3\n"
@@ -145,19 +151,29 @@ def test_huge_flat_or_lone_geometry_is_a_422_not_a_500(world):
     huge = {"object_id": world.object.id, "task": "pour", "cloud": {"points": (world.cloud * 1e160).tolist()}}
     with httpx.Client(base_url=world.url, timeout=30) as http:
         error = _error(http.post("/v1/grasp-requests", json=huge, headers=robot), 422, "implausible_size")
-        assert error["details"]["size_m"] == "inf"
+        assert error["details"]["size_m"] > 1e150
         for name, file, code in (("flat", ("flat.npy", npy(square)), "reconstruction_failed"),
                                  ("triangle", ("one.obj", triangle), "degenerate_mesh")):
             response = http.post("/v1/objects", headers=annotator, files={"file": file},
                                  data={"name": name, "category": "bottle"})
             _error(response, 422, code)
-        assert snapshot(world.db) == before
+        assert _stored(world) == before
         response = http.post("/v1/objects", headers=annotator, files={"file": ("c.stl", cylinder().export(
             file_type="stl"))}, data={"name": "tilted", "category": "bottle", "up": "1e200,1e200,0"})
     assert response.status_code == 201, response.text
     with world.db.session() as session:
         stored = session.get(RefObject, response.json()["id"])
         assert np.allclose(stored.up, [0.5 ** 0.5, 0.5 ** 0.5, 0.0])
+
+
+def test_an_error_body_is_json_whatever_its_details_hold():
+    """JSON has no inf or NaN: a detail that overflowed to one is sent as its text, not a 500."""
+    from server.errors import error_response
+
+    response = error_response(422, "x", "m", {"size_m": float("inf"), "pair": [1.0, float("nan")],
+                                              "nested": {"d": float("-inf")}})
+    assert json.loads(response.body)["error"]["details"] == {"size_m": "inf", "pair": [1.0, "nan"],
+                                                             "nested": {"d": "-inf"}}
 
 
 def test_a_bad_pcd_reference_upload_is_a_4xx(world):
