@@ -51,11 +51,11 @@ def sniff_mesh_format(data: bytes, filename: str | None = None) -> str:
         return "stl"  # binary STL: the header's triangle count fixes the size exactly
     if head[:5].lower() == b"solid" and b"facet" in data[:4096]:
         return "stl"
-    if ext in MESH_FORMATS:
-        return ext
     text = data[:4096].decode("ascii", errors="replace")
     if any(line.startswith(("v ", "f ", "vn ", "o ", "g ")) for line in text.splitlines()):
-        return "obj"
+        return "obj"  # before the extension: an OBJ saved as .stl is still an OBJ
+    if ext in MESH_FORMATS:
+        return ext
     raise MeshError("unrecognised mesh format; send .obj, .ply, .stl, .off or .glb",
                     "unsupported_mesh_format")
 

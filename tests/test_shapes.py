@@ -46,6 +46,13 @@ def test_every_format_loads_from_bytes_without_a_name(sphere, kind):
     assert mesh_area(vertices, faces) == pytest.approx(sphere.area, rel=1e-4)
 
 
+def test_a_file_named_as_another_format_is_read_by_its_content(sphere):
+    for kind, name in (("obj", "m.stl"), ("ply", "m.obj"), ("stl", "m.ply"), ("off", "m.glb")):
+        data = sphere.export(file_type=kind)
+        vertices, faces = load_mesh(data.encode() if isinstance(data, str) else data, filename=name)
+        assert len(faces) == len(sphere.faces), (kind, name)
+
+
 def test_millimetres_are_scaled(sphere):
     vertices, faces = load_mesh((sphere.copy().apply_scale(1000.0)).export(file_type="ply"), units="mm")
     assert np.abs(vertices).max() == pytest.approx(0.05, rel=1e-3)
