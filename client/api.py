@@ -14,6 +14,7 @@ import uuid
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 import httpx
 import numpy as np
@@ -162,21 +163,21 @@ class TigraspClient:
                                 "values": np.asarray(values, float).tolist(), "description": description}
         if lengthscale is not None:
             body["lengthscale"] = float(lengthscale)
-        return Task.from_dict(self._json("PUT", f"/v1/objects/{object_id}/tasks/{task}", json=body))
+        return Task.from_dict(self._json("PUT", _task_path(object_id, task), json=body))
 
     def list_tasks(self, object_id: int) -> list[Task]:
         return [Task.from_dict(t) for t in self._json("GET", f"/v1/objects/{object_id}/tasks")]
 
     def get_task(self, object_id: int, task: str, version: int | None = None) -> Task:
         params = {"version": version} if version is not None else None
-        return Task.from_dict(self._json("GET", f"/v1/objects/{object_id}/tasks/{task}", params=params))
+        return Task.from_dict(self._json("GET", _task_path(object_id, task), params=params))
 
     def get_task_values(self, object_id: int, task: str) -> np.ndarray:
         """The task function per stored vertex (V,) in [0, 1]."""
-        return np.asarray(self._json("GET", f"/v1/objects/{object_id}/tasks/{task}/values")["values"], float)
+        return np.asarray(self._json("GET", _task_path(object_id, task) + "/values")["values"], float)
 
     def delete_task(self, object_id: int, task: str) -> None:
-        self._request("DELETE", f"/v1/objects/{object_id}/tasks/{task}")
+        self._request("DELETE", _task_path(object_id, task))
 
     # ------------------------------------------------------------------------------------------------------
     # grasp requests and jobs
@@ -295,6 +296,12 @@ class TigraspClient:
 
     def list_reviews(self, job_id: int) -> list[Review]:
         return [Review.from_dict(r) for r in self._json("GET", f"/v1/jobs/{job_id}/reviews")]
+
+
+def _task_path(object_id: int, task: str) -> str:
+    """A task's URL path, its name escaped: 'handover#2' must reach the API (which refuses it), not be cut
+    to 'handover' at the '#' and overwrite that task."""
+    return f"/v1/objects/{object_id}/tasks/{quote(str(task), safe='')}"
 
 
 def _npy_bytes(array: np.ndarray) -> bytes:

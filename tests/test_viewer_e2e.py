@@ -378,6 +378,32 @@ def test_reviewer_recolours_steps_and_rejects(stack: dict, browser: tuple) -> No
     page.close()
 
 
+def test_a_job_without_a_scene_leaves_no_grasp_to_review(stack: dict, browser: tuple) -> None:
+    """A cancelled job picked after a succeeded one: the grasps and reviews of the job before are cleared,
+    its label does not read as still running, and a verdict is refused instead of landing on a grasp the
+    reviewer no longer sees."""
+    context, errors = browser
+    robot = stack["robot"]
+    cancelled = stack["submit"]()
+    robot.cancel_job(cancelled.id)
+    assert robot.wait(cancelled.id).status == "cancelled"
+    shown = robot.wait(stack["job_id"], timeout=240.0)
+    n_reviews = len(stack["admin"].list_reviews(shown.id))
+    page = _open(context, stack["viewer"])
+    _log_in(page, stack["keys"]["reviewer"], "Review jobs")
+    _choose(page, "Job", f"#{shown.id} succeeded - pour, {len(shown.result.grasps)} grasps")
+    page.get_by_text(f"Grasp 1 of {len(shown.result.grasps)}").wait_for()
+    _choose(page, "Job", f"#{cancelled.id} cancelled")
+    page.get_by_text(re.compile(r"^cancelled: ")).first.wait_for()
+    expect(page.get_by_text(re.compile(r"Grasp \d+ of \d+"))).to_have_count(0)
+    page.get_by_role("button", name="Approve").click()
+    page.get_by_text("Nothing to review").first.wait_for()
+    assert len(stack["admin"].list_reviews(shown.id)) == n_reviews
+    assert not stack["admin"].list_reviews(cancelled.id)
+    assert not errors, errors
+    page.close()
+
+
 def test_annotator_overlays_the_tasks(browser: tuple, annotator: Page) -> None:
     """After the save the mug has two tasks (handover and grasp): the overlay colours the mesh by both at once
     and its legend names them."""
@@ -390,4 +416,25 @@ def test_annotator_overlays_the_tasks(browser: tuple, annotator: Page) -> None:
     time.sleep(3.0)
     overlaid = _scene_pixels(_shot(page, "15_tasks_overlaid")).astype(int)
     assert (np.abs(overlaid - one_task).max(axis=2) > 40).mean() > 0.02  # the mesh took other colours
+    assert not errors, errors
+
+
+def test_an_unsaved_draft_waits_on_its_object(browser: tuple, annotator: Page) -> None:
+    """Looking at another object does not throw away the draft painted on this one: back on it, the draft
+    and its undo stack are as they were; the other object starts with its own empty draft."""
+    page, errors = annotator, browser[1]
+    _choose(page, "Category", "mug")
+    page.get_by_text("ycb_025_mug (mug").wait_for()
+    page.get_by_role("button", name="Clear draft").click()
+    page.get_by_text("Click on the mesh to add points.").wait_for()
+    box = page.locator("canvas").first.bounding_box()
+    cx, cy = box["x"] + 0.5 * box["width"], box["y"] + 0.5 * box["height"]
+    _click_until(page, cx, cy, "1 points, length-scale")
+    _choose(page, "Category", "bottle")
+    page.get_by_text("ycb_006_mustard_bottle (bottle").wait_for()
+    page.get_by_text("Click on the mesh to add points.").wait_for()
+    _choose(page, "Category", "mug")
+    page.get_by_text("1 points, length-scale").wait_for()
+    page.get_by_role("button", name="Undo").click()  # the click is undone: the draft is empty again
+    page.get_by_text("Click on the mesh to add points.").wait_for()
     assert not errors, errors

@@ -62,7 +62,11 @@ class BrowsePanel:
 
     def load_objects(self) -> None:
         """(Re)list the reference objects through the API and refill the dropdowns."""
-        self.objects = by_category(self.session.api.list_objects())
+        try:
+            self.objects = by_category(self.session.api.list_objects())
+        except ApiError as exc:
+            self.session.notify("Cannot list the objects", exc.message, error=True)
+            return
         categories = list(self.objects) or ["(no objects yet)"]
         with self.quiet:
             self.category.options = categories
@@ -90,6 +94,7 @@ class BrowsePanel:
                 self.vertices, self.faces = self.session.api.get_mesh(obj.id)
             except ApiError as exc:
                 self.session.notify(f"Cannot show {obj.name}", exc.message, error=True)
+                self._show_choice()
                 return
             self.obj = obj
             self.override, self.hit = None, None
@@ -99,12 +104,26 @@ class BrowsePanel:
             self.session.focus("/object")
             self.frame()
 
+    def _show_choice(self) -> None:
+        """The dropdowns back on the object shown, after another could not be fetched."""
+        if self.obj is None:
+            return
+        with self.quiet:
+            self.category.value = self.obj.category
+            self.object.options = [o.name for o in self.objects.get(self.obj.category, [])] or [self.obj.name]
+            self.object.value = self.obj.name
+
     def load_tasks(self, prefer: str | None = None) -> None:
         """(Re)load this object's task functions; prefer: the task to colour by afterwards."""
         assert self.obj is not None
         api = self.session.api
-        self.tasks = {t.task: t for t in api.list_tasks(self.obj.id)}
-        self.values = {name: api.get_task_values(self.obj.id, name) for name in self.tasks}
+        try:
+            tasks = {t.task: t for t in api.list_tasks(self.obj.id)}
+            values = {name: api.get_task_values(self.obj.id, name) for name in tasks}
+        except ApiError as exc:  # the mesh is shown uncoloured: no stale task of another object
+            self.session.notify(f"Cannot load the tasks of {self.obj.name}", exc.message, error=True)
+            tasks, values = {}, {}
+        self.tasks, self.values = tasks, values
         options = [*self.tasks, *([OVERLAY] if len(self.tasks) > 1 else []), NO_TASK]
         current = prefer if prefer in options else self.color_by.value
         with self.quiet:

@@ -8,14 +8,13 @@ client's scene and GUI and shows the key field again.
 
 from __future__ import annotations
 
-import httpx
 import viser
 
-from client import ApiError, TigraspClient
+from client import ApiError
 from web.browse import BrowsePanel
 from web.paint import PaintPanel
 from web.review import ReviewPanel
-from web.session import Session
+from web.session import Session, ViewerClient
 
 TITLE = "### tigrasp viewer\nTask-informed grasping: reference objects, task functions and grasp reviews."
 
@@ -43,13 +42,12 @@ class LoginPanel:
         if not key:
             self.error.content = "**Enter your API key.**"
             return
-        api = TigraspClient(self.api_url, key, retries=1)
+        api = ViewerClient(self.api_url, key, retries=1)
         try:
             me = api.me()
-        except (ApiError, httpx.HTTPError) as exc:
+        except ApiError as exc:
             api.close()
-            reason = exc.message if isinstance(exc, ApiError) else f"the API at {self.api_url} did not answer"
-            self.error.content = f"**Login failed:** {reason}"
+            self.error.content = f"**Login failed:** {exc.message}"
             return
         self.client.gui.reset()
         self.session = Session(self.client, api, me.role, me.name)

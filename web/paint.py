@@ -47,6 +47,8 @@ class PaintPanel:
         self.quiet = Quiet()
         self.draft = Draft(np.zeros((0, 3)), np.zeros(0), 0.01)
         self.history: list[Draft] = []
+        self.draft_object: int | None = None  # the object the draft is painted on
+        self.drafts: dict[int, tuple[Draft, list[Draft]]] = {}  # unsaved drafts of the objects left, by id
 
         gui = session.client.gui
         with gui.add_folder("Paint a task function"):
@@ -81,13 +83,21 @@ class PaintPanel:
     # -- the draft ----------------------------------------------------------------------------------------
 
     def object_changed(self) -> None:
-        """A new object: start an empty draft with the object's default length-scale."""
-        self.history.clear()
-        ell = default_lengthscale(self.browse.vertices)
+        """Another object: the unsaved draft of the one left is kept with its undo stack, and this object's
+        kept draft taken up again, else an empty one with its default length-scale."""
+        if self.draft_object is not None and len(self.draft.points):
+            self.drafts[self.draft_object] = (self.draft, self.history)
+        self.draft_object = None if self.browse.obj is None else self.browse.obj.id
+        kept = self.drafts.pop(self.draft_object, None)
+        if kept is None:
+            ell = default_lengthscale(self.browse.vertices)
+            self.draft, self.history = Draft(np.zeros((0, 3)), np.zeros(0), ell), []
+        else:
+            self.draft, self.history = kept
         with self.quiet:
-            self.lengthscale.value = round(ell * 1000, 1)
-        self.draft = Draft(np.zeros((0, 3)), np.zeros(0), ell)
-        self._draw_points()  # the browse panel draws the mesh itself once the new object is loaded
+            self.lengthscale.value = round(self.draft.lengthscale * 1000, 1)
+        self._draw_points()
+        self._show_function()  # the browse panel draws the mesh itself once the new object is loaded
 
     def load_saved(self) -> None:
         """Start from the stored version of the named task (its points, values, length-scale, description)."""
@@ -164,22 +174,28 @@ class PaintPanel:
     def refresh(self) -> None:
         """Redraw the markers and the live task function, and refill the point list."""
         self._draw_points()
+        if self._show_function():
+            self.browse.redraw()
+
+    def _show_function(self) -> bool:
+        """The draft's task function as the browse panel's colouring, and the status line; False (the last
+        colouring kept) when the draft cannot be computed."""
         d = self.draft
-        if len(d.points):
-            try:
-                g = task_function(self.browse.vertices, d.points, d.values, d.lengthscale, self.browse.faces)
-            except TaskError as exc:
-                self.status.content = f"**Cannot compute:** {exc}"
-                return
-            self.browse.override = (f"{self.task.value} (draft): task value g", g)
-            self.status.content = (
-                f"{len(d.points)} points, length-scale {d.lengthscale * 1000:.1f} mm, "
-                f"graspable (g > 0.5) on {100 * float(np.mean(g > 0.5)):.0f} % of vertices."
-            )
-        else:
+        if not len(d.points):
             self.browse.override = None
             self.status.content = "Click on the mesh to add points."
-        self.browse.redraw()
+            return True
+        try:
+            g = task_function(self.browse.vertices, d.points, d.values, d.lengthscale, self.browse.faces)
+        except TaskError as exc:
+            self.status.content = f"**Cannot compute:** {exc}"
+            return False
+        self.browse.override = (f"{self.task.value} (draft): task value g", g)
+        self.status.content = (
+            f"{len(d.points)} points, length-scale {d.lengthscale * 1000:.1f} mm, "
+            f"graspable (g > 0.5) on {100 * float(np.mean(g > 0.5)):.0f} % of vertices."
+        )
+        return True
 
     def _draw_points(self) -> None:
         """Markers (red = 0 to green = 1, unlike the colormap); the selected one larger and labelled with its

@@ -54,6 +54,8 @@ def job_label(job: Job) -> str:
     label = f"#{job.id} {job.status}"
     if job.result is not None:
         label += f" - {job.result.task}, {len(job.result.grasps)} grasps"
+    elif job.done:  # failed or cancelled: the stage it stopped at would read as still running
+        label += f" - {job.error['code']}" if job.status == "failed" and job.error else ""
     elif job.stage:
         label += f" - {job.stage} {100 * job.progress:.0f}%"
     return label
@@ -186,23 +188,27 @@ class ReviewPanel:
         if job_id not in self.jobs:
             return
         api = self.session.api
-        job = api.get_job(job_id)
+        try:
+            job = api.get_job(job_id)
+        except ApiError as exc:
+            with self.session.lock:
+                self.job = None
+                self._show_nothing(f"**Cannot load job {job_id}:** {exc.message}")
+            return
         with self.session.lock:
             self.job, self.index, self.fields = job, 0, {}
             self.session.focus("/job")
             self.timings.content = timings_markdown(job.timings)
             self.progress.value = 100.0 * job.progress if not job.done else 100.0
             if not job.done:
-                self.state.content = f"{job.status}: **{job.stage or 'waiting'}**"
-                fresh_group(self.session.client.scene, "/job/data")
+                self._show_nothing(f"{job.status}: **{job.stage or 'waiting'}**")
                 if self.following != job.id:
                     self.following = job.id
                     threading.Thread(target=self._follow, args=(job.id,), daemon=True).start()
                 return
             if job.status != "succeeded" or job.result is None:
                 message = (job.error or {}).get("message") or "ended without a result"
-                self.state.content = f"**{job.status}**: {message}"
-                fresh_group(self.session.client.scene, "/job/data")
+                self._show_nothing(f"**{job.status}**: {message}")
                 return
             try:
                 files = api.get_artifacts(job.id)
@@ -217,9 +223,7 @@ class ReviewPanel:
                     self.fields["region.npy"] = read_npy(files["region.npy"], "region.npy", (n,), bool)
                 observed = read_npy(files["observed.npy"], "observed.npy", (None, None))
             except (ApiError, SceneDataError) as exc:
-                self.fields = {}
-                self.state.content = f"**Cannot show job {job.id}:** {exc}"
-                fresh_group(self.session.client.scene, "/job/data")
+                self._show_nothing(f"**Cannot show job {job.id}:** {exc}")
                 return
             self.observed = observed[:, :3]
             result = job.result
@@ -238,6 +242,19 @@ class ReviewPanel:
             self.draw()
             aim_camera(self.session.client.camera, self.vertices.min(axis=0), self.vertices.max(axis=0))
             self.show_reviews()
+
+    def _show_nothing(self, state: str) -> None:
+        """A job without a scene to show (running, failed, cancelled, unreadable): its state, and no grasps,
+        reviews or surface left from the job shown before, so that no verdict goes to a grasp not shown."""
+        self.fields = {}
+        self.state.content = state
+        fresh_group(self.session.client.scene, "/job/data")
+        with self.quiet:
+            self.grasp_list.options = [NO_GRASPS]
+            self.grasp_list.value = NO_GRASPS
+        self.grasp_info.content = ""
+        self.reviews.content = ""
+        self.legend.content = ""
 
     def draw(self) -> None:
         """(Re)draw the job's scene with the current colouring, region, cloud and selected grasp."""
@@ -319,7 +336,7 @@ class ReviewPanel:
 
     def review(self, verdict: str) -> None:
         """Store a verdict on the selected grasp through the API."""
-        if self.job is None or self.job.result is None or not self.job.result.grasps:
+        if self.job is None or self.job.result is None or not self.job.result.grasps or not self.fields:
             self.session.notify("Nothing to review", "Select a finished job with grasps first.", error=True)
             return
         rank = self.job.result.grasps[self.index].rank
@@ -334,7 +351,11 @@ class ReviewPanel:
 
     def show_reviews(self) -> None:
         assert self.job is not None
-        reviews = self.session.api.list_reviews(self.job.id)
+        try:
+            reviews = self.session.api.list_reviews(self.job.id)
+        except ApiError as exc:
+            self.reviews.content = f"Could not load the reviews: {exc.message}"
+            return
         lines = [
             f"- grasp {r.rank}: **{r.verdict}** by {r.reviewer}" + (f": {r.comment}" if r.comment else "")
             for r in reviews

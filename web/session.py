@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, field
+from typing import Any
 
+import httpx
 import viser
 
-from client import TigraspClient
+from client import ApiError, TigraspClient
 
 # What each role may do in the viewer (API.md's roles): browse objects, paint task functions, review jobs.
 CAPABILITIES: dict[str, frozenset[str]] = {
@@ -40,6 +42,19 @@ class Quiet:
 
     def __bool__(self) -> bool:
         return getattr(self._local, "depth", 0) > 0
+
+
+class ViewerClient(TigraspClient):
+    """A viewer tab's REST client: an API that does not answer (down, restarting, unreachable) is an ApiError
+    (503 ``api_unreachable``) like any refusal, so every panel tells the person so instead of a callback
+    dying with a traceback in the viewer's log."""
+
+    def _request(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
+        try:
+            return super()._request(method, path, **kwargs)
+        except httpx.TransportError as exc:
+            raise ApiError(503, "api_unreachable", f"the API at {self._http.base_url} did not answer "
+                           f"({type(exc).__name__}); try again once it is back") from exc
 
 
 @dataclass

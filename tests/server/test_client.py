@@ -47,3 +47,26 @@ def test_unreachable_server_raises_after_retries() -> None:
     dead = TigraspClient(f"http://127.0.0.1:{free_port()}", "k", retries=1, backoff=0.01)
     with pytest.raises(httpx.ConnectError):
         dead.health()
+
+
+def test_the_viewers_client_reports_an_unreachable_api_as_an_api_error() -> None:
+    """The viewer's panels handle ApiError: an API that does not answer must be one too, not a traceback."""
+    from server.embedded import free_port
+    from web.session import ViewerClient
+
+    dead = ViewerClient(f"http://127.0.0.1:{free_port()}", "k", retries=0)
+    with pytest.raises(ApiError) as err:
+        dead.list_objects()
+    assert err.value.status == 503 and err.value.code == "api_unreachable"
+    assert "did not answer" in err.value.message
+
+
+def test_a_task_name_is_sent_whole(world: World) -> None:
+    """'pour#2' or 'pour?v=2' reaches the API (which refuses the name), not cut to 'pour' at the '#' or '?'
+    and saved as a new version of that task."""
+    before = world.annotator.get_task(world.object.id, "pour")
+    for name in ("pour#2", "pour?v=2", "pour/2"):
+        with pytest.raises(ApiError) as err:
+            world.annotator.put_task(world.object.id, name, before.points, [0.5] * len(before.points))
+        assert err.value.status in (404, 422), (name, err.value)
+    assert world.annotator.get_task(world.object.id, "pour").version == before.version
