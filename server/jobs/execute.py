@@ -22,6 +22,7 @@ from sqlalchemy.orm import Session
 from db.arrays import from_npy
 from db.models import Job, ReferenceCache, RefObject, TaskVersion
 from db.session import Database, get_database
+from pipeline.errors import PipelineError
 from server.errors import ApiError
 from server.jobs import store
 from server.services import meshes, tasks
@@ -69,7 +70,12 @@ class Reporter:
 
     def beat(self, interval: float, stop: threading.Event) -> None:
         while not stop.wait(interval):
-            if not store.touch(self.db, self.job_id, self.attempt):
+            try:
+                mine = store.touch(self.db, self.job_id, self.attempt)
+            except Exception:  # the database away for a while: beat again, the watchdog judges the silence
+                log.warning("job %s: heartbeat not stored", self.job_id, exc_info=True)
+                continue
+            if not mine:
                 self.lost.set()
                 return
 
@@ -92,13 +98,16 @@ def run_job(database_url: str, job_id: int, heartbeat_seconds: float = 5.0) -> s
     except JobAborted:
         return "abandoned"
     except Exception as exc:  # every failure ends the job with a reason, never leaves it running
-        code = getattr(exc, "code", None)
-        if not isinstance(code, str):
+        if isinstance(exc, PipelineError | JobFailure | ApiError):
+            code, message = exc.code, str(exc)
+        else:  # a bug, or the database away (SQLAlchemy's own .code is no error code of ours)
             log.exception("job %s failed", job_id)
             code, message = "internal_error", f"{type(exc).__name__}: {exc}"
-        else:
-            message = str(exc)
-        store.fail(db, job_id, attempt, code, message, timings)
+        try:
+            store.fail(db, job_id, attempt, code, message, timings)
+        except Exception:  # the heartbeat stops with this attempt: the watchdog requeues the job
+            log.exception("job %s: its failure (%s) could not be stored", job_id, code)
+            return "lost"
         return "failed"
     finally:
         stop.set()
@@ -204,16 +213,10 @@ def _prepare_category(db: Database, job_id: int, candidates: list[Candidate], ca
         try:
             models.append(reference_model(db, c.mesh_hash, c.vertices, c.faces, c.up))
             usable.append(c)
-        except Exception as exc:  # whatever the reason, the other references can still serve the request
-            code = getattr(exc, "code", None)
-            if isinstance(code, str):
-                message = str(exc)
-                log.warning("job %s: reference object %s (%r) skipped: %s: %s", job_id, c.id, c.name, code,
-                            message)
-            else:
-                code, message = "internal_error", f"{type(exc).__name__}: {exc}"
-                log.exception("job %s: reference object %s (%r) skipped", job_id, c.id, c.name)
-            skipped.append({"object_id": c.id, "name": c.name, "code": code, "message": message})
+        except PipelineError as exc:  # that reference is unusable; the others can still serve the request
+            log.warning("job %s: reference object %s (%r) skipped: %s: %s", job_id, c.id, c.name, exc.code,
+                        exc)
+            skipped.append({"object_id": c.id, "name": c.name, "code": exc.code, "message": str(exc)})
     if not usable:
         reasons = "; ".join(f"object {r['object_id']} {r['name']!r} ({r['code']}: {r['message']})"
                             for r in skipped)

@@ -66,8 +66,20 @@ def pin_threads(n: int) -> None:
     threadpool_limits(limits=n)
 
 
+def exit_with_parent(parent: int, interval: float = 2.0) -> None:
+    """Exit this process once ``parent`` (a pid) is no longer its parent. A server killed outright (SIGKILL,
+    OOM) runs no shutdown, and its pool workers would live on, taking the jobs it had handed them beside
+    the next server's workers."""
+    while os.getppid() == parent:
+        time.sleep(interval)
+    log.warning("worker %s: the server %s is gone; exiting", os.getpid(), parent)
+    os._exit(1)
+
+
 def init_worker(blas_threads: int) -> None:
-    """Process start-up: pin threads, import the pipeline once (so the first job does not pay for it)."""
+    """Process start-up: follow the server's death, pin threads, import the pipeline once (so the first job
+    does not pay for it)."""
+    threading.Thread(target=exit_with_parent, args=(os.getppid(),), daemon=True).start()
     pin_threads(blas_threads)
     import pipeline.run  # noqa: F401 (warm import: numpy, scipy, open3d, trimesh)
 

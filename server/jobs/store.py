@@ -94,11 +94,13 @@ def _worker_alive(worker: str | None) -> bool | None:
 
 
 def _aware(t: datetime | None) -> datetime | None:
-    return None if t is None or t.tzinfo else t.replace(tzinfo=utcnow().tzinfo)
+    """A stored time as an aware UTC datetime: SQLite gives naive ones, PostgreSQL (timestamptz) aware."""
+    return t if t is None or t.tzinfo else t.replace(tzinfo=utcnow().tzinfo)
 
 
 def recover(db: Database, stale_after: float, timeout: float, spared: Collection[str] = ()) -> list[int]:
-    """Find running jobs whose worker is gone (dead local process, or no heartbeat for ``stale_after`` s):
+    """Find running jobs whose worker is gone (dead local process, or no heartbeat for ``stale_after`` s, also
+    from a process still alive: its job ended without recording it, as when the database was away):
     requeue those with attempts left, fail the others with ``worker_lost``; fail with ``job_timeout`` those
     running for more than ``timeout`` s (a hung worker). A dead worker in ``spared`` was stopped by its runner
     for another worker's death: its job is requeued and that attempt does not count. Returns the requeued
@@ -112,7 +114,7 @@ def recover(db: Database, stale_after: float, timeout: float, spared: Collection
         alive = _worker_alive(worker)
         beat, started = _aware(beat), _aware(started)
         silent = beat is None or now - beat > timedelta(seconds=stale_after)
-        lost = alive is False or (alive is None and silent)
+        lost = alive is False or silent  # a live process whose job stopped beating has dropped it
         overdue = started is not None and now - started > timedelta(seconds=timeout)
         if not (lost or overdue):
             continue

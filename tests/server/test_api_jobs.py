@@ -251,3 +251,25 @@ def test_a_category_request_skips_the_references_that_cannot_be_prepared(world: 
         for object_id in (valid.id, *broken.values(), *hopeless.values()):
             world.admin.delete_object(object_id)
         db.dispose()
+
+
+def test_a_pool_worker_exits_when_its_server_is_killed() -> None:
+    """A server killed outright (SIGKILL) runs no shutdown: its workers follow it out instead of taking jobs
+    beside the next server's."""
+    child = ("import os, threading, time; from server.jobs.runners import exit_with_parent; "
+             "threading.Thread(target=exit_with_parent, args=(os.getppid(), 0.1), daemon=True).start(); "
+             "print('watching', flush=True); time.sleep(120)")
+    parent = ("import subprocess, sys, time; "
+              f"c = subprocess.Popen([sys.executable, '-c', {child!r}]); print(c.pid, flush=True); "
+              "time.sleep(120)")
+    server = subprocess.Popen([sys.executable, "-c", parent], stdout=subprocess.PIPE, text=True)
+    worker = psutil.Process(int(server.stdout.readline()))
+    assert server.stdout.readline().strip() == "watching"
+    time.sleep(0.5)
+    assert not _exited(worker)  # it waits on its server
+    server.kill()
+    server.wait()
+    deadline = time.monotonic() + 20.0
+    while not _exited(worker):
+        assert time.monotonic() < deadline, "the worker outlived its server"
+        time.sleep(0.1)
