@@ -210,7 +210,9 @@ class LocalRunner:
         return self._pool is not None
 
     def stop(self) -> None:
-        """Let running jobs finish; jobs not started stay queued in the database for the next start."""
+        """Let running jobs finish; jobs not started stay queued in the database for the next start, but for
+        the few (up to workers + 1) that the executor has already passed to its processes' call queue, which
+        cannot be taken back: they run too."""
         with self._lock:
             pool, self._pool = self._pool, None
         if pool is not None:

@@ -81,11 +81,16 @@ def test_a_deleted_rows_id_is_never_given_again(database: Database) -> None:
     with database.write() as s:
         _graph(s, "a")
         last = _graph(s, "b")
-    with database.write() as s:
-        _delete(s, last)
-    with database.write() as s:
-        again = _graph(s, "c")
-    for model, deleted_id in last.items():
+    _recreate(database, last, "c")
+
+
+def _recreate(db: Database, deleted: dict, name: str) -> None:
+    """Delete those rows and make a new graph of rows: each new id is above the deleted one of its table."""
+    with db.write() as s:
+        _delete(s, deleted)
+    with db.write() as s:
+        again = _graph(s, name)
+    for model, deleted_id in deleted.items():
         assert again[model] > deleted_id, model.__tablename__
 
 
@@ -119,12 +124,7 @@ def test_a_sqlite_database_of_0002_keeps_its_rows_and_reuses_no_id_after_the_upg
     with db.write() as s:
         again = _graph(s, "again")
     assert again[RefObject] > gone[RefObject]  # the highest id a job names, though its row was gone
-    with db.write() as s:
-        _delete(s, again)
-    with db.write() as s:
-        last = _graph(s, "last")
-    for model, deleted_id in again.items():
-        assert last[model] > deleted_id, model.__tablename__
+    _recreate(db, again, "last")
     with db.session() as s:  # the rebuilt tables' foreign keys hold, and are enforced again
         assert s.execute(text("PRAGMA foreign_keys")).scalar() == 1
     with db.write() as s:
