@@ -187,10 +187,23 @@ def separate_groups(points: np.ndarray, gap: float = OBJECT_GAP) -> list[np.ndar
     return sorted(groups, key=len, reverse=True)
 
 
-def point_spacing(points: np.ndarray, sample: int = 2000) -> float:
-    """The cloud's typical point spacing (metres): the median distance from a point (of at most ``sample``
-    drawn evenly) to its nearest other point; points (N, 3), N >= 2."""
-    distance = cKDTree(points).query(points[:: max(1, len(points) // sample)], k=2)[0][:, 1]
+def point_spacing(points: np.ndarray, sample: int = 20_000) -> float:
+    """The typical spacing (metres) of points (N, 3), a cloud or a mesh's vertices: the median distance from
+    a point (of at most ``sample`` drawn evenly) to its nearest other point, coincident copies skipped; 0
+    under 2 distinct points. On a mesh whose triangles are long and thin this is the short side: a lower
+    bound on the resolution."""
+    points = np.asarray(points, float).reshape(-1, 3)
+    if len(points) < 2:
+        return 0.0
+    drawn = points[:: max(1, len(points) // sample)]
+    distance, _ = cKDTree(points).query(drawn, k=min(8, len(points)))
+    distance = np.where(distance > 0.0, distance, np.inf).min(axis=1)  # the nearest point not a copy
+    distance = distance[np.isfinite(distance)]
+    if len(distance) < len(drawn) // 2:  # a triangle soup: every vertex has many copies
+        unique = np.unique(points, axis=0)
+        if len(unique) < 2:
+            return 0.0
+        distance = cKDTree(unique).query(unique[:: max(1, len(unique) // sample)], k=2)[0][:, 1]
     return float(np.median(distance))
 
 
@@ -199,7 +212,7 @@ def check_one_object(points: np.ndarray) -> None:
     or more groups OBJECT_GAP apart of which the second holds at least OBJECT_SHARE of them: the transfer
     would take the neighbour for part of the object. The gap widens to OBJECT_GAP_SPACINGS point spacings
     in a sparse cloud, where holes that wide are sampling, not space."""
-    groups = separate_groups(points, max(OBJECT_GAP, OBJECT_GAP_SPACINGS * point_spacing(points)))
+    groups = separate_groups(points, max(OBJECT_GAP, OBJECT_GAP_SPACINGS * point_spacing(points, 2000)))
     if len(groups) < 2 or len(groups[1]) < OBJECT_SHARE * len(points):
         return
     apart = float(cKDTree(points[groups[0]]).query(points[groups[1]])[0].min())

@@ -332,10 +332,11 @@ def _lzf_decompress(src: bytes, size: int) -> bytes:
             i += 1
             if distance > len(out):
                 raise corrupt
-            # a back-reference closer than its length repeats the bytes it has just written
-            repeats = -(-length // distance)
-            out += (out[len(out) - distance:] * repeats)[:length] if distance < length \
-                else out[len(out) - distance: len(out) - distance + length]
+            start = len(out) - distance
+            if distance < length:  # a reference closer than its length repeats what it has just written
+                out += (out[start:] * -(-length // distance))[:length]
+            else:
+                out += out[start: start + length]
         if len(out) > size:
             raise corrupt
     if len(out) != size:

@@ -11,12 +11,14 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
+from pipeline.cloud import point_spacing
 from pipeline.errors import PipelineError
+from pipeline.meshmap import closest_point_on_triangles
 
 MAX_POINTS = 100
 MAX_SURFACE_DISTANCE = 0.02  # metres: a labelled point further than this from the mesh was clicked in the air
 NOISE_VARIANCE = 1e-4
-# The function is stored at the vertices: with a length-scale below the mesh's vertex spacing (vertex_spacing)
+# The function is stored at the vertices: with a length-scale below the mesh's vertex spacing (point_spacing)
 # a painted value reaches its nearest vertex only (a vertex one spacing away gets exp(-1/2) of it at the
 # bound, then it falls fast), and the function is zero between the painted points. Beyond
 # MAX_LENGTHSCALE_DIAGONALS bounding-box diagonals the kernel is 1 to within 1 - exp(-1/2e4) = 5e-5 (less
@@ -38,37 +40,16 @@ class TaskError(PipelineError):
 
 def default_lengthscale(vertices: np.ndarray, spacing: float | None = None) -> float:
     """Length-scale (metres) for an object: 8 % of its bounding-box diagonal, within [5 mm, 5 cm], and at
-    least the mesh's vertex spacing (so that the vertices carry the function, see vertex_spacing).
+    least the mesh's vertex spacing (so that the vertices carry the function, see point_spacing).
 
-    vertices: (V, 3); spacing: vertex_spacing(vertices) when already known. A mug (diagonal ~0.15 m) gets
+    vertices: (V, 3); spacing: point_spacing(vertices) when already known. A mug (diagonal ~0.15 m) gets
     1.2 cm: a few clicks then cover a part such as the handle. Only coarse meshes (a 10 cm tetrahedron, its
     vertices 10 cm apart) get their spacing instead.
     """
     vertices = np.asarray(vertices, float)
     diagonal = float(np.linalg.norm(np.ptp(vertices, axis=0)))
-    spacing = vertex_spacing(vertices) if spacing is None else spacing
+    spacing = point_spacing(vertices) if spacing is None else spacing
     return max(float(np.clip(0.08 * diagonal, 0.005, 0.05)), spacing)
-
-
-def vertex_spacing(vertices: np.ndarray) -> float:
-    """The mesh's typical vertex spacing (metres): the median distance from a vertex to its nearest other
-    vertex (coincident copies skipped; at most 20,000 vertices sampled); 0 under 2 distinct vertices.
-
-    On a mesh whose triangles are long and thin this is the short side: a lower bound on the resolution.
-    """
-    vertices = np.asarray(vertices, float).reshape(-1, 3)
-    if len(vertices) < 2:
-        return 0.0
-    sample = vertices[::max(1, len(vertices) // 20_000)]
-    distance, _ = cKDTree(vertices).query(sample, k=min(8, len(vertices)))
-    distance = np.where(distance > 0.0, distance, np.inf).min(axis=1)  # the nearest vertex not a copy
-    distance = distance[np.isfinite(distance)]
-    if len(distance) < len(sample) // 2:  # a triangle soup: every vertex has many copies
-        unique = np.unique(vertices, axis=0)
-        if len(unique) < 2:
-            return 0.0
-        distance = cKDTree(unique).query(unique[::max(1, len(unique) // 20_000)], k=2)[0][:, 1]
-    return float(np.median(distance))
 
 
 def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
@@ -79,8 +60,6 @@ def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
     Triangles are prefiltered by a KD-tree on their centroids (a triangle within d of p has its centroid
     within d + the triangle's radius about its centroid), so a point costs the triangles near it, not all F.
     """
-    import trimesh
-
     vertices = np.asarray(vertices, float)
     points = np.asarray(points, float).reshape(-1, 3)
     upper = np.broadcast_to(np.asarray(upper, float), (len(points),))
@@ -91,19 +70,16 @@ def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
     triangles = vertices[faces]
     centre = triangles.mean(axis=1)
     radius = np.linalg.norm(triangles - centre[:, None], axis=2).max(axis=1)
-    tree = cKDTree(centre)
-    reach = float(radius.max())
-    for i, p in enumerate(points):
-        near = (np.asarray(tree.query_ball_point(p, upper[i] + reach), np.int64) if np.isfinite(upper[i])
-                else np.arange(len(faces)))
-        near = near[np.linalg.norm(centre[near] - p, axis=1) <= upper[i] + radius[near]]
-        if len(near) == 0:
-            continue
-        closest = trimesh.triangles.closest_point(triangles[near], np.tile(p, (len(near), 1)))
-        d = np.linalg.norm(closest - p, axis=1)
-        d = d[np.isfinite(d)]  # a degenerate triangle; its vertices are in its neighbours
-        if len(d) and d.min() <= upper[i]:
-            out[i] = float(d.min())
+    tree, reach = cKDTree(centre), float(radius.max())
+    near = [np.asarray(tree.query_ball_point(p, u + reach), np.int64) if np.isfinite(u)
+            else np.arange(len(faces)) for p, u in zip(points, upper, strict=True)]
+    point = np.repeat(np.arange(len(points)), [len(n) for n in near])  # (point, triangle) pairs
+    face = np.concatenate(near)
+    t = triangles[face]
+    bary = closest_point_on_triangles(points[point], t[:, 0], t[:, 1], t[:, 2])
+    d = np.linalg.norm(np.einsum("qk,qki->qi", bary, t) - points[point], axis=1)
+    d[~np.isfinite(d) | (d > upper[point])] = np.inf  # a degenerate triangle's vertices are in its neighbours
+    np.minimum.at(out, point, d)
     return out
 
 
@@ -121,7 +97,7 @@ def validate_task(vertices: np.ndarray, points: np.ndarray, values: np.ndarray, 
 
     faces: (F, 3) the mesh's triangles: a point's distance to the surface is then to the closest point on
     them; without faces, to the nearest vertex (an upper bound, too strict on meshes with big triangles).
-    lengthscale: None for default_lengthscale; else between vertex_spacing and MAX_LENGTHSCALE_DIAGONALS
+    lengthscale: None for default_lengthscale; else between point_spacing and MAX_LENGTHSCALE_DIAGONALS
     bounding-box diagonals.
     codes: invalid_task_points, too_many_task_points, point_off_surface, invalid_task_values,
     invalid_lengthscale, conflicting_task_points.
@@ -185,9 +161,9 @@ def _length(metres: float) -> str:
 
 def check_lengthscale(vertices: np.ndarray, lengthscale: float | None) -> float:
     """The length-scale to use (metres): the default for None, else the given one if the mesh vertices (V, 3)
-    can carry a function of it, between vertex_spacing and MAX_LENGTHSCALE_DIAGONALS bounding-box diagonals;
+    can carry a function of it, between point_spacing and MAX_LENGTHSCALE_DIAGONALS bounding-box diagonals;
     TaskError ``invalid_lengthscale`` otherwise (details: lengthscale and the bound it breaks)."""
-    spacing = vertex_spacing(vertices)
+    spacing = point_spacing(vertices)
     if lengthscale is None:
         return default_lengthscale(vertices, spacing)
     lengthscale = float(lengthscale)

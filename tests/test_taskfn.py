@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from bench.dataset import DEFAULT_DATASET, by_name, load_dataset
+from pipeline.cloud import point_spacing
 from pipeline.taskfn import (
     TaskError,
     default_lengthscale,
     solve_task,
     surface_distance,
     task_function,
-    vertex_spacing,
 )
 
 # A 10 cm tetrahedron: 4 vertices, its slanted face x + y + z = 0.1 about 8 cm from any vertex at its middle.
@@ -149,7 +149,7 @@ def test_a_lengthscale_below_the_vertex_spacing_is_refused(mug, lengthscale):
     """Before: 1e-300 stored NaN, 1e-6 an all-but-zero function. The advised length-scale works."""
     vertices, faces = np.asarray(mug.mesh.vertices), np.asarray(mug.mesh.faces)
     task = mug.tasks["handover"]
-    spacing = vertex_spacing(vertices)
+    spacing = point_spacing(vertices)
     assert 0.001 < spacing < 0.002  # about the mesh's 2.4 mm edges
     given = re.escape(f"{lengthscale:g}")
     message = (rf"lengthscale {given} m is smaller than the mesh's vertex spacing \({spacing * 1000:.3g} "
@@ -187,7 +187,7 @@ def test_compute_never_returns_non_finite_values(mug):
     vertices, faces = np.asarray(mug.mesh.vertices), np.asarray(mug.mesh.faces)
     task = mug.tasks["handover"]
     points, values = np.asarray(task.points), np.asarray(task.values)
-    spacing = vertex_spacing(vertices)
+    spacing = point_spacing(vertices)
     diagonal = float(np.linalg.norm(np.ptp(vertices, axis=0)))
     refused = 0
     for ell in [1e-300, 1e-200, 1e-6, spacing * 0.999, spacing, None, 0.02, 100 * diagonal, 1e6, 1e300]:
