@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from pipeline.baselines import Frame
-from pipeline.cloud import scene_frame
+from pipeline.cloud_clean import scene_frame
 from pipeline.collision import blocked_pairs, hits_points, table_free
 from pipeline.grippers import Gripper
 

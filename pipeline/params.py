@@ -47,10 +47,10 @@ class PlanParams:
     views, [{"viewpoint": [x, y, z], "n_points": K}, ...] in the order of its points (pipeline.views), in
     place of viewpoint. transfer: the transfer method (beyond the API's list: the baselines of the paper's
     Table I are selectable). drop_flying_pixels (beyond API.md): remove the raw cloud's lone points first
-    (pipeline.cloud.isolated_points), for depth sensors that give spikes or mixed edge pixels. table_margin
-    (beyond API.md): metres that every part of the hand stays above the support plane, more where the plane is
-    an uncertain estimate. estimate_viewpoint (beyond API.md): without viewpoint or views, on a support plane,
-    the camera position is estimated from the cloud (pipeline.viewpoint; resolve_viewpoint).
+    (pipeline.cloud_clean.isolated_points), for depth sensors that give spikes or mixed edge pixels.
+    table_margin (beyond API.md): metres that every part of the hand stays above the support plane, more where
+    the plane is an uncertain estimate. estimate_viewpoint (beyond API.md): without viewpoint or views, on a
+    support plane, the camera position is estimated from the cloud (pipeline.viewpoint; resolve_viewpoint).
     estimate_support_plane (beyond API.md): without support_plane, a table left in the cloud is found and
     taken as the support plane (pipeline.table; resolve_support_plane). imply_support_plane (beyond API.md):
     without a support plane, sent or found, the hand stays above the cloud's lowest point along up, where

@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pipeline.cloud import Cloud, CloudError, scene_frame
+from pipeline.cloud import Cloud, CloudError
+from pipeline.cloud_clean import scene_frame
 from pipeline.freespace import FreeSpace, SeenSpace, Symmetry, find_symmetry, table_axes
 from pipeline.gpis import GPIS, available_workers, one_blas_thread
 from pipeline.isosurface import keep_components_near, sparse_marching_cubes
@@ -96,7 +97,7 @@ OBSERVED, MIRRORED, SHELL, FREE, BOX = range(5)
 
 def reconstruct(cloud: Cloud, support_plane: np.ndarray | None = None, viewpoint: np.ndarray | None = None,
                 params: GPISParams | None = None, free: SeenSpace | None = None) -> Reconstruction:
-    """Closed mesh of the object in a cleaned cloud (``pipeline.cloud.clean_cloud``), with GP variance.
+    """Closed mesh of the object in a cleaned cloud (``pipeline.cloud_clean.clean_cloud``), with GP variance.
 
     support_plane: (4,) [nx, ny, nz, d], n up, n.x + d = 0 on the table; gives 'up' and closes the bottom.
     viewpoint: (3,) camera position; gives seen-free space and enables the symmetric completion.

@@ -17,7 +17,8 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from pipeline.ambiguity import pose_doubt
-from pipeline.cloud import Cloud, CloudError, clean_cloud, unit_plane
+from pipeline.cloud import Cloud, CloudError, unit_plane
+from pipeline.cloud_clean import clean_cloud
 from pipeline.freespace import SeenSpace
 from pipeline.grippers import GRIPPERS, Gripper
 from pipeline.locomo import GraspSet, LocomoParams, plan

@@ -9,8 +9,8 @@ A view shows only the side facing the camera, and its distances are shorter than
 whole reference surfaces, a view of an orange matched a strawberry and a view of the bleach bottle the smaller
 mustard bottle. So each reference is seen the way a request is: ray-cast by a virtual depth camera from
 ``AZIMUTHS`` x ``ELEVATIONS_DEG`` directions above the table, each view thinned as a request's cloud is
-(pipeline.cloud.clean_points), and the cloud's distance to a reference is the smallest over its views (and
-its whole surface, which a cloud merged from several views approaches). Computed once per reference
+(pipeline.cloud_clean.clean_points), and the cloud's distance to a reference is the smallest over its views
+(and its whole surface, which a cloud merged from several views approaches). Computed once per reference
 (``view_signatures``, stored in its ReferenceModel).
 
 Arrays: metres; a reference's vertices (V, 3) in its upright canonical frame (z up, z = 0 on the table).
@@ -55,7 +55,8 @@ def view_signatures(vertices: np.ndarray, faces: np.ndarray, samples: np.ndarray
     frame): first its whole surface (samples (P, 3), area-uniform), then each virtual depth view."""
     import open3d as o3d
 
-    from pipeline.cloud import Cloud, CloudError, clean_points
+    from pipeline.cloud import Cloud, CloudError
+    from pipeline.cloud_clean import clean_points
 
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(np.asarray(vertices, np.float32)),

@@ -17,7 +17,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from pipeline.cloud import CloudError, estimate_normals
+from pipeline.cloud import CloudError
+from pipeline.cloud_clean import estimate_normals
 from pipeline.freespace import table_axes
 
 HYPOTHESES = 300

@@ -52,7 +52,7 @@ def estimate_viewpoint(points: np.ndarray, plane: np.ndarray) -> np.ndarray:
     """The camera position (3,) of a single-view cloud (N, 3) resting on the support plane (4,)."""
     import open3d as o3d
 
-    from pipeline.cloud import scene_frame
+    from pipeline.cloud_clean import scene_frame
     from pipeline.voxels import voxel_downsample, voxel_for_count
 
     # searched in the scene's frame (the table's normal up), so the estimate turns with the scene, whatever

@@ -15,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.cloud import Cloud, CloudError, check_view, clean_cloud, thin_in_scene, unit_plane
+from pipeline.cloud import Cloud, CloudError, check_view, unit_plane
+from pipeline.cloud_clean import clean_cloud, thin_in_scene
 from pipeline.errors import PipelineError
 from pipeline.freespace import FreeSpace, SeenSpace
 

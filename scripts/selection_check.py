@@ -24,7 +24,8 @@ import pipeline.baselines as bl
 from bench.cases import view_params
 from bench.dataset import DEFAULT_DATASET, load_dataset
 from bench.novel import DEFAULT_COUNTS, class_counts, scene_rng
-from pipeline.cloud import Cloud, clean_points
+from pipeline.cloud import Cloud
+from pipeline.cloud_clean import clean_points
 from pipeline.params import PlanParams
 from pipeline.selection import MAX_POINTS, mesh_signatures, signature_distances
 from pipeline.shapes import load_mesh

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from bench.dataset import DEFAULT_DATASET, load_dataset
-from pipeline.cloud import Cloud, clean_cloud
+from pipeline.cloud import Cloud
+from pipeline.cloud_clean import clean_cloud
 from pipeline.viewpoint import estimate_viewpoint
 
 

@@ -12,7 +12,8 @@ import open3d as o3d
 import pytest
 from scipy.spatial import cKDTree
 
-from pipeline.cloud import Cloud, CloudError, clean_cloud, estimate_normals, validate_cloud
+from pipeline.cloud import Cloud, CloudError, validate_cloud
+from pipeline.cloud_clean import clean_cloud, estimate_normals
 from pipeline.cloud_formats import read_cloud
 
 
@@ -400,7 +401,7 @@ def test_flying_pixels_are_dropped_before_the_thinning_keeps_them():
     share of the cleaned cloud; asked to, the cleaning drops the raw cloud's lone points first: nearly all the
     spikes and nearly no real point."""
     from bench.dataset import by_name, load_dataset
-    from pipeline.cloud import isolated_points
+    from pipeline.cloud_clean import isolated_points
 
     view = by_name(load_dataset())["ycb_021_bleach_cleanser"].views()[0]
     rng = np.random.default_rng(0)

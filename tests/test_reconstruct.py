@@ -10,7 +10,8 @@ from scipy.spatial.transform import Rotation
 from skimage.measure import marching_cubes
 
 from bench.dataset import DEFAULT_DATASET, by_name, chamfer_mm, load_dataset
-from pipeline.cloud import Cloud, CloudError, clean_cloud
+from pipeline.cloud import Cloud, CloudError
+from pipeline.cloud_clean import clean_cloud
 from pipeline.freespace import FreeSpace, find_symmetry, normal_lines_meeting
 from pipeline.gpis import GPIS, pairwise_distances, thin_plate_kernel
 from pipeline.isosurface import signed_volume, sparse_marching_cubes

@@ -13,7 +13,8 @@ import trimesh
 
 from bench.dataset import by_name, load_dataset
 from cli import main
-from pipeline.cloud import Cloud, CloudError, check_view, clean_cloud
+from pipeline.cloud import Cloud, CloudError, check_view
+from pipeline.cloud_clean import clean_cloud
 from pipeline.cloud_formats import read_cloud
 from pipeline.shapes import MeshError, load_object
 

@@ -10,7 +10,8 @@ from scipy.spatial.transform import Rotation
 
 from bench.cases import view_params
 from bench.dataset import DEFAULT_DATASET, by_name, load_dataset
-from pipeline.cloud import Cloud, clean_points
+from pipeline.cloud import Cloud
+from pipeline.cloud_clean import clean_points
 from pipeline.selection import distance_quantiles, mesh_signatures, signature_distances
 from pipeline.shapes import load_mesh
 

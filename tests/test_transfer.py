@@ -13,7 +13,8 @@ from threadpoolctl import threadpool_limits
 from bench.dataset import DEFAULT_DATASET, by_name, function_mae, load_dataset
 from pipeline import baselines as bl
 from pipeline import fmap
-from pipeline.cloud import Cloud, clean_cloud
+from pipeline.cloud import Cloud
+from pipeline.cloud_clean import clean_cloud
 from pipeline.region import RegionError, graspable_region, utility
 from pipeline.shapes import load_mesh
 from pipeline.transfer import ReferenceModel, TransferError, prepare_reference, transfer

@@ -9,7 +9,8 @@ import pytest
 
 from bench.cases import view_params
 from bench.dataset import by_name, function_mae, load_dataset
-from pipeline.cloud import Cloud, clean_cloud
+from pipeline.cloud import Cloud
+from pipeline.cloud_clean import clean_cloud
 from pipeline.params import PlanParams
 from pipeline.run import observe, resolve_viewpoint
 from pipeline.shapes import load_mesh

@@ -230,7 +230,7 @@ def _select(candidates: list[Candidate], models: list[ReferenceModel], cloud: Cl
     """The index of the category's reference whose shape distribution, as a depth camera sees it, is nearest
     the cleaned cloud's (pipeline.selection), and the result's account of the choice (the references that
     could not be prepared apart: they were not compared)."""
-    from pipeline.cloud import clean_points
+    from pipeline.cloud_clean import clean_points
     from pipeline.selection import MAX_POINTS, signature_distances
 
     cleaned, _ = clean_points(cloud, MAX_POINTS, params.camera, params.plane, params.drop_flying_pixels)
