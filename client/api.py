@@ -243,20 +243,22 @@ class TigraspClient:
             raise JobError(job)
         return job.result
 
-    def events(self, job_id: int) -> Iterator[Event]:
-        """The job's Server-Sent Events: ``stage`` events ({"stage", "progress"}) then one ``done``."""
-        with self._http.stream("GET", f"/v1/jobs/{job_id}/events", timeout=httpx.Timeout(self.timeout,
-                                                                                           read=None)) as r:
+    def events(self, job_id: int, last_event_id: str | None = None) -> Iterator[Event]:
+        """The job's Server-Sent Events: ``stage`` events ({"stage", "progress"}) then one ``done``; from
+        after ``last_event_id`` (an earlier stream's ``Event.id``) when given."""
+        headers = {} if last_event_id is None else {"Last-Event-ID": last_event_id}
+        with self._http.stream("GET", f"/v1/jobs/{job_id}/events", headers=headers,
+                               timeout=httpx.Timeout(self.timeout, read=None)) as r:
             if r.status_code >= 400:
                 r.read()
                 raise _api_error(r)
-            event, data = "message", []
+            event, data, event_id = "message", [], last_event_id
             for line in r.iter_lines():
                 if line.startswith(":"):
                     continue
                 if not line:
                     if data:
-                        yield Event(event, json.loads("\n".join(data)))
+                        yield Event(event, json.loads("\n".join(data)), event_id)
                         if event == "done":
                             return
                     event, data = "message", []
@@ -264,6 +266,8 @@ class TigraspClient:
                     event = line[6:].strip()
                 elif line.startswith("data:"):
                     data.append(line[5:].strip())
+                elif line.startswith("id:"):
+                    event_id = line[3:].strip()
 
     def get_artifact(self, job_id: int, name: str) -> bytes:
         """Bytes of one of a succeeded job's ARTIFACTS (reconstruction.ply, task_values.npy, variance.npy,

@@ -217,7 +217,9 @@ class Review:
 
 @dataclass(frozen=True)
 class Event:
-    """One Server-Sent Event of a job: ``event`` is ``stage`` or ``done``; ``data`` the decoded JSON."""
+    """One Server-Sent Event of a job: ``event`` is ``stage`` or ``done``; ``data`` the decoded JSON; ``id``
+    the stream's last event id so far (``ATTEMPT.INDEX`` of the stage log), to resume from."""
 
     event: str
     data: dict[str, Any]
+    id: str | None = None

@@ -59,6 +59,8 @@ class Reporter:
     def __call__(self, stage: str, fraction: float) -> None:
         if self.lost.is_set():
             raise JobAborted
+        if stage == "done":  # the pipeline's end; the job's comes once its result is stored (store.finish)
+            return
         now = time.monotonic()
         if stage != self.stage or now - self.last >= self.min_interval:
             if stage != self.stage:
@@ -93,7 +95,8 @@ def run_job(database_url: str, job_id: int, heartbeat_seconds: float = 5.0) -> s
     timings: dict[str, float] = {}
     try:
         result, artifacts, reference_id, version = _plan(db, job_id, reporter, timings)
-        ok = store.finish(db, job_id, attempt, result, timings, artifacts, reference_id, version)
+        ok = store.finish(db, job_id, attempt, result, timings, artifacts, reference_id, version,
+                          reporter.log + [["done", 1.0]])
         return "succeeded" if ok else "abandoned"
     except JobAborted:
         return "abandoned"

@@ -61,11 +61,14 @@ def touch(db: Database, job_id: int, attempt: int, stage: str | None = None, pro
 
 
 def finish(db: Database, job_id: int, attempt: int, result: dict, timings: dict[str, float],
-           artifacts: dict[str, bytes], reference_object_id: int, task_version: int) -> bool:
+           artifacts: dict[str, bytes], reference_object_id: int, task_version: int, stages: list) -> bool:
+    """running -> succeeded with its result, artifacts and final stage log; False when the job is no longer
+    this worker's."""
     with db.write() as s:
         done = s.execute(update(Job).where(_mine(job_id, attempt)).values(
             status="succeeded", stage="done", progress=1.0, finished_at=utcnow(), result=result,
-            timings=timings, reference_object_id=reference_object_id, task_version=task_version))
+            timings=timings, reference_object_id=reference_object_id, task_version=task_version,
+            stages=stages))
         if done.rowcount != 1:
             return False
         s.execute(delete(Artifact).where(Artifact.job_id == job_id))

@@ -11,7 +11,7 @@ import time
 from collections.abc import AsyncIterator
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Path, Query, Response
+from fastapi import APIRouter, Depends, Header, Path, Query, Response
 from fastapi.responses import StreamingResponse
 from sqlalchemy import select
 from starlette.concurrency import run_in_threadpool
@@ -31,6 +31,7 @@ ARTIFACTS = ("reconstruction.ply", "task_values.npy", "variance.npy", "utility.n
              "observed.npy")
 ArtifactName = Annotated[str, Path(pattern=r"^[A-Za-z0-9_.\-]{1,64}$", description=", ".join(ARTIFACTS))]
 Wait = Annotated[float | None, Query(ge=0, le=60, description="hold the answer up to S seconds for the end")]
+LastEventId = Annotated[str | None, Header(alias="Last-Event-ID", description="resume an event stream")]
 POLL_SECONDS = 0.05
 
 
@@ -92,25 +93,31 @@ def cancel_job(job_id: JobId, db: DB, caller: Canceller) -> Response:
 
 @router.get("/{job_id}/events", response_class=StreamingResponse,
             responses={200: {"content": {"text/event-stream": {}},
-                             "description": "`stage` events {stage, progress}, then `done` {status}"}})
-async def job_events(job_id: JobId, db: DB, caller: Reader) -> StreamingResponse:
+                             "description": "`stage` events {stage, progress}, then `done` {status}; a "
+                                            "stage's first event has the id ATTEMPT.INDEX, which "
+                                            "Last-Event-ID resumes after"}})
+async def job_events(job_id: JobId, db: DB, caller: Reader,
+                     last_event_id: LastEventId = None) -> StreamingResponse:
     await run_in_threadpool(_progress, db, job_id, caller)  # 404 before the stream starts
+    resume = _resume_point(last_event_id)
 
     async def stream() -> AsyncIterator[str]:
-        sent: list[list] = []  # the stage log as streamed so far
+        streamed_attempt, streamed = -1, 0  # how much of which attempt's stage log the client has
         last: tuple | None = None
         quiet_since = time.monotonic()
         while True:
-            status, stage, progress, log = await run_in_threadpool(_progress, db, job_id, caller)
-            if log[:len(sent)] != sent:  # a new attempt (the job was requeued): its log starts afresh
-                sent = []
-            for entry_stage, entry_progress in log[len(sent):]:  # every stage, however short
+            status, stage, progress, log, attempt = await run_in_threadpool(_progress, db, job_id, caller)
+            if attempt != streamed_attempt:  # the first poll, or a new attempt (requeued) with a log afresh
+                streamed_attempt = attempt
+                streamed = resume[1] + 1 if resume is not None and resume[0] == attempt else 0
+            for index in range(streamed, len(log)):  # every stage, however short
+                entry_stage, entry_progress = log[index]
                 last, quiet_since = (entry_stage, entry_progress), time.monotonic()
-                yield _sse("stage", {"stage": entry_stage, "progress": entry_progress})
-            sent = list(log)
+                yield _sse("stage", {"stage": entry_stage, "progress": entry_progress}, f"{attempt}.{index}")
+            streamed = max(streamed, len(log))
             if stage is not None and (stage, round(progress, 3)) != last and status == "running":
                 last, quiet_since = (stage, round(progress, 3)), time.monotonic()
-                yield _sse("stage", {"stage": stage, "progress": progress})
+                yield _sse("stage", {"stage": stage, "progress": progress})  # no id: resumes after its stage
             if status in TERMINAL_STATUSES:
                 yield _sse("done", {"status": status})
                 return
@@ -123,14 +130,24 @@ async def job_events(job_id: JobId, db: DB, caller: Reader) -> StreamingResponse
                              headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
 
 
-def _progress(db: Database, job_id: int, caller: Caller) -> tuple[str, str | None, float, list]:
+def _resume_point(last_event_id: str | None) -> tuple[int, int] | None:
+    """(attempt, index) of the stage-log entry a reconnecting client saw last, from its Last-Event-ID
+    "ATTEMPT.INDEX"; None (replay the log) for anything else."""
+    attempt, _, index = (last_event_id or "").strip().partition(".")
+    if not (attempt.isdigit() and index.isdigit()):
+        return None
+    return int(attempt), int(index)
+
+
+def _progress(db: Database, job_id: int, caller: Caller) -> tuple[str, str | None, float, list, int]:
     with db.session() as s:
         job = job_or_404(s, job_id, caller)
-        return job.status, job.stage, job.progress, [list(e) for e in job.stages or []]
+        return job.status, job.stage, job.progress, [list(e) for e in job.stages or []], job.attempts
 
 
-def _sse(event: str, data: dict) -> str:
-    return f"event: {event}\ndata: {json.dumps(data)}\n\n"
+def _sse(event: str, data: dict, event_id: str | None = None) -> str:
+    head = f"id: {event_id}\n" if event_id is not None else ""
+    return f"{head}event: {event}\ndata: {json.dumps(data)}\n\n"
 
 
 @router.get("/{job_id}/artifacts/{name}", response_class=Response,

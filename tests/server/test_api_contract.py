@@ -177,6 +177,18 @@ def test_events_end_with_done(world: World, finished_job) -> None:
     assert all(e.event == "stage" and {"stage", "progress"} <= set(e.data) for e in events[:-1])
 
 
+def test_a_reconnected_stream_resumes_after_its_last_event_id(world: World, finished_job) -> None:
+    events = list(world.robot.events(finished_job.id))
+    stages = [e for e in events if e.event == "stage"]
+    assert [e.id for e in stages] == [f"1.{i}" for i in range(len(stages))]  # a finished job: its whole log
+    middle = len(stages) // 2
+    resumed = list(world.robot.events(finished_job.id, last_event_id=stages[middle].id))
+    assert [e.data for e in resumed] == [e.data for e in events[middle + 1:]]
+    for stale in ("2.0", "x", ""):  # another attempt's id, or none that parses: the whole log again
+        assert [e.data for e in world.robot.events(finished_job.id, last_event_id=stale)] == \
+            [e.data for e in events]
+
+
 def test_idempotency_key_returns_the_same_job(world: World) -> None:
     first = world.robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN,
                                        idempotency_key="retry-1")

@@ -187,6 +187,7 @@ def test_accepted_then_streamed_to_done(world: World) -> None:
         assert stage in stages, stages
     progress = [e.data["progress"] for e in events if e.event == "stage"]
     assert progress == sorted(progress) and progress[-1] == 1.0
+    assert stages[-2:] == ["store", "done"]  # done once the result is stored
 
 
 def test_an_uploaded_reference_is_precomputed_in_the_background(world: World, db_url: str) -> None:

@@ -56,7 +56,7 @@ def test_one_claim_per_job_and_only_the_claimant_writes(db: Database) -> None:
     assert store.touch(db, job_id, attempt, "reconstruct", 0.3)
     assert not store.touch(db, job_id, attempt + 1)  # a stale claim writes nothing
     assert store.cancel(db, job_id)
-    assert not store.finish(db, job_id, attempt, {}, {}, {}, 1, 1)  # cancelled: the result is dropped
+    assert not store.finish(db, job_id, attempt, {}, {}, {}, 1, 1, [])  # cancelled: the result is dropped
     assert status(db, job_id).status == "cancelled"
 
 
