@@ -15,6 +15,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
+from multiprocessing.synchronize import Event
 from typing import Protocol
 
 from server.jobs.store import worker_id
@@ -76,9 +77,14 @@ def exit_with_parent(parent: int, interval: float = 2.0) -> None:
     os._exit(1)
 
 
-def init_worker(blas_threads: int) -> None:
-    """Process start-up: follow the server's death, pin threads, import the pipeline once (so the first job
-    does not pay for it)."""
+_stopping: Event | None = None  # in a pool worker: set once its server stops (init_worker)
+
+
+def init_worker(blas_threads: int, stopping: Event | None = None) -> None:
+    """Process start-up: follow the server's death and its stop, pin threads, import the pipeline once (so
+    the first job does not pay for it)."""
+    global _stopping
+    _stopping = stopping
     threading.Thread(target=exit_with_parent, args=(os.getppid(),), daemon=True).start()
     pin_threads(blas_threads)
     import pipeline.run  # noqa: F401 (warm import: numpy, scipy, open3d, trimesh)
@@ -89,6 +95,8 @@ def init_worker(blas_threads: int) -> None:
 def _run(database_url: str, job_id: int, heartbeat_seconds: float) -> str:
     from server.jobs.execute import run_job
 
+    if _stopping is not None and _stopping.is_set():  # handed over before the stop: left queued, unclaimed
+        return "skipped"
     return run_job(database_url, job_id, heartbeat_seconds)
 
 
@@ -124,17 +132,20 @@ class LocalRunner:
         self._lock = threading.Lock()
         self._on_lost: Callable[[], None] = lambda: None
         self._spared: dict[str, float] = {}  # worker id -> when a sibling's death doomed it (monotonic s)
+        self._context = multiprocessing.get_context("spawn")
+        self._stopping = self._context.Event()
 
     def _new_pool(self) -> ProcessPoolExecutor:
-        pool = ProcessPoolExecutor(max_workers=self.settings.workers,
-                                   mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=init_worker, initargs=(self.settings.blas_threads,))
+        pool = ProcessPoolExecutor(max_workers=self.settings.workers, mp_context=self._context,
+                                   initializer=init_worker,
+                                   initargs=(self.settings.blas_threads, self._stopping))
         for _ in range(self.settings.workers):  # start (and import in) every worker now, not on first job
             pool.submit(os.getpid)
         return pool
 
     def start(self, on_lost: Callable[[], None]) -> None:
         self._on_lost = on_lost
+        self._stopping.clear()
         self._pool = self._new_pool()
 
     def submit(self, job_id: int) -> None:
@@ -210,9 +221,10 @@ class LocalRunner:
         return self._pool is not None
 
     def stop(self) -> None:
-        """Let running jobs finish; jobs not started stay queued in the database for the next start, but for
-        the few (up to workers + 1) that the executor has already passed to its processes' call queue, which
-        cannot be taken back: they run too."""
+        """Let running jobs finish; jobs not started stay queued in the database for the next start, also
+        the few (up to workers + 1) that the executor had already passed to its processes' call queue, which
+        cannot be taken back: its workers skip them."""
+        self._stopping.set()
         with self._lock:
             pool, self._pool = self._pool, None
         if pool is not None:

@@ -170,6 +170,23 @@ def test_jobs_left_running_by_a_dead_server_are_recovered(tmp_path) -> None:
     db.dispose()
 
 
+def test_a_graceful_stop_leaves_the_jobs_not_started_queued(tmp_path) -> None:
+    url = f"sqlite:///{tmp_path / 'stop.db'}"
+    db = Database(url)
+    with live_server(database_url=url, workers=1, **FAST) as live:
+        world = World(live.url, live.admin_key)
+        ids = [world.robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN,
+                                          frame_id=f"stop-{i}").id for i in range(3)]
+        _running_worker_pid(db, ids[0], timeout=120)
+    with db.session() as s:  # the two behind it had been handed to the pool's call queue, not to a worker
+        assert [(s.get(Job, i).status, s.get(Job, i).attempts) for i in ids] == \
+            [("succeeded", 1), ("queued", 0), ("queued", 0)]
+    with live_server(database_url=url, workers=1, **FAST) as live:  # the next start runs them
+        robot = TigraspClient(live.url, world.keys["robot"].key)
+        assert [robot.wait(i, timeout=180).status for i in ids[1:]] == ["succeeded"] * 2
+    db.dispose()
+
+
 def test_accepted_then_streamed_to_done(world: World) -> None:
     buffer = io.BytesIO()
     np.save(buffer, world.cloud)
