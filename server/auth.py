@@ -59,22 +59,43 @@ def create_key(db: Database, name: str, role: str) -> tuple[ApiKey, str]:
     return row, secret
 
 
+def authorize(request: Request, api_key: str | None, allowed: set[str]) -> Caller:
+    """The caller of a key: valid (else 401 ``missing_api_key`` / ``invalid_api_key``) and of one of the
+    ``allowed`` roles (else 403 ``forbidden``)."""
+    if not api_key:
+        raise ApiError(401, "missing_api_key", "send your API key in the X-API-Key header")
+    db: Database = request.app.state.db
+    with db.session() as s:
+        row = s.scalars(select(ApiKey).where(ApiKey.key_hash == hash_key(api_key),
+                                             ApiKey.revoked_at.is_(None))).first()
+    if row is None:
+        raise ApiError(401, "invalid_api_key", "the API key is unknown or was revoked")
+    if row.role not in allowed:
+        raise ApiError(403, "forbidden", f"role {row.role!r} may not do this; needs one of "
+                       f"{sorted(allowed)}", {"role": row.role, "allowed": sorted(allowed)})
+    return Caller(row.id, row.name, row.role)
+
+
 def require(*roles: str) -> Callable[..., Caller]:
     """A dependency: the caller's key must be valid (else 401) and have one of ``roles`` (else 403)."""
     allowed = set(roles) | {"admin"}
 
     def dependency(request: Request, api_key: str | None = Depends(_header)) -> Caller:
-        if not api_key:
-            raise ApiError(401, "missing_api_key", "send your API key in the X-API-Key header")
-        db: Database = request.app.state.db
-        with db.session() as s:
-            row = s.scalars(select(ApiKey).where(ApiKey.key_hash == hash_key(api_key),
-                                                 ApiKey.revoked_at.is_(None))).first()
-        if row is None:
-            raise ApiError(401, "invalid_api_key", "the API key is unknown or was revoked")
-        if row.role not in allowed:
-            raise ApiError(403, "forbidden", f"role {row.role!r} may not do this; needs one of "
-                           f"{sorted(allowed)}", {"role": row.role, "allowed": sorted(allowed)})
-        return Caller(row.id, row.name, row.role)
+        return authorize(request, api_key, allowed)
 
+    dependency.allowed_roles = allowed  # type: ignore[attr-defined]
     return dependency
+
+
+def authorize_route(request: Request) -> None:
+    """Check the key of a request to a guarded route (``require``) as its dependency would. FastAPI decodes
+    a JSON body before it runs any dependency, so a body that is not JSON would otherwise answer 400 before
+    a missing key's 401 or a wrong role's 403."""
+    route = request.scope.get("route")
+    pending = list(getattr(getattr(route, "dependant", None), "dependencies", []))
+    while pending:
+        dependant = pending.pop()
+        allowed = getattr(dependant.call, "allowed_roles", None)
+        if allowed is not None:
+            authorize(request, request.headers.get(_header.model.name), allowed)
+        pending.extend(dependant.dependencies)

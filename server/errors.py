@@ -10,6 +10,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from sqlalchemy.exc import DataError, IntegrityError, OperationalError
+from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 log = logging.getLogger("tigrasp.server")
@@ -77,9 +78,15 @@ def install_handlers(app: FastAPI) -> None:
         return error_response(exc.status, exc.code, exc.message, exc.details, exc.headers)
 
     @app.exception_handler(RequestValidationError)
-    async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
+    async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
+        from server.auth import authorize_route
+
         errors = _validation_details(exc)
         if any(e["type"] == "json_invalid" for e in errors):
+            try:  # who may send is told before what is wrong with the body
+                await run_in_threadpool(authorize_route, request)
+            except ApiError as refused:
+                return error_response(refused.status, refused.code, refused.message, refused.details)
             return error_response(400, "invalid_json", "the body is not valid JSON", {"errors": errors})
         first = errors[0] if errors else {"loc": [], "msg": "invalid request"}
         where = ".".join(first["loc"])

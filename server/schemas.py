@@ -5,12 +5,24 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, Strict
 
 Role = Literal["admin", "annotator", "reviewer", "robot"]
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 TASK_NAME = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$"
-DbId = Annotated[int, Field(ge=1, le=2_147_483_647)]
+
+
+def _not_bool_or_text(value: Any) -> Any:
+    """Numbers must be sent as numbers: pydantic's lax mode would read true as 1 and "5" as 5."""
+    if isinstance(value, bool | str):
+        raise ValueError(f"expected a number, got {'a boolean' if isinstance(value, bool) else 'a string'}")
+    return value
+
+
+# An integer: a JSON number with no fraction (5 or 5.0), not a boolean or a string.
+Integer = Annotated[int, BeforeValidator(_not_bool_or_text)]
+DbId = Annotated[Integer, Field(ge=1, le=2_147_483_647)]
+Flag = Annotated[bool, Strict()]  # true or false, not 1 or "yes"
 
 
 def _printable(text: str) -> str:
@@ -25,7 +37,7 @@ def text_field(max_length: int, min_length: int = 0, **kwargs: Any) -> Any:
 
 
 Name = text_field(200, 1)
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+Finite = Annotated[float, Strict(), Field(allow_inf_nan=False)]  # an int or a float, not a boolean or text
 Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
 
 
@@ -102,7 +114,7 @@ class MeshJson(BaseModel):
 class TaskIn(Strict):
     points: Annotated[list[Vec3], Field(min_length=1, max_length=100,
                                         description="annotated points, object frame, metres")]
-    values: Annotated[list[Annotated[float, Field(ge=0.0, le=1.0)]], Field(min_length=1, max_length=100)]
+    values: Annotated[list[Annotated[Finite, Field(ge=0.0, le=1.0)]], Field(min_length=1, max_length=100)]
     # the range depends on the mesh: pipeline.taskfn.check_lengthscale says it (422 invalid_lengthscale)
     lengthscale: Finite | None = Field(
         None, description="metres: at least the mesh's vertex spacing, at most 100 times its bounding-box "
@@ -131,43 +143,46 @@ class TaskValues(BaseModel):
 # ---------------------------------------------------------------------------------------------------------
 
 class CloudIn(Strict):
-    points: list[list[float]] = Field(description="N x 3, metres, 50 <= N <= 200,000")
-    normals: list[list[float]] | None = None
+    points: list[list[Annotated[float, Strict()]]] = Field(description="N x 3, metres, 50 <= N <= 200,000")
+    normals: list[list[Annotated[float, Strict()]]] | None = None
 
 
 class ViewIn(Strict):
     viewpoint: Vec3 = Field(description="this view's camera position [x, y, z] in the cloud's frame")
-    n_points: Annotated[int, Field(ge=1, le=200_000)] = Field(
+    n_points: Annotated[Integer, Field(ge=1, le=200_000)] = Field(
         description="how many of the cloud's points, following the previous view's, this camera gave")
 
 
 class PlanParamsIn(BaseModel):
-    """The documented parameters; any other field is passed on to PlanParams.from_dict, which checks it."""
+    """The documented parameters; any other field is passed on to PlanParams.from_dict, which refuses it
+    (422 unknown_param: the schema says no other field is taken)."""
 
-    model_config = ConfigDict(extra="allow")
+    model_config = ConfigDict(extra="allow", json_schema_extra={"additionalProperties": False})
 
     k_u: Finite | None = None
     epsilon: Finite | None = None
     region: Literal["uncertainty", "observed", "reconstruction"] | None = None
-    max_grasps: int | None = Field(None, description="the most grasps to return, 1 to 100 (default 20)")
+    max_grasps: Integer | None = Field(None, description="the most grasps to return, 1 to 100 (default 20)")
     gripper: str | None = Field(None, max_length=64)
+    transfer: str | None = Field(None, max_length=64, description="the transfer method: default (the "
+                                 "pipeline's), or the paper's Table I methods fm, icp, cpd")
     support_plane: Annotated[list[Finite], Field(min_length=4, max_length=4)] | None = Field(
         None, description="[nx, ny, nz, d], n.x + d = 0, n up")
     viewpoint: Vec3 | None = Field(None, description="camera position [x, y, z]")
     views: Annotated[list[ViewIn], Field(min_length=1, max_length=10)] | None = Field(
         None, description="instead of viewpoint, for a cloud of several views (the robot looked again): each "
         "view's camera and point count, in the order of the cloud's points")
-    drop_flying_pixels: bool | None = Field(
+    drop_flying_pixels: Flag | None = Field(
         None, description="remove the cloud's lone points first (a depth sensor's spikes, mixed edge pixels)")
     table_margin: Finite | None = Field(
         None, description="metres the hand stays above the support plane (0 to 0.05; default 0.002)")
-    estimate_viewpoint: bool | None = Field(
+    estimate_viewpoint: Flag | None = Field(
         None, description="without viewpoint or views, on a support plane: estimate the camera position from "
         "the cloud (default true; stats.estimated_viewpoint)")
-    estimate_support_plane: bool | None = Field(
+    estimate_support_plane: Flag | None = Field(
         None, description="without support_plane: find the table the object stands on among the cloud's "
         "points and plan on it (default true; stats.estimated_support_plane, null when none was found)")
-    imply_support_plane: bool | None = Field(
+    imply_support_plane: Flag | None = Field(
         None, description="without a support plane, sent or found: keep the hand above the cloud's lowest "
         "point, where the object rests (default true; stats.implied_support_plane); false for an object that "
         "rests on nothing")
@@ -221,7 +236,7 @@ class JobOut(BaseModel):
 # ---------------------------------------------------------------------------------------------------------
 
 class ReviewIn(Strict):
-    rank: Annotated[int, Field(ge=0, le=10_000)]
+    rank: Annotated[Integer, Field(ge=0, le=10_000)]
     verdict: Literal["approved", "rejected"]
     comment: text_field(2000) = ""  # type: ignore[valid-type]
 

@@ -80,11 +80,11 @@ def _json_cloud(cloud: Any) -> Any:
         raise ApiError(422, "invalid_cloud_shape",
                        'cloud must be {"points": [[x, y, z], ...], "normals": null}')
     try:
-        points = np.asarray(cloud["points"], dtype=np.float64)
-        normals = None if cloud.get("normals") is None else np.asarray(cloud["normals"], dtype=np.float64)
+        points = _numbers(cloud["points"])
+        normals = None if cloud.get("normals") is None else _numbers(cloud["normals"])
     except (TypeError, ValueError, OverflowError) as exc:
-        raise ApiError(422, "invalid_cloud_shape", "cloud points must be a list of [x, y, z] numbers") \
-            from exc
+        raise ApiError(422, "invalid_cloud_shape", "cloud points must be a list of [x, y, z] numbers "
+                       "(not strings)") from exc
     if points.ndim != 2 or points.shape[1:] != (3,):
         raise ApiError(422, "invalid_cloud_shape", f"cloud points must be N x 3, got {points.shape}",
                        {"shape": list(points.shape)})
@@ -92,6 +92,14 @@ def _json_cloud(cloud: Any) -> Any:
         raise ApiError(422, "invalid_cloud_shape", f"cloud normals must be N x 3 like the points "
                        f"{points.shape}, got {normals.shape}", {"shape": list(normals.shape)})
     return Cloud(points, normals)
+
+
+def _numbers(rows: Any) -> np.ndarray:
+    """Nested JSON lists of numbers as float64; strings and booleans (which numpy would convert) are a
+    TypeError."""
+    if np.asarray(rows).dtype.kind in "USb":
+        raise TypeError("expected numbers")
+    return np.asarray(rows, dtype=np.float64)
 
 
 async def parse(request: Request) -> tuple[GraspRequestFields, Any]:

@@ -148,6 +148,29 @@ def cases(world: World) -> list[tuple[str, str, str, dict, int, str]]:
         ("implied-support switch not a boolean", "POST", "/v1/grasp-requests",
          {"headers": robot, "json": {**good, "params": {"imply_support_plane": "sometimes"},
                                      "cloud": {"points": cloud}}}, 422, "validation_error"),
+        *[(f"{name} sent as {value!r}", "POST", "/v1/grasp-requests",  # not coerced: true is not 1
+           {"headers": robot, "json": {**good, "params": {**PLAN, name: value}, "cloud": {"points": cloud}}},
+           422, "validation_error")
+          for name, value in (("estimate_viewpoint", "yes"), ("estimate_viewpoint", 1),
+                              ("imply_support_plane", 0), ("drop_flying_pixels", "true"), ("k_u", "0.5"),
+                              ("k_u", True), ("epsilon", False), ("max_grasps", True), ("max_grasps", "5"),
+                              ("table_margin", "0.01"), ("viewpoint", ["0.4", 0, 0.1]))],
+        ("object id sent as text", "POST", "/v1/grasp-requests",
+         {"headers": robot, "json": {**good, "object_id": str(oid), "cloud": {"points": cloud}}}, 422,
+         "validation_error"),
+        ("cloud coordinates sent as text", "POST", "/v1/grasp-requests",
+         {"headers": robot, "json": {**good, "cloud": {"points": [[str(x) for x in p] for p in cloud]}}}, 422,
+         "invalid_cloud_shape"),
+        # who may send is told before what is wrong with the body
+        *[(f"malformed JSON {label}", method, route,
+           {"headers": {**headers, "Content-Type": "application/json"}, "content": b"{bad"}, status, code)
+          for method, route in (("POST", "/v1/keys"), ("PUT", f"/v1/objects/{oid}/tasks/lift"),
+                                ("POST", "/v1/jobs/1/reviews"))
+          for label, headers, status, code in (("without a key", {}, 401, "missing_api_key"),
+                                               ("with a robot's key", robot, 403, "forbidden"))],
+        ("malformed JSON with the right key", "PUT", f"/v1/objects/{oid}/tasks/lift",
+         {"headers": {**annotator, "Content-Type": "application/json"}, "content": b"{bad"}, 400,
+         "invalid_json"),
         ("table margin out of range", "POST", "/v1/grasp-requests",
          {"headers": robot, "json": {**good, "params": {"table_margin": 0.5}, "cloud": {"points": cloud}}},
          422, "invalid_table_margin"),
