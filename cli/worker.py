@@ -18,11 +18,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--log-level", default="INFO")
 
 
-def _worker(log_level: str) -> None:
+def _worker(log_level: str, with_parent: bool) -> None:
     from server.jobs.celery_app import run_worker
     from server.settings import Settings
 
-    run_worker(Settings(), loglevel=log_level)
+    run_worker(Settings(), loglevel=log_level, with_parent=with_parent)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,10 +37,10 @@ def run(args: argparse.Namespace) -> int:
     os.environ["TIGRASP_QUEUE"] = "celery"
     Database(Settings().database_url).migrate()  # a worker may start before the API
     if args.concurrency <= 1:
-        _worker(args.log_level)
+        _worker(args.log_level, with_parent=False)
         return 0
     context = multiprocessing.get_context("spawn")
-    processes = [context.Process(target=_worker, args=(args.log_level,), daemon=False)
+    processes = [context.Process(target=_worker, args=(args.log_level, True), daemon=False)
                  for _ in range(args.concurrency)]
     for p in processes:
         p.start()

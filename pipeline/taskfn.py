@@ -167,10 +167,12 @@ def check_lengthscale(vertices: np.ndarray, lengthscale: float | None) -> float:
     if lengthscale is None:
         return default_lengthscale(vertices, spacing)
     lengthscale = float(lengthscale)
-    if not (np.isfinite(lengthscale) and lengthscale > 0.0):
-        raise TaskError(f"lengthscale must be a positive number of metres, got {lengthscale}",
-                        "invalid_lengthscale", {"lengthscale": lengthscale})
     default = default_lengthscale(vertices, spacing)
+    if not (np.isfinite(lengthscale) and lengthscale > 0.0):
+        raise TaskError(f"lengthscale must be a positive number of metres, got {lengthscale}: use at "
+                        f"least the mesh's vertex spacing {spacing:.4g} m (this object's default is "
+                        f"{default:.4g} m)", "invalid_lengthscale",
+                        {"lengthscale": lengthscale, "min": spacing, "default": default})
     if lengthscale < spacing:
         at_least = math.ceil(spacing * 1e4) / 1e4  # 0.1 mm up: what the message advises passes
         raise TaskError(

@@ -164,6 +164,17 @@ def test_a_lengthscale_below_the_vertex_spacing_is_refused(mug, lengthscale):
     assert np.isfinite(g).all() and g.max() > 0.5
 
 
+@pytest.mark.parametrize("lengthscale", [0.0, -0.01])
+def test_a_lengthscale_not_positive_is_refused_with_the_bounds(mug, lengthscale):
+    """API.md: the message gives the bound, details.min and details.default (before: only the value)."""
+    vertices = np.asarray(mug.mesh.vertices)
+    with pytest.raises(TaskError, match=r"positive number of metres.*at least the mesh's vertex spacing "
+                       r"0.00\d+ m \(this object's default is 0.01362 m\)") as err:
+        task_function(vertices, vertices[:1], [1.0], lengthscale)
+    assert err.value.details == {"lengthscale": lengthscale, "min": point_spacing(vertices),
+                                 "default": default_lengthscale(vertices)}
+
+
 @pytest.mark.parametrize("lengthscale", [1e3, 1e6, 1e300])
 def test_a_lengthscale_beyond_a_hundred_diagonals_is_refused(mug, lengthscale):
     """Before: 1e6 gave one constant everywhere, 1e300 an OverflowError."""

@@ -14,7 +14,7 @@ from collections.abc import Callable
 import redis
 from celery import Celery
 
-from server.jobs.runners import QueueUnavailable, init_worker
+from server.jobs.runners import QueueUnavailable, follow_parent, init_worker
 from server.settings import Settings
 
 log = logging.getLogger("tigrasp.jobs")
@@ -100,10 +100,14 @@ class CeleryRunner:
         self._redis.close()
 
 
-def run_worker(settings: Settings, loglevel: str = "INFO") -> None:
+def run_worker(settings: Settings, loglevel: str = "INFO", with_parent: bool = False) -> None:
     """A Celery worker in this process (``--pool solo``: the job runs in this very process, no fork).
 
-    Scale with more processes (``tigrasp worker --concurrency N`` spawns N of them, or more containers)."""
+    Scale with more processes (``tigrasp worker --concurrency N`` spawns N of them, or more containers).
+    with_parent: exit when the parent process does (one of those N); a worker started on its own outlives
+    the shell that started it."""
+    if with_parent:
+        follow_parent()
     init_worker(settings.blas_threads)
     app = make_celery(settings)
     app.worker_main(["worker", "--pool=solo", f"--queues={settings.celery_queue}", f"--loglevel={loglevel}",

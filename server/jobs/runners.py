@@ -77,19 +77,28 @@ def exit_with_parent(parent: int, interval: float = 2.0) -> None:
     os._exit(1)
 
 
-_stopping: Event | None = None  # in a pool worker: set once its server stops (init_worker)
+_stopping: Event | None = None  # in a pool worker: set once its server stops (init_pool_worker)
 
 
-def init_worker(blas_threads: int, stopping: Event | None = None) -> None:
-    """Process start-up: follow the server's death and its stop, pin threads, import the pipeline once (so
-    the first job does not pay for it)."""
-    global _stopping
-    _stopping = stopping
-    threading.Thread(target=exit_with_parent, args=(os.getppid(),), daemon=True).start()
+def init_worker(blas_threads: int) -> None:
+    """Process start-up: pin threads, import the pipeline once (so the first job does not pay for it)."""
     pin_threads(blas_threads)
     import pipeline.run  # noqa: F401 (warm import: numpy, scipy, open3d, trimesh)
 
     pin_threads(blas_threads)  # libraries loaded by that import
+
+
+def follow_parent() -> None:
+    """Exit this process when its parent goes (exit_with_parent, in a daemon thread)."""
+    threading.Thread(target=exit_with_parent, args=(os.getppid(),), daemon=True).start()
+
+
+def init_pool_worker(blas_threads: int, stopping: Event) -> None:
+    """A local pool process's start-up: it follows its server's death and its stop (``stopping``)."""
+    global _stopping
+    _stopping = stopping
+    follow_parent()
+    init_worker(blas_threads)
 
 
 def _run(database_url: str, job_id: int, heartbeat_seconds: float) -> str:
@@ -137,7 +146,7 @@ class LocalRunner:
 
     def _new_pool(self) -> ProcessPoolExecutor:
         pool = ProcessPoolExecutor(max_workers=self.settings.workers, mp_context=self._context,
-                                   initializer=init_worker,
+                                   initializer=init_pool_worker,
                                    initargs=(self.settings.blas_threads, self._stopping))
         for _ in range(self.settings.workers):  # start (and import in) every worker now, not on first job
             pool.submit(os.getpid)

@@ -14,6 +14,7 @@ import uuid
 from pathlib import Path
 
 import httpx
+import psutil
 import pytest
 import redis
 from tigrasp_live import PLAN, REDIS_URL, World, live_server, pg_schema
@@ -33,10 +34,19 @@ def stack():
         env = {**os.environ, "TIGRASP_DATABASE_URL": url, "TIGRASP_REDIS_URL": REDIS_URL,
                "TIGRASP_CELERY_QUEUE": QUEUE, "TIGRASP_HEARTBEAT_SECONDS": "1"}
         workers: list[subprocess.Popen] = []
+        detached: list[int] = []
 
-        def start_worker() -> subprocess.Popen:
-            proc = subprocess.Popen([TIGRASP, "worker", "--log-level", "WARNING"], env=env,
-                                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        def start_worker(in_a_shell: bool = False) -> subprocess.Popen:
+            """A worker process; in_a_shell: started in the background of a shell (`tigrasp worker &`)
+            which prints its pid and stays until its stdin is closed, as a login shell until logout."""
+            command = [TIGRASP, "worker", "--log-level", "WARNING"]
+            if in_a_shell:
+                shell = subprocess.Popen(["bash", "-c", '"$@" >/dev/null 2>&1 </dev/null & echo $!; read _',
+                                          "bash", *command], env=env, stdin=subprocess.PIPE,
+                                         stdout=subprocess.PIPE, text=True)
+                detached.append(int(shell.stdout.readline()))
+                return shell
+            proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
             workers.append(proc)
             return proc
 
@@ -48,8 +58,22 @@ def stack():
                 if proc.poll() is None:
                     proc.terminate()
                     proc.wait(timeout=30)
+            for pid in detached:
+                _stop(pid)
             db.dispose()
             redis.Redis.from_url(REDIS_URL).delete(QUEUE)
+
+
+def _stop(pid: int, timeout: float = 30) -> None:
+    """SIGTERM a process that is not our child, and wait until it is gone."""
+    try:
+        os.kill(pid, signal.SIGTERM)
+    except ProcessLookupError:
+        return
+    deadline = time.monotonic() + timeout
+    while psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
+        assert time.monotonic() < deadline, f"worker {pid} did not stop"
+        time.sleep(0.1)
 
 
 def _wait_status(db: Database, job_id: int, status: str, timeout: float = 90) -> Job:
@@ -104,3 +128,24 @@ def test_a_job_whose_message_was_lost_is_sent_again(stack) -> None:
     redis.Redis.from_url(REDIS_URL).delete(QUEUE)  # as a Redis restart without persistence would
     start_worker()
     assert world.robot.wait(job.id, timeout=180).status == "succeeded"
+
+
+def test_a_worker_outlives_the_shell_that_started_it(stack) -> None:
+    world, _, start_worker, workers = stack
+    for proc in workers:
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(timeout=30)
+    shell = start_worker(in_a_shell=True)
+    pid = psutil.Process(shell.pid).children()[0].pid
+    try:
+        first = world.robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN)
+        assert world.robot.wait(first.id, timeout=180).status == "succeeded"  # the worker is up
+        shell.stdin.close()  # the shell exits (its user logged out)
+        shell.wait(timeout=10)
+        time.sleep(3.0)  # longer than a pool worker takes to notice its parent is gone
+        assert psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+        second = world.robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN)
+        assert world.robot.wait(second.id, timeout=180).status == "succeeded"
+    finally:
+        _stop(pid)
