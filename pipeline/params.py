@@ -125,8 +125,8 @@ class PlanParams:
 
     @property
     def plane(self) -> np.ndarray | None:
-        """support_plane as an array (4,), or None."""
-        return None if self.support_plane is None else np.asarray(self.support_plane, float)
+        """support_plane as an array (4,) scaled to a unit normal (unit_plane), or None."""
+        return unit_plane(self.support_plane)
 
     @property
     def implies_support(self) -> bool:
@@ -137,7 +137,7 @@ class PlanParams:
     @property
     def up(self) -> np.ndarray:
         """Gravity's up (3,), a unit vector: the support plane's normal, else the frame's +z."""
-        return np.array([0.0, 0.0, 1.0]) if self.support_plane is None else unit_plane(self.plane)[:3]
+        return np.array([0.0, 0.0, 1.0]) if self.support_plane is None else self.plane[:3]
 
     @property
     def camera(self) -> np.ndarray | None:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pipeline.cloud import Cloud, CloudError
+from pipeline.cloud import Cloud, CloudError, unit_plane
 from pipeline.cloud_clean import scene_frame
 from pipeline.freespace import FreeSpace, SeenSpace, Symmetry, find_symmetry, table_axes
 from pipeline.gpis import GPIS, available_workers, one_blas_thread
@@ -205,11 +205,10 @@ def _unit_plane(support_plane: np.ndarray | None) -> np.ndarray | None:
     if support_plane is None:
         return None
     plane = np.asarray(support_plane, np.float64).ravel()
-    norm = np.linalg.norm(plane[:3])
-    if plane.size != 4 or not np.isfinite(plane).all() or norm < 1e-9:
+    if plane.size != 4 or not np.isfinite(plane).all() or np.hypot.reduce(plane[:3]) < 1e-9:
         raise CloudError("support_plane must be 4 finite numbers [nx, ny, nz, d] with a non-zero normal",
                          "invalid_support_plane")
-    return plane / norm
+    return unit_plane(plane)
 
 
 # ----------------------------------------------------------------------------------------------------------

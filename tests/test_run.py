@@ -97,6 +97,17 @@ def test_top_grasp_is_on_the_pour_part(planned, dataset, view):
     assert part_success(contacts, np.asarray(bleach.mesh.vertices), bleach.region("pour"))[0]
 
 
+@pytest.mark.parametrize("scale", [3.0, 1e200])
+def test_a_support_plane_is_read_at_any_scale(reference, pour, view, planned, scale):
+    """[nx, ny, nz, d] and the same plane times a factor are one table; at 1e200 the normal's squared length
+    overflowed in the symmetry search (500 internal_error before)."""
+    result, _ = planned
+    params = PlanParams(support_plane=[0, 0, scale, 0], viewpoint=view.viewpoint.tolist(), max_grasps=10)
+    scaled = plan_grasps(reference, pour, Cloud(view.points), params)
+    np.testing.assert_allclose([g["contacts"] for g in scaled.grasps], [g["contacts"] for g in result.grasps],
+                               atol=1e-9)
+
+
 def test_a_robot_frame_gets_the_same_grasps(reference, pour, view, planned):
     """The view as a robot sends it, its table 70 cm up and its axes turned: the same grasps, moved with the
     frame (each stage works in the scene's own frame; before, this view's scores moved by 10 %). Up to
