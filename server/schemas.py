@@ -159,10 +159,12 @@ class PlanParamsIn(BaseModel):
 
     model_config = ConfigDict(extra="allow", json_schema_extra={"additionalProperties": False})
 
-    k_u: Finite | None = None
-    epsilon: Finite | None = None
+    # The ranges are checked by PlanParams, whose codes (invalid_k_u, ...) the schema's bounds describe.
+    k_u: Finite | None = Field(None, json_schema_extra={"minimum": 0, "maximum": 1})
+    epsilon: Finite | None = Field(None, json_schema_extra={"minimum": 0, "exclusiveMaximum": 1})
     region: Literal["uncertainty", "observed", "reconstruction"] | None = None
-    max_grasps: Integer | None = Field(None, description="the most grasps to return, 1 to 100 (default 20)")
+    max_grasps: Integer | None = Field(None, description="the most grasps to return, 1 to 100 (default 20)",
+                                       json_schema_extra={"minimum": 1, "maximum": 100})
     gripper: str | None = Field(None, max_length=64)
     transfer: str | None = Field(None, max_length=64, description="the transfer method: default (the "
                                  "pipeline's), or the paper's Table I methods fm, icp, cpd")
@@ -175,7 +177,8 @@ class PlanParamsIn(BaseModel):
     drop_flying_pixels: Flag | None = Field(
         None, description="remove the cloud's lone points first (a depth sensor's spikes, mixed edge pixels)")
     table_margin: Finite | None = Field(
-        None, description="metres the hand stays above the support plane (0 to 0.05; default 0.002)")
+        None, description="metres the hand stays above the support plane (0 to 0.05; default 0.002)",
+        json_schema_extra={"minimum": 0, "maximum": 0.05})
     estimate_viewpoint: Flag | None = Field(
         None, description="without viewpoint or views, on a support plane: estimate the camera position from "
         "the cloud (default true; stats.estimated_viewpoint)")

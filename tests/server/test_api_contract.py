@@ -79,6 +79,25 @@ def test_me_names_the_calling_key(world: World, role: str) -> None:
         "id", "name", "role"}
 
 
+def test_the_openapi_document_names_what_the_api_answers(world: World) -> None:
+    schema = httpx.get(world.url + "/openapi.json").json()
+    paths = schema["paths"]
+    for path, operations in paths.items():
+        for method, operation in operations.items():
+            if "{" in path:
+                assert "404" in operation["responses"], (method, path)
+            if path.startswith("/v1"):
+                assert "503" in operation["responses"], (method, path)
+    grasp = paths["/v1/grasp-requests"]["post"]["responses"]
+    assert {"400", "404", "413", "415", "429", "503"} <= set(grasp)
+    assert "409" in paths["/v1/jobs/{job_id}/artifacts/{name}"]["get"]["responses"]
+    assert "413" in paths["/v1/objects"]["post"]["responses"]
+    params = schema["components"]["schemas"]["PlanParamsIn"]
+    assert params["additionalProperties"] is False and "transfer" in params["properties"]
+    k_u = params["properties"]["k_u"]
+    assert (k_u["minimum"], k_u["maximum"]) == (0, 1)
+
+
 def test_objects_report_their_mesh(world: World, mesh) -> None:
     obj = world.robot.get_object(world.object.id)
     assert obj.n_vertices == len(mesh.vertices) and obj.n_faces == len(mesh.faces)
