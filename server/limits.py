@@ -13,6 +13,7 @@ class BodyTooLarge(HTTPException):
 
     def __init__(self, max_bytes: int) -> None:
         super().__init__(413, _message(max_bytes))
+        self.details = {"max_bytes": max_bytes}  # as the declared-length rejection gives (server.errors)
 
 
 def _message(max_bytes: int) -> str:

@@ -225,3 +225,11 @@ def test_every_4xx_has_its_error_body_and_changes_nothing(world: World) -> None:
             assert body["error"]["code"] == code, (label, body)
             assert body["error"]["message"] and "Traceback" not in response.text, label
             assert snapshot(world.db) == before, label
+
+
+def test_an_oversize_body_names_the_limit_declared_or_chunked(world: World) -> None:
+    robot = {"X-API-Key": world.keys["robot"].key, "Content-Type": "application/json"}
+    for content in (b"0" * (LIMIT + 1), iter([b"[" + b"0," * (LIMIT // 2)] * 2)):
+        response = httpx.post(f"{world.url}/v1/grasp-requests", headers=robot, content=content, timeout=60)
+        assert response.status_code == 413
+        assert response.json()["error"]["details"] == {"max_bytes": LIMIT}
