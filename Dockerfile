@@ -2,9 +2,9 @@
 # viewer (`tigrasp viewer`). See docker-compose.yml.
 FROM python:3.11-slim
 
-# Open3D needs libGL, libgomp and libusb at import time.
+# Open3D loads libGL, libEGL, libgomp and libusb (tests/server/test_deploy.py checks its modules' list).
 RUN apt-get update \
- && apt-get install -y --no-install-recommends libgl1 libgomp1 libusb-1.0-0 \
+ && apt-get install -y --no-install-recommends libgl1 libegl1 libgomp1 libusb-1.0-0 \
  && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /app

@@ -50,9 +50,13 @@ services:
     restart: unless-stopped
 
   worker:
+    build: .  # the api's image: built once, named here too so that compose never tries to pull it
     image: tigrasp:latest
     command: ["tigrasp", "worker"]
     environment: *tigrasp-env
+    # SIGTERM lets a worker finish its job (a cold reference's first job takes 10-30 s); killed sooner, the
+    # job waits TIGRASP_STALE_AFTER_SECONDS to be requeued and spends one of its attempts
+    stop_grace_period: 90s
     depends_on:
       api:
         condition: service_healthy
@@ -63,6 +67,7 @@ services:
       replicas: 2
 
   viewer:
+    build: .
     image: tigrasp:latest
     command: ["tigrasp", "viewer", "--api", "http://api:8000", "--host", "0.0.0.0", "--port", "8080"]
     ports:

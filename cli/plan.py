@@ -13,7 +13,7 @@ import argparse
 import os
 from pathlib import Path
 
-DEFAULT_CACHE = Path(__file__).resolve().parent.parent / "var" / "cache"
+DEFAULT_CACHE = Path("var") / "cache"  # from the working directory: an installed package's folder is not ours
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -3,9 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
-from cli.service_options import apply_overrides, configure_logging
+from cli.service_options import (
+    add_log_level,
+    apply_overrides,
+    configure_logging,
+    load_settings,
+    open_database,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,30 +28,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", help="dataset folder for --demo (default data/dataset)")
     parser.add_argument("--precompute", action="store_true",
                         help="with --demo: also precompute the references' spectral data at once")
-    parser.add_argument("--log-level", default="info")
+    add_log_level(parser, "info")
 
 
 def run(args: argparse.Namespace) -> int:
 
     import uvicorn
 
-    from db.session import Database
     from server.app import create_app
     from server.auth import create_key
-    from server.seed import DATASET, load_demo
-    from server.settings import Settings
+    from server.seed import DATASET, load_demo, reference_records
 
     apply_overrides(args, {"database_url": "TIGRASP_DATABASE_URL", "queue": "TIGRASP_QUEUE",
                            "workers": "TIGRASP_WORKERS"})
     configure_logging(args.log_level)
-    settings = Settings()
-    db = Database(settings.database_url)
-    db.migrate()
+    settings = load_settings()
+    dataset = Path(args.dataset) if args.dataset else DATASET
+    if args.demo and not reference_records(dataset):
+        if args.dataset:
+            print(f"tigrasp: --dataset {dataset} holds no reference object records (*.json with role "
+                  "'reference'): give the dataset folder, or --no-demo", file=sys.stderr)
+            return 2
+        print(f"tigrasp: no demo references: {dataset} holds none (give --dataset)", file=sys.stderr)
+    db = open_database(settings.database_url)
     if settings.admin_key is None and not _has_admin(db):
         _, secret = create_key(db, "admin (first start)", "admin")
         print(f"tigrasp: admin key (shown once, store it): {secret}", flush=True)
     if args.demo:
-        stored = load_demo(db, Path(args.dataset) if args.dataset else DATASET, precompute=args.precompute)
+        stored = load_demo(db, dataset, precompute=args.precompute)
         if stored:
             print(f"tigrasp: loaded demo references: {', '.join(stored)}", flush=True)
     db.dispose()

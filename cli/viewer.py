@@ -16,8 +16,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import time
 
+    from cli.service_options import interrupt_on_sigterm
     from web.app import make_server
 
+    interrupt_on_sigterm()
     server = make_server(args.api, args.host, args.port)
     print(f"tigrasp viewer on http://{server.get_host()}:{server.get_port()} (API {args.api})", flush=True)
     try:

@@ -13,6 +13,13 @@ API="http://127.0.0.1:${API_PORT}"
 export TIGRASP_ADMIN_KEY
 TIGRASP_ADMIN_KEY=$(cat var/admin.key)
 
+# A port already taken would be answered by whatever holds it (another tigrasp), or moved by viser.
+for port in "$API_PORT" "$VIEWER_PORT"; do
+  .venv/bin/python -c "import socket, sys; socket.socket().bind(('127.0.0.1', int(sys.argv[1])))" "$port" \
+    2>/dev/null || { echo "make run: port $port is in use (another tigrasp?): stop that, or set" \
+                          "TIGRASP_API_PORT / TIGRASP_VIEWER_PORT" >&2; exit 1; }
+done
+
 pids=()
 trap 'kill "${pids[@]}" 2>/dev/null || true; wait 2>/dev/null || true' EXIT INT TERM
 .venv/bin/tigrasp serve --port "$API_PORT" > var/api.log 2>&1 &

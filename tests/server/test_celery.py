@@ -5,25 +5,21 @@ worker finishes it. A job whose broker message was lost is sent again."""
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import subprocess
-import sys
 import time
 import uuid
-from pathlib import Path
 
 import httpx
 import psutil
 import pytest
 import redis
-from tigrasp_live import PLAN, REDIS_URL, World, live_server, pg_schema
+from tigrasp_live import PLAN, REDIS_URL, TIGRASP, World, live_server, pg_schema
 
 from db.models import Job
 from db.session import Database
 
 QUEUE = "tigrasp-test-" + uuid.uuid4().hex[:8]
-TIGRASP = shutil.which("tigrasp") or str(Path(sys.executable).with_name("tigrasp"))
 
 
 @pytest.fixture(scope="module")

@@ -3,10 +3,13 @@ synthetic reference (a closed cylinder, 12 cm tall) with a task and its partial 
 
 from __future__ import annotations
 
+import shutil
+import sys
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -17,6 +20,7 @@ from server.embedded import serve_in_thread
 from server.settings import Settings
 
 PG_BASE = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+TIGRASP = shutil.which("tigrasp") or str(Path(sys.executable).with_name("tigrasp"))  # the CLI
 REDIS_URL = "redis://127.0.0.1:6379/0"
 
 
