@@ -25,10 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cloud", required=True, type=Path, action="append",
                         help="partial cloud (.npy .npz .ply .pcd .xyz .json; format read from content); "
                              "repeat it for several views of the object in one frame")
-    parser.add_argument("--units", choices=("m", "mm"), default="m",
-                        help="the reference file's length unit (the cloud is always metres)")
-    parser.add_argument("--up", nargs=3, type=float, default=(0.0, 0.0, 1.0), metavar=("X", "Y", "Z"),
-                        help="the reference's up axis in its own frame")
+    parser.add_argument("--units", choices=("m", "cm", "mm", "in"), default="m",
+                        help="the reference file's length unit, in: inches (the cloud is always metres)")
+    parser.add_argument("--up", nargs=3, type=float, metavar=("X", "Y", "Z"),
+                        help="the reference's up axis in its own frame (default +Z; +Y for a .glb, which "
+                             "glTF makes Y-up)")
     parser.add_argument("--k-u", type=float, default=0.8, help="uncertainty gain K_u in [0, 1], eq. (8)")
     parser.add_argument("--epsilon", type=float, default=0.5, help="region threshold on u (or g)")
     parser.add_argument("--region", default="uncertainty",
@@ -80,17 +81,19 @@ def reference_key(mesh_bytes: bytes, up) -> str:
 
 
 def load_reference(path: Path, up, use_cache: bool = True, units: str = "m"):
-    """(Reference, whether it came from the cache); ``units``: the mesh file's, "m" or "mm"."""
+    """(Reference, whether it came from the cache); ``units``: the mesh file's (pipeline.shapes.UNITS);
+    ``up``: its up axis (3,), or None for the format's default (pipeline.shapes.default_up)."""
     import numpy as np
 
     from pipeline.run import Reference
-    from pipeline.shapes import load_object
+    from pipeline.shapes import default_up, load_object
     from pipeline.transfer import ReferenceModel
 
     data = path.read_bytes()
     vertices, faces, _ = load_object(data, filename=path.name, units=units)
+    up = default_up(data, path.name) if up is None else up
     reference = Reference(vertices, faces, tuple(up), name=path.stem)
-    key = reference_key(data if units == "m" else data + b"\0units=mm", up)
+    key = reference_key(data if units == "m" else data + b"\0units=" + units.encode(), up)
     file = cache_dir() / f"reference-{key}.bin"
     if use_cache and file.exists():
         try:
@@ -228,9 +231,9 @@ def run(args: argparse.Namespace) -> int:
                              progress=lambda stage, fraction: print(f"  {fraction:4.0%} {stage}", flush=True))
     except (PlanError, CloudError, MeshError, TaskError, TransferError, ViewsError) as exc:
         print(f"error ({exc.code}): {exc}")
-        if exc.code == "point_off_surface" and args.units == "mm":
-            print("  the task's points are metres in the reference's frame: --units mm scales the reference "
-                  "file only")
+        if exc.code == "point_off_surface" and args.units != "m":
+            print(f"  the task's points are metres in the reference's frame: --units {args.units} scales the "
+                  "reference file only")
         return 2
     except (ValueError, OSError) as exc:
         print(f"error: {exc}")

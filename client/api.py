@@ -120,18 +120,20 @@ class TigraspClient:
     # ------------------------------------------------------------------------------------------------------
 
     def upload_object(self, source: str | Path | bytes | np.ndarray, name: str, category: str,
-                      units: str = "m", up: Sequence[float] = (0.0, 0.0, 1.0),
+                      units: str = "m", up: Sequence[float] | None = None,
                       filename: str | None = None) -> ObjectInfo:
         """Store a reference object from a mesh file (.obj .ply .stl .off .glb) or a full cloud
-        (.ply .pcd .npy .xyz; an (N, 3) or (N, 6) array goes as .npy). The server meshes a cloud."""
+        (.ply .pcd .npy .xyz; an (N, 3) or (N, 6) array goes as .npy). The server meshes a cloud. units: m,
+        cm, mm or in; up: the object's up axis, by default +Z (+Y for a glTF, which is Y-up)."""
         if isinstance(source, np.ndarray):
             data, filename = _npy_bytes(source), filename or f"{name}.npy"
         elif isinstance(source, bytes):
             data, filename = source, filename or name
         else:
             data, filename = Path(source).read_bytes(), filename or Path(source).name
-        up_text = ",".join(f"{float(u):g}" for u in up)
-        form = {"name": name, "category": category, "units": units, "up": up_text}
+        form = {"name": name, "category": category, "units": units}
+        if up is not None:
+            form["up"] = ",".join(f"{float(u):g}" for u in up)
         response = self._request("POST", "/v1/objects", data=form,
                                  files={"file": (filename, data, "application/octet-stream")})
         return ObjectInfo.from_dict(response.json())

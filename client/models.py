@@ -90,12 +90,14 @@ class ObjectInfo:
     source: str
     tasks: list[str]
     created_at: str
+    up: np.ndarray | None = None  # (3,) unit; None from a server that does not say
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ObjectInfo:
         return cls(d["id"], d["name"], d["category"], d["n_vertices"], d["n_faces"],
                    np.asarray(d["bbox_min"], float), np.asarray(d["bbox_max"], float), float(d["area"]),
-                   bool(d["watertight"]), d["source"], list(d["tasks"]), d["created_at"])
+                   bool(d["watertight"]), d["source"], list(d["tasks"]), d["created_at"],
+                   None if d.get("up") is None else np.asarray(d["up"], float))
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,8 @@ The working mesh is what the spectral step sees: one closed, connected surface o
 as the outer sheet of an offset of the stored surface (the iso-surface at distance delta of its unsigned
 distance field), so a handle modelled as a separate closed shell is joined to the body, tunnels narrower than
 2 delta are closed, and inner walls stay (the cavity of a mug is outside the solid). Sparse barycentric maps
-carry values between the stored vertices and the working vertices both ways. Arrays are float64 metres.
+carry values between the stored vertices and the working vertices both ways. A full cloud is made into a
+mesh in ``pipeline.shapes_cloud``. Arrays are float64 metres.
 """
 
 from __future__ import annotations
@@ -19,10 +20,10 @@ import scipy.sparse as sp
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from pipeline.cloud import Cloud, CloudError, validate_cloud
+from pipeline.cloud import OBJECT_GAP, OBJECT_SHARE, Cloud, CloudError, separate_groups, validate_cloud
 from pipeline.cloud_formats import read_cloud
 from pipeline.errors import PipelineError
-from pipeline.meshmap import barycentric_map, face_areas, mesh_area
+from pipeline.meshmap import barycentric_map, mesh_area, sample_surface
 
 MESH_FORMATS = ("obj", "ply", "stl", "off", "glb")
 
@@ -54,10 +55,29 @@ def sniff_mesh_format(data: bytes, filename: str | None = None) -> str:
     text = data[:4096].decode("ascii", errors="replace")
     if any(line.startswith(("v ", "f ", "vn ", "o ", "g ")) for line in text.splitlines()):
         return "obj"  # before the extension: an OBJ saved as .stl is still an OBJ
+    if _binary_stl_count(data):
+        return "stl"  # a binary STL whose header count is wrong (0, stale) or with bytes after its triangles
     if ext in MESH_FORMATS:
         return ext
     raise MeshError("unrecognised mesh format; send .obj, .ply, .stl, .off or .glb",
                     "unsupported_mesh_format")
+
+
+def _binary_stl_count(data: bytes) -> int:
+    """The number of 50-byte triangles a binary STL holds by its size (0 when it is not one): the header's
+    count aside, which some writers leave 0 or stale. Told from other binary data by its records: finite
+    coordinates and each stored normal of unit length or zero, as writers store them."""
+    n = (len(data) - 84) // 50
+    if n < 1:
+        return 0
+    record = np.dtype([("normal", "<f4", 3), ("corners", "<f4", 9), ("attribute", "<u2")])
+    records = np.frombuffer(data, record, count=n, offset=84)
+    with np.errstate(all="ignore"):
+        length = np.linalg.norm(records["normal"].astype(float), axis=1)
+    corners = records["corners"]
+    unit = (np.abs(length - 1) < 1e-3) | (length == 0)
+    ok = np.isfinite(corners).all() and np.ptp(corners) > 0 and unit.all()
+    return n if ok else 0
 
 
 def _read(source: str | Path | bytes) -> bytes:
@@ -67,10 +87,15 @@ def _read(source: str | Path | bytes) -> bytes:
     return data
 
 
+# metres per unit of a file's coordinates
+UNITS = {"m": 1.0, "cm": 0.01, "mm": 1e-3, "in": 0.0254}
+UNIT_NAMES = {"m": "metres", "cm": "centimetres", "mm": "millimetres", "in": "inches"}
+
+
 def _scale(units: str) -> float:
-    if units not in ("m", "mm"):
-        raise MeshError(f"units must be 'm' or 'mm', got {units!r}", "invalid_units")
-    return 1e-3 if units == "mm" else 1.0
+    if units not in UNITS:
+        raise MeshError(f"units must be one of {', '.join(map(repr, UNITS))}, got {units!r}", "invalid_units")
+    return UNITS[units]
 
 
 def load_mesh(source: str | Path | bytes, filename: str | None = None,
@@ -85,6 +110,9 @@ def load_mesh(source: str | Path | bytes, filename: str | None = None,
     scale = _scale(units)
     data = _read(source)
     kind = sniff_mesh_format(data, filename)
+    n = _binary_stl_count(data) if kind == "stl" else 0
+    if n and (len(data) != 84 + 50 * n or int.from_bytes(data[80:84], "little") != n):
+        data = data[:80] + n.to_bytes(4, "little") + data[84:84 + 50 * n]  # the count the size gives
     try:
         loaded = trimesh.load(io.BytesIO(data), file_type=kind, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for broken files
@@ -101,96 +129,6 @@ def load_mesh(source: str | Path | bytes, filename: str | None = None,
     return vertices, faces
 
 
-def mesh_from_cloud(points: np.ndarray, normals: np.ndarray | None = None,
-                    depth: int = 8) -> tuple[np.ndarray, np.ndarray]:
-    """Screened Poisson surface (open3d) of a full cloud: vertices (n, 3), faces (m, 3), outward-oriented.
-
-    points: (N, 3) metres covering the whole object; normals: (N, 3) outward or None (estimated, then turned
-    away from the centroid). Surface the Poisson solve invents far from any point (low density) is cut away.
-    Raises MeshError ``incomplete_cloud`` when more than MAX_UNBACKED_AREA of the surface is out of the
-    cloud's reach (unbacked_area): a partial view is not a reference.
-    """
-    import open3d as o3d
-
-    points = np.asarray(points, float)
-    tree = cKDTree(points)
-    spacing = float(np.median(tree.query(points, k=2)[0][:, 1]))
-    failed = MeshError("screened Poisson produced no surface from this cloud: a reference cloud must cover "
-                       "the whole object from all sides (this one may be flat or one view)",
-                       "reconstruction_failed")
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    try:  # open3d's normal orientation raises on a flat cloud (Qhull: cocircular input)
-        pcd.normals = o3d.utility.Vector3dVector(cloud_normals(pcd, spacing, normals))
-        mesh, density = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pcd, depth=depth)
-    except RuntimeError as exc:
-        raise failed from exc
-    density = np.asarray(density)
-    if len(density):
-        mesh.remove_vertices_by_mask(density < np.quantile(density, 0.02))
-    vertices, faces = np.asarray(mesh.vertices, float), np.asarray(mesh.triangles, np.int64)
-    if len(faces) == 0:
-        raise failed
-    vertices, faces = clean_mesh(vertices, faces)
-    share, reach = unbacked_area(tree, spacing, vertices, faces)
-    if share > MAX_UNBACKED_AREA:
-        raise MeshError(
-            f"{100 * share:.0f} % of the surface made from this cloud lies more than {1000 * reach:.1f} mm "
-            f"from every point: the cloud does not cover the object (a reference must be scanned from all "
-            f"sides, not one view); if it does, send a denser cloud, its normals (N x 6) or a mesh",
-            "incomplete_cloud", {"unbacked_area_fraction": round(share, 3), "reach_m": round(reach, 4)})
-    return vertices, faces
-
-
-def cloud_normals(pcd, spacing: float, normals: np.ndarray | None) -> np.ndarray:
-    """Outward normals (N, 3) of a full cloud (pcd: its open3d cloud; spacing: its median nearest-neighbour
-    distance, metres): the given normals (N, 3) when none is zero; else unit normals, each the given direction
-    where non-zero and an estimate where zero.
-    An estimate is turned to agree with the nearest given normal, or, with none given, oriented consistently
-    over the cloud and away from its centroid."""
-    import open3d as o3d
-
-    points = np.asarray(pcd.points)
-    given = np.zeros_like(points) if normals is None else np.asarray(normals, float)
-    length = np.linalg.norm(given, axis=1)
-    known = length > 1e-9
-    if known.all():
-        return given
-    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=6 * spacing, max_nn=30))
-    estimated = np.asarray(pcd.normals).copy()
-    if known.any():
-        unit = given[known] / length[known, None]
-        nearest = cKDTree(points[known]).query(points[~known])[1]
-        flip = np.einsum("ni,ni->n", estimated[~known], unit[nearest]) < 0
-        estimated[np.flatnonzero(~known)[flip]] *= -1
-        estimated[known] = unit
-        return estimated
-    pcd.orient_normals_consistent_tangent_plane(12)
-    estimated = np.asarray(pcd.normals).copy()
-    if np.einsum("ni,ni->", estimated, points - points.mean(axis=0)) < 0:
-        estimated = -estimated
-    return estimated
-
-
-# The share of a mesh made from a cloud that may lie out of the cloud's reach (unbacked_area). Measured on
-# the dataset's 18 objects: full clouds of 3,000 or 20,000 points, with or without normals or 0.5 mm noise,
-# at most 0.21; one depth view at least 0.10, at median 0.37 (only compact fruit and a block under 0.25,
-# whose closed-over guess is near the truth anyway); a flat sponge without its bottom 0.43 (a balloon).
-MAX_UNBACKED_AREA = 0.25
-
-
-def unbacked_area(tree: cKDTree, spacing: float, vertices: np.ndarray,
-                  faces: np.ndarray) -> tuple[float, float]:
-    """The share of the mesh's area (faces by their centroids) further than ``reach`` from every point of
-    the cloud it was made from (tree: its KD-tree; spacing: its median nearest-neighbour distance, metres),
-    and reach (metres): three point spacings, at least 3 mm. That surface was invented by the Poisson solve:
-    the side a partial scan did not see, or walls too thin for the cloud's spacing to tell apart when it
-    came without normals."""
-    reach = max(3.0 * spacing, 0.003)
-    area = face_areas(vertices, faces)
-    far = tree.query(vertices[faces].mean(axis=1), distance_upper_bound=reach)[0] > reach
-    return float(area[far].sum() / max(area.sum(), 1e-30)), reach
-
-
 # The size of an object a robot hand can grasp (bounding-box diagonal, metres): outside it the file's unit is
 # almost surely wrong (millimetres read as metres, or the reverse), and the working mesh would be absurd.
 MIN_OBJECT_SIZE, MAX_OBJECT_SIZE = 0.01, 3.0
@@ -200,13 +138,17 @@ def load_object(source: str | Path | bytes, filename: str | None = None,
                 units: str = "m") -> tuple[np.ndarray, np.ndarray, str]:
     """A reference object from a mesh file or a full point cloud file: (vertices, faces, "mesh" | "cloud").
 
-    Raises MeshError ``implausible_size`` when the object is not 1 cm to 3 m across (a unit mix-up).
+    Raises MeshError ``implausible_size`` when the object is not 1 cm to 3 m across (a unit mix-up), and
+    ``several_objects`` when the file holds more than one (check_one_object).
     """
+    from pipeline.shapes_cloud import mesh_from_cloud
+
     data = _read(source)
     try:
         vertices, faces = load_mesh(data, filename, units)
         vertices, faces = clean_mesh(vertices, faces)
         _check_size(vertices, units)
+        check_one_object(vertices, faces)
         return vertices, faces, "mesh"
     except MeshError as exc:
         if exc.code not in ("no_faces", "unsupported_mesh_format"):
@@ -222,21 +164,62 @@ def load_object(source: str | Path | bytes, filename: str | None = None,
     scale = _scale(units)
     cloud = Cloud(cloud.points * scale, cloud.normals)
     _check_size(cloud.points, units)
-    return (*mesh_from_cloud(cloud.points, cloud.normals), "cloud")
+    vertices, faces = mesh_from_cloud(cloud.points, cloud.normals)
+    check_one_object(vertices, faces)
+    return vertices, faces, "cloud"
+
+
+# glTF is Y-up by its specification (2.0, 3.4 "Coordinate System and Units"); other formats have no rule, and
+# most scanners and CAD tools write Z-up
+GLTF_UP = (0.0, 1.0, 0.0)
+DEFAULT_UP = (0.0, 0.0, 1.0)
+
+
+def default_up(source: str | Path | bytes, filename: str | None = None) -> np.ndarray:
+    """The up axis (3,) of an uploaded object whose client gave none: +Y for a glTF binary (.glb), else +Z."""
+    try:
+        kind = sniff_mesh_format(_read(source), filename)
+    except MeshError:  # a cloud, or nothing readable: load_object says which
+        kind = None
+    return np.array(GLTF_UP if kind == "glb" else DEFAULT_UP)
 
 
 def _check_size(vertices: np.ndarray, units: str) -> None:
     size = float(np.linalg.norm(np.ptp(vertices, axis=0)))
     if not MIN_OBJECT_SIZE <= size <= MAX_OBJECT_SIZE:
-        too_big = size > MAX_OBJECT_SIZE
-        hint = "check the file's unit"
-        if too_big and units == "m":
-            hint = "if the file is in millimetres, give units 'mm' (form field units, or --units mm)"
-        elif not too_big and units == "mm":
-            hint = "if the file is in metres, give units 'm'"
         raise MeshError(f"the object is {size:.4g} m across (bounding-box diagonal); a reference must be "
-                        f"{MIN_OBJECT_SIZE * 1000:g} mm to {MAX_OBJECT_SIZE:g} m: {hint}", "implausible_size",
-                        {"size_m": size, "units": units})
+                        f"{MIN_OBJECT_SIZE * 1000:g} mm to {MAX_OBJECT_SIZE:g} m: {_units_hint(size, units)}",
+                        "implausible_size", {"size_m": size, "units": units})
+
+
+def _units_hint(size: float, units: str) -> str:
+    """What to send instead of ``units`` for an object ``size`` metres across read in them: each other unit
+    that makes the size plausible, the one nearest a hand-held object's size (20 cm, on a log scale) first."""
+    fits = {u: size * UNITS[u] / UNITS[units] for u in UNITS if u != units}
+    fits = {u: s for u, s in fits.items() if MIN_OBJECT_SIZE <= s <= MAX_OBJECT_SIZE}
+    if not fits:
+        return "no unit makes it plausible: check the file's scale"
+    order = sorted(fits, key=lambda u: abs(np.log(fits[u] / 0.2)))
+    return "; ".join(f"if the file is in {UNIT_NAMES[u]}, give units '{u}' ({fits[u]:.3g} m across then)"
+                     for u in order) + " (form field units, or --units)"
+
+
+def check_one_object(vertices: np.ndarray, faces: np.ndarray, n_samples: int = 20_000) -> None:
+    """Raise MeshError ``several_objects`` when the surface (vertices (V, 3) metres, faces (F, 3)) falls into
+    groups at least OBJECT_GAP apart (pipeline.cloud.separate_groups on points sampled by area) of which the
+    second holds OBJECT_SHARE of the area: the working mesh keeps one connected surface, so the others would
+    be dropped. A handle modelled as its own shell a few millimetres from the body, or specks, pass."""
+    points = sample_surface(vertices, faces, n_samples)[0]
+    groups = separate_groups(points, OBJECT_GAP)
+    if len(groups) < 2 or len(groups[1]) < OBJECT_SHARE * len(points):
+        return
+    apart = float(cKDTree(points[groups[0]]).query(points[groups[1]])[0].min())
+    shares = [round(len(g) / len(points), 3) for g in groups if len(g) >= OBJECT_SHARE * len(points)]
+    percent = ", ".join(f"{100 * a:.0f}" for a in shares)
+    raise MeshError(f"the file holds {len(shares)} separate objects ({percent} % of the surface; the two "
+                    f"largest {100 * apart:.0f} cm apart): send one object per file (delete the others, or "
+                    "export one node of a scene that places a mesh more than once)",
+                    "several_objects", {"area_fraction_per_object": shares, "gap_m": apart})
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -244,31 +227,68 @@ def _check_size(vertices: np.ndarray, units: str) -> None:
 # ----------------------------------------------------------------------------------------------------------
 
 MIN_FACES = 4  # a tetrahedron: the fewest faces that close a volume
+# Vertices closer than this share of the object's size (the square root of its area: specks far off would
+# stretch a bounding box), and not joined by an edge, are one (weld): copies an exporter wrote per patch or
+# per triangle, rounded or jittered (1e-8 to 1e-6 m on the mug, whose size is 0.24 m: the copies up to 7e-6 m,
+# 3e-5 of it, apart), join, so the pieces count as one component; the dataset's own scans keep theirs (two
+# hold a pair of distinct unjoined vertices 6.0e-5 and 6.4e-5 of their size apart). Far below anything the
+# working mesh resolves (its offset is 2 % of the bounding-box diagonal, its vertex spacing about 1 %).
+WELD_TOLERANCE = 5e-5
 
 
 def clean_mesh(vertices: np.ndarray, faces: np.ndarray,
                min_component_area: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
-    """Merge duplicate vertices, drop degenerate and duplicate faces, components with less than
-    ``min_component_area`` of the total area (scan debris; a handle shell is far larger), unreferenced
-    vertices.
+    """Weld vertices closer than WELD_TOLERANCE of the size (exact copies too), drop degenerate and duplicate
+    faces, components with less than ``min_component_area`` of the total area (scan debris; a handle shell is
+    far larger), unreferenced vertices. Vertices and faces that stay keep the file's order.
     """
     import trimesh
 
-    mesh = trimesh.Trimesh(np.asarray(vertices, float), np.asarray(faces, np.int64), process=False)
-    mesh.merge_vertices(digits_vertex=9)
+    vertices = np.asarray(vertices, float)
+    faces = np.asarray(faces, np.int64)
+    size = np.sqrt(mesh_area(vertices, faces))
+    mesh = trimesh.Trimesh(vertices, weld(vertices, faces, WELD_TOLERANCE * size), process=False)
     mesh.update_faces(mesh.nondegenerate_faces(height=1e-12))
     mesh.update_faces(mesh.unique_faces())
-    parts = mesh.split(only_watertight=False)
-    if len(parts) > 1:
-        total = mesh.area
-        keep = [p for p in parts if p.area >= min_component_area * total]
-        mesh = trimesh.util.concatenate(keep)
+    label = trimesh.graph.connected_component_labels(mesh.face_adjacency, len(mesh.faces))
+    area = np.bincount(label, mesh.area_faces)
+    mesh.update_faces(area[label] >= min_component_area * area.sum())
     mesh.remove_unreferenced_vertices()
     if len(mesh.faces) < MIN_FACES:
         raise MeshError(f"the mesh has {len(mesh.faces)} usable (non-degenerate, distinct) faces; a "
                         f"reference needs at least {MIN_FACES}: send the whole object's surface",
                         "degenerate_mesh", {"n_faces": len(mesh.faces), "min": MIN_FACES})
     return np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
+
+
+def weld(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> np.ndarray:
+    """faces (F, 3) re-indexed so that vertices (V, 3) joined by a chain of pairs closer than ``tolerance``
+    metres share one index, the first of them in the file's order. A pair that an edge joins is not welded
+    unless it coincides: a short edge of the mesh's own is kept, while an exporter's copies lie on separate
+    pieces."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    pairs = cKDTree(vertices).query_pairs(tolerance, output_type="ndarray")
+    if len(pairs) == 0:
+        return faces
+    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    n = len(vertices)
+    joined = np.isin(pairs[:, 0] * n + pairs[:, 1], edges[:, 0] * n + edges[:, 1])
+    apart = np.any(vertices[pairs[:, 0]] != vertices[pairs[:, 1]], axis=1)
+    pairs = pairs[~(joined & apart)]
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    first = np.full(label.max() + 1, n)
+    np.minimum.at(first, label, np.arange(n))
+    return first[label][faces]
+
+
+def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Signed volume (m^3) of a mesh (vertices (V, 3), faces (F, 3)): positive when a closed mesh's faces
+    wind outward (counter-clockwise seen from outside)."""
+    tri = vertices[faces]
+    return float(np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0)
 
 
 # ----------------------------------------------------------------------------------------------------------

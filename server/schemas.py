@@ -104,6 +104,7 @@ class ObjectOut(BaseModel):
     source: Literal["mesh", "cloud"]
     tasks: list[str]
     created_at: str
+    up: list[float] = Field(description="the object's up axis in its frame (unit), as sent or by default")
 
 
 class MeshJson(BaseModel):

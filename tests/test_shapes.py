@@ -11,16 +11,16 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from bench.dataset import DEFAULT_DATASET, by_name, load_dataset
-from pipeline.meshmap import closest_points, mesh_area
+from pipeline.meshmap import closest_points, face_areas, mesh_area
 from pipeline.shapes import (
-    MAX_UNBACKED_AREA,
     MeshError,
     clean_mesh,
+    default_up,
     load_mesh,
     load_object,
-    unbacked_area,
     working_mesh,
 )
+from pipeline.shapes_cloud import MAX_UNBACKED_AREA, unbacked_area
 
 
 @pytest.fixture(scope="module")
@@ -168,3 +168,145 @@ def test_spurious_tunnels_are_closed(objects):
     assert _euler(work.vertices, work.faces) == 0  # only the handle is left
     normals = trimesh.Trimesh(work.vertices, work.faces, process=False).vertex_normals
     assert np.einsum("ij,ij->", normals, work.vertices - work.vertices.mean(0)) > 0  # outward
+
+
+# ----------------------------------------------------------------------------------------------------------
+# an upload that is not one clean object: several objects, unwelded copies, outliers, units, up, STL headers
+# ----------------------------------------------------------------------------------------------------------
+
+def _translation(x: float) -> np.ndarray:
+    transform = np.eye(4)
+    transform[0, 3] = x
+    return transform
+
+
+def test_two_objects_in_one_file_are_refused(sphere):
+    """Two copies 25 cm apart, in one mesh or as one GLB mesh instanced by two nodes: the working mesh would
+    keep one of them, so the upload says so instead."""
+    copies = trimesh.util.concatenate([sphere, sphere.copy().apply_transform(_translation(0.25))])
+    scene = trimesh.Scene()
+    scene.add_geometry(sphere, geom_name="ball", node_name="a")
+    scene.graph.update(frame_to="b", frame_from=scene.graph.base_frame, matrix=_translation(0.25),
+                       geometry="ball")
+    files = ((copies.export(file_type="ply"), "two.ply"), (scene.export(file_type="glb"), "two.glb"))
+    for data, name in files:
+        with pytest.raises(MeshError, match="one object per file") as err:
+            load_object(data, name)
+        assert err.value.code == "several_objects", name
+        assert err.value.details["area_fraction_per_object"] == pytest.approx([0.5, 0.5], abs=0.02)
+        assert err.value.details["gap_m"] == pytest.approx(0.15, abs=0.01)
+
+
+@pytest.mark.parametrize("gap", [0.0, 0.015])
+def test_a_handle_shell_apart_from_its_body_or_specks_are_one_object(objects, gap):
+    """pybullet_mug's handle is its own closed shell: moved up to 15 mm out from the body it is still the
+    mug's; specks scattered around are debris, not a second object."""
+    mug = objects["pybullet_mug"]
+    vertices, faces = load_mesh(mug.mesh_path)
+    label = trimesh.graph.connected_component_labels(
+        trimesh.Trimesh(vertices, faces, process=False).face_adjacency, len(faces))
+    handle = np.unique(faces[label == 0])
+    vertices[handle, 1] += gap
+    speck = trimesh.creation.icosphere(subdivisions=0, radius=0.0008)
+    centres = np.random.default_rng(4).uniform(-0.3, 0.3, (30, 3))
+    specks = [trimesh.Trimesh(speck.vertices + c, speck.faces) for c in centres]
+    data = trimesh.util.concatenate([trimesh.Trimesh(vertices, faces, process=False), *specks]).export(
+        file_type="ply")
+    stored, kept, _ = load_object(data, "mug.ply")
+    assert mesh_area(stored, kept) == pytest.approx(mesh_area(vertices, faces), rel=1e-6)
+
+
+def _cloud_with_outliers(mesh: trimesh.Trimesh, n: int, seed: int) -> np.ndarray:
+    """n points of the mesh with their normals and 2 % more uniform in its box grown by 5 cm, with random unit
+    normals (N, 6)."""
+    points, face = trimesh.sample.sample_surface(mesh, n, seed=seed)
+    rng = np.random.default_rng(seed)
+    stray = rng.uniform(points.min(0) - 0.05, points.max(0) + 0.05, (n // 50, 3))
+    turned = rng.normal(size=stray.shape)
+    turned /= np.linalg.norm(turned, axis=1, keepdims=True)
+    return np.vstack([np.hstack([points, mesh.face_normals[face]]), np.hstack([stray, turned])])
+
+
+def test_outliers_in_a_reference_cloud_grow_no_blobs(objects):
+    """A full cloud of the mug with 2 % stray points (random normals): screened Poisson grew closed blobs
+    around them, several centimetres off the mug (and moved its box, which the upright frame is built on):
+    3 and 5 cm with these seeds."""
+    mug = objects["ycb_025_mug"].mesh
+    for seed in (2, 3):
+        vertices, faces, _ = load_object(_npy(_cloud_with_outliers(mug, 5000, seed)))
+        off = closest_points(mug.vertices, mug.faces, vertices[faces].mean(axis=1))[2]
+        area = face_areas(vertices, faces)
+        assert area[off > 0.005].sum() / area.sum() < 0.005, seed
+        assert np.abs(vertices.min(0) - mug.bounds[0]).max() < 0.005, seed
+        assert np.abs(vertices.max(0) - mug.bounds[1]).max() < 0.005, seed
+
+
+def test_a_reference_cloud_with_inward_normals_is_turned_outward(sphere):
+    points, face = trimesh.sample.sample_surface(sphere, 2000, seed=0)
+    vertices, faces, _ = load_object(_npy(np.hstack([points, -sphere.face_normals[face]])))
+    assert trimesh.Trimesh(vertices, faces, process=False).volume == pytest.approx(sphere.volume, rel=0.1)
+
+
+def test_copies_a_hair_apart_are_welded():
+    """A sphere cut into 1000 patches, each with its own vertex copies 1e-7 m off (an exporter's), and a
+    triangle soup with 1e-8 or 1e-6 m jitter: the pieces are one surface, not debris dropped one by one."""
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
+    rng = np.random.default_rng(5)
+    label = cKDTree(ball.triangles_center[rng.choice(len(ball.faces), 1000, replace=False)]).query(
+        ball.triangles_center)[1]
+    vertices, faces, offset = [], [], 0
+    for patch in range(label.max() + 1):
+        used, inverse = np.unique(ball.faces[label == patch], return_inverse=True)
+        vertices.append(ball.vertices[used] + rng.normal(0, 1e-7, 3))
+        faces.append(inverse.reshape(-1, 3) + offset)
+        offset += len(used)
+    soups = [ball.vertices[ball.faces].reshape(-1, 3) + rng.normal(0, jitter, (3 * len(ball.faces), 3))
+             for jitter in (1e-8, 1e-6)]
+    for v, f in [(np.vstack(vertices), np.vstack(faces)),
+                 *[(soup, np.arange(len(soup)).reshape(-1, 3)) for soup in soups]]:
+        stored, kept = clean_mesh(v, f)
+        assert len(kept) == len(ball.faces) and len(stored) == len(ball.vertices)
+        assert mesh_area(stored, kept) == pytest.approx(ball.area, rel=1e-4)
+        assert trimesh.Trimesh(stored, kept, process=False).is_watertight
+
+
+def test_a_tidy_mesh_keeps_its_vertices_in_the_files_order(objects, sphere):
+    """Task values are stored per vertex of the stored mesh: a mesh with nothing to clean is stored as the
+    file gives it, a handle shell (a second component) included."""
+    for vertices, faces in ((sphere.vertices, sphere.faces), load_mesh(objects["pybullet_mug"].mesh_path)):
+        stored, kept = clean_mesh(vertices, faces)
+        assert np.array_equal(stored, vertices) and np.array_equal(kept, faces)
+
+
+def test_centimetres_and_inches_are_scaled_and_a_wrong_unit_is_told_the_right_one(objects):
+    mug = objects["ycb_025_mug"].mesh  # 15 cm across
+    for units, per_metre in (("cm", 100.0), ("in", 1 / 0.0254)):
+        data = mug.copy().apply_scale(per_metre).export(file_type="ply")
+        vertices, _ = load_mesh(data, units=units)
+        assert np.allclose(vertices, mug.vertices, atol=1e-6)
+    for per_metre, sent, right in ((100.0, "m", "cm"), (1 / 0.0254, "m", "in"), (1 / 0.0254, "mm", "in"),
+                                   (1000.0, "m", "mm"), (1.0, "mm", "m")):
+        with pytest.raises(MeshError) as err:
+            load_object(mug.copy().apply_scale(per_metre).export(file_type="ply"), "mug.ply", units=sent)
+        assert err.value.code == "implausible_size"
+        assert str(err.value).split("if the file is in ")[1].split(",")[0] == {
+            "m": "metres", "cm": "centimetres", "mm": "millimetres", "in": "inches"}[right], (per_metre, sent)
+
+
+def test_a_gltf_is_y_up_by_default(sphere):
+    assert default_up(sphere.export(file_type="glb"), "ball.glb").tolist() == [0.0, 1.0, 0.0]
+    for kind in ("obj", "ply", "stl", "off"):
+        data = sphere.export(file_type=kind)
+        data = data.encode() if isinstance(data, str) else data
+        assert default_up(data, f"ball.{kind}").tolist() == [0.0, 0.0, 1.0]
+
+
+def test_a_binary_stl_is_read_by_its_size_whatever_its_header_count(sphere):
+    data = sphere.export(file_type="stl")
+    count0 = data[:80] + (0).to_bytes(4, "little") + data[84:]
+    stale = data[:80] + (7).to_bytes(4, "little") + data[84:]
+    for broken in (count0, stale, data + b"\0\0"):
+        for name in ("ball.stl", None):
+            vertices, faces = load_mesh(broken, name)
+            assert len(faces) == len(sphere.faces)
+            assert mesh_area(vertices, faces) == pytest.approx(sphere.area, rel=1e-4)

@@ -28,7 +28,7 @@ def object_out(session: Session, obj: RefObject) -> ObjectOut:
         id=obj.id, name=obj.name, category=obj.category, n_vertices=obj.n_vertices, n_faces=obj.n_faces,
         bbox_min=obj.bbox_min, bbox_max=obj.bbox_max, area=obj.area, watertight=obj.watertight,
         source=obj.source, tasks=[t.task for t in active_versions(session, obj.id)],
-        created_at=iso(obj.created_at),
+        created_at=iso(obj.created_at), up=list(obj.up),
     )
 
 
@@ -49,18 +49,22 @@ def create_object(
                                                  "(.ply .pcd .npy .xyz)")],
     name: Annotated[str, Form(description="unique name")],
     category: Annotated[str, Form(description="class, e.g. bottle")],
-    units: Annotated[Literal["m", "mm"], Form()] = "m",
-    up: Annotated[str, Form(description="the object's up axis in its frame")] = "0,0,1",
+    units: Annotated[Literal["m", "cm", "mm", "in"], Form(description="the file's unit (in: inches)")] = "m",
+    up: Annotated[str | None, Form(description="the object's up axis in its frame; default +Y for a glTF "
+                                               "(.glb), whose specification makes it Y-up, else +Z")] = None,
 ) -> ObjectOut:
     name = _form_text(name, "name", 200)
     category = _form_text(category, "category", 100)
-    up_axis = meshes.parse_up(up)
+    up_axis = None if up is None else meshes.parse_up(up)
     with db.session() as s:
         if s.scalar(select(RefObject.id).where(RefObject.name == name)) is not None:
             raise ApiError(409, "object_exists", f"an object named {name!r} exists; choose another name",
                            {"name": name})
     filename = file.filename or ""
-    vertices, faces, source = meshes.ingest(file.file.read(), filename or None, units)
+    data = file.file.read()
+    vertices, faces, source = meshes.ingest(data, filename or None, units)
+    if up_axis is None:
+        up_axis = meshes.default_up(data, filename or None)
     obj = meshes.new_object(name, category, vertices, faces, up_axis, source, filename)
     try:
         with db.write() as s:

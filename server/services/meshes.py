@@ -27,6 +27,13 @@ def parse_up(text: str) -> np.ndarray:
     return unit_vector(up)
 
 
+def default_up(data: bytes, filename: str | None) -> np.ndarray:
+    """The up axis (3,) of an upload that names none: +Y for a glTF (Y-up by its specification), else +Z."""
+    from pipeline.shapes import default_up
+
+    return default_up(data, filename)
+
+
 def ingest(data: bytes, filename: str | None, units: str) -> tuple[np.ndarray, np.ndarray, str]:
     """An uploaded mesh or full cloud as (vertices (V, 3) float64 m, faces (F, 3) int64, "mesh" | "cloud")."""
     from pipeline.cloud import CloudError

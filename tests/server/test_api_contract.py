@@ -113,6 +113,20 @@ def test_objects_report_their_mesh(world: World, mesh) -> None:
     assert world.robot.list_objects(category="mug") == []
 
 
+def test_an_object_says_its_up_axis_a_gltf_y_up_by_default(world: World, mesh) -> None:
+    assert world.robot.get_object(world.object.id).up.tolist() == [0.0, 0.0, 1.0]
+    lying = mesh.copy().apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))
+    gltf = world.annotator.upload_object(lying.export(file_type="glb"), "cylinder-gltf", "gltf-test",
+                                         filename="cylinder.glb")
+    sent = world.annotator.upload_object(lying.export(file_type="glb"), "cylinder-gltf-z", "gltf-test",
+                                         filename="cylinder.glb", up=(0, 0, 1))
+    try:
+        assert gltf.up.tolist() == [0.0, 1.0, 0.0] and sent.up.tolist() == [0.0, 0.0, 1.0]
+    finally:
+        for obj in (gltf, sent):
+            world.admin.delete_object(obj.id)
+
+
 def test_cloud_upload_becomes_a_mesh_and_mm_units_scale(world: World, mesh) -> None:
     points, _ = mesh.sample(3000, return_index=True)
     normals = mesh.face_normals[_]
