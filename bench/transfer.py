@@ -92,7 +92,7 @@ def evaluate(objects: list, methods: list[str], modes: list[str], only: list[str
     from bench.cases import test_objects
     from bench.dataset import by_name, paired_views
     from pipeline.errors import PipelineError
-    from pipeline.shapes import load_mesh
+    from pipeline.mesh_formats import load_mesh
     from pipeline.transfer import prepare_reference
 
     named = by_name(objects)

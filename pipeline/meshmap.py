@@ -109,3 +109,63 @@ def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int,
     s = np.sqrt(r1)
     bary = np.stack([1 - s, s * (1 - r2), s * r2], axis=1)
     return np.einsum("nk,nki->ni", bary, tri[face]), face, bary
+
+
+
+def edge_lengths(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F, 3) metres: edge k of each face joins its corners k and k + 1 (vertices (V, 3), faces (F, 3))."""
+    tri = vertices[faces]
+    return np.linalg.norm(np.roll(tri, -1, axis=1) - tri, axis=2)
+
+
+def subdivide_long_edges(vertices: np.ndarray, faces: np.ndarray, max_edge: float,
+                         max_vertices: int = 1_000_000) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh (vertices (V, 3) metres, faces (F, 3)) with every edge longer than ``max_edge`` metres split
+    at its midpoint, pass after pass until none is (or the mesh has ``max_vertices``): each face is cut by
+    how many of its edges were split (in 2, 3 or 4; a cut quad by its shorter diagonal), so a long thin face
+    grows with its length, not fourfold per halving as a 1-to-4 split grows it. The given vertices come
+    first, in their order, then the midpoints, each shared by the faces of its edge: a closed mesh stays
+    closed, and its faces keep their winding."""
+    vertices, faces = np.asarray(vertices, float), np.asarray(faces, np.int64)
+    while len(vertices) < max_vertices:
+        long = edge_lengths(vertices, faces) > max_edge
+        if not long.any():
+            break
+        ends = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2)  # (F, 3, 2)
+        edges, inverse = np.unique(np.sort(ends[long], axis=1), axis=0, return_inverse=True)
+        midpoint = np.full(long.shape, -1)
+        midpoint[long] = len(vertices) + inverse.ravel()
+        vertices = np.vstack([vertices, vertices[edges].mean(axis=1)])
+        faces = np.vstack([faces[~long.any(axis=1)], *_split_faces(vertices, faces, midpoint, long)])
+    return vertices, faces
+
+
+def _split_faces(vertices: np.ndarray, faces: np.ndarray, midpoint: np.ndarray,
+                 long: np.ndarray) -> list[np.ndarray]:
+    """The faces (F, 3) with split edges (long (F, 3) bool, their midpoints' indices (F, 3)) cut in two,
+    three or four, each face turned first so that its split edges come first (edge k joins corners k, k+1)."""
+    pieces = []
+    for n_split in (1, 2, 3):
+        picked = np.flatnonzero(long.sum(axis=1) == n_split)
+        if not len(picked):
+            continue
+        pattern = long[picked]
+        # the turn that puts the split edges at 0 (one), 0 and 1 (two): the unsplit edge then is 1, 2
+        turn = np.argmax(pattern & ~np.roll(pattern, 1, axis=1), axis=1) if n_split < 3 else np.zeros(
+            len(picked), np.int64)
+        order = (turn[:, None] + np.arange(3)) % 3
+        a, b, c = np.take_along_axis(faces[picked], order, axis=1).T
+        m_ab, m_bc, m_ca = np.take_along_axis(midpoint[picked], order, axis=1).T
+        if n_split == 1:
+            pieces += [np.stack([a, m_ab, c], 1), np.stack([m_ab, b, c], 1)]
+        elif n_split == 2:
+            pieces.append(np.stack([m_ab, b, m_bc], 1))
+            # the quad a, m_ab, m_bc, c, cut along its shorter diagonal
+            short = (np.linalg.norm(vertices[a] - vertices[m_bc], axis=1)
+                     <= np.linalg.norm(vertices[m_ab] - vertices[c], axis=1))[:, None]
+            pieces += [np.where(short, np.stack([a, m_ab, m_bc], 1), np.stack([a, m_ab, c], 1)),
+                       np.where(short, np.stack([a, m_bc, c], 1), np.stack([m_ab, m_bc, c], 1))]
+        else:
+            pieces += [np.stack([a, m_ab, m_ca], 1), np.stack([m_ab, b, m_bc], 1),
+                       np.stack([m_ca, m_bc, c], 1), np.stack([m_ab, m_bc, m_ca], 1)]
+    return pieces

@@ -1,17 +1,16 @@
-"""Meshes in: load any common format, turn a full cloud into a mesh, clean, and remesh to a working
-resolution.
+"""Reference objects: a mesh file (read in ``pipeline.mesh_formats``) or a full cloud (made into a mesh in
+``pipeline.shapes_cloud``), cleaned, checked, subdivided to the stored resolution, and remeshed to a working
+one.
 
 The working mesh is what the spectral step sees: one closed, connected surface of 2-5k vertices. It is built
 as the outer sheet of an offset of the stored surface (the iso-surface at distance delta of its unsigned
 distance field), so a handle modelled as a separate closed shell is joined to the body, tunnels narrower than
 2 delta are closed, and inner walls stay (the cavity of a mug is outside the solid). Sparse barycentric maps
-carry values between the stored vertices and the working vertices both ways. A full cloud is made into a
-mesh in ``pipeline.shapes_cloud``. Arrays are float64 metres.
+carry values between the stored vertices and the working vertices both ways. Arrays are float64 metres.
 """
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,112 +21,16 @@ from scipy.spatial import cKDTree
 
 from pipeline.cloud import OBJECT_GAP, OBJECT_SHARE, Cloud, CloudError, separate_groups, validate_cloud
 from pipeline.cloud_formats import read_cloud
-from pipeline.errors import PipelineError
-from pipeline.meshmap import barycentric_map, mesh_area, sample_surface
-
-MESH_FORMATS = ("obj", "ply", "stl", "off", "glb")
-
-
-class MeshError(PipelineError):
-    """A mesh that cannot be used; the message says what to fix. ``code`` is stable snake_case."""
-
-    default_code = "invalid_mesh"
-
-
-# ----------------------------------------------------------------------------------------------------------
-# loading
-# ----------------------------------------------------------------------------------------------------------
-
-def sniff_mesh_format(data: bytes, filename: str | None = None) -> str:
-    """The mesh format of some bytes: by content first, the file name's extension breaking ties."""
-    head = data[:512].lstrip()
-    if data[:4] == b"glTF":
-        return "glb"
-    if head[:3] == b"ply":
-        return "ply"
-    if head[:3] in (b"OFF", b"COF", b"NOF"):
-        return "off"
-    ext = Path(filename).suffix.lower().lstrip(".") if filename else ""
-    if len(data) >= 84 and len(data) == 84 + 50 * int.from_bytes(data[80:84], "little"):
-        return "stl"  # binary STL: the header's triangle count fixes the size exactly
-    if head[:5].lower() == b"solid" and b"facet" in data[:4096]:
-        return "stl"
-    text = data[:4096].decode("ascii", errors="replace")
-    if any(line.startswith(("v ", "f ", "vn ", "o ", "g ")) for line in text.splitlines()):
-        return "obj"  # before the extension: an OBJ saved as .stl is still an OBJ
-    if _binary_stl_count(data):
-        return "stl"  # a binary STL whose header count is wrong (0, stale) or with bytes after its triangles
-    if ext in MESH_FORMATS:
-        return ext
-    raise MeshError("unrecognised mesh format; send .obj, .ply, .stl, .off or .glb",
-                    "unsupported_mesh_format")
-
-
-def _binary_stl_count(data: bytes) -> int:
-    """The number of 50-byte triangles a binary STL holds by its size (0 when it is not one): the header's
-    count aside, which some writers leave 0 or stale. Told from other binary data by its records: finite
-    coordinates and each stored normal of unit length or zero, as writers store them."""
-    n = (len(data) - 84) // 50
-    if n < 1:
-        return 0
-    record = np.dtype([("normal", "<f4", 3), ("corners", "<f4", 9), ("attribute", "<u2")])
-    records = np.frombuffer(data, record, count=n, offset=84)
-    with np.errstate(all="ignore"):
-        length = np.linalg.norm(records["normal"].astype(float), axis=1)
-    corners = records["corners"]
-    unit = (np.abs(length - 1) < 1e-3) | (length == 0)
-    ok = np.isfinite(corners).all() and np.ptp(corners) > 0 and unit.all()
-    return n if ok else 0
-
-
-def _read(source: str | Path | bytes) -> bytes:
-    data = Path(source).read_bytes() if isinstance(source, str | Path) else bytes(source)
-    if not data:
-        raise MeshError("the mesh file is empty (0 bytes)", "empty_mesh")
-    return data
-
-
-# metres per unit of a file's coordinates
-UNITS = {"m": 1.0, "cm": 0.01, "mm": 1e-3, "in": 0.0254}
-UNIT_NAMES = {"m": "metres", "cm": "centimetres", "mm": "millimetres", "in": "inches"}
-
-
-def _scale(units: str) -> float:
-    if units not in UNITS:
-        raise MeshError(f"units must be one of {', '.join(map(repr, UNITS))}, got {units!r}", "invalid_units")
-    return UNITS[units]
-
-
-def load_mesh(source: str | Path | bytes, filename: str | None = None,
-              units: str = "m") -> tuple[np.ndarray, np.ndarray]:
-    """Vertices (n, 3) float64 metres and faces (m, 3) int64 of a mesh file (path or bytes).
-
-    Formats .obj .ply .stl .off .glb, sniffed by content (``filename`` helps). Raises MeshError with code in
-    {empty_mesh, unsupported_mesh_format, unreadable_mesh, no_faces, non_finite_vertices, invalid_units}.
-    """
-    import trimesh
-
-    scale = _scale(units)
-    data = _read(source)
-    kind = sniff_mesh_format(data, filename)
-    n = _binary_stl_count(data) if kind == "stl" else 0
-    if n and (len(data) != 84 + 50 * n or int.from_bytes(data[80:84], "little") != n):
-        data = data[:80] + n.to_bytes(4, "little") + data[84:84 + 50 * n]  # the count the size gives
-    try:
-        loaded = trimesh.load(io.BytesIO(data), file_type=kind, force="mesh", process=False)
-    except Exception as exc:  # trimesh raises many types for broken files
-        raise MeshError(f"could not read the {kind} mesh: {exc}", "unreadable_mesh") from exc
-    faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))), np.int64).reshape(-1, 3)
-    vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), float).reshape(-1, 3) * scale
-    if len(faces) == 0:
-        raise MeshError(f"the {kind} file has no faces (a point cloud?)", "no_faces",
-                        {"n_vertices": len(vertices)})
-    if not np.isfinite(vertices).all():
-        raise MeshError("the mesh has NaN or infinite vertex coordinates", "non_finite_vertices")
-    if faces.min() < 0 or faces.max() >= len(vertices):
-        raise MeshError("faces index vertices that do not exist", "unreadable_mesh")
-    return vertices, faces
-
+from pipeline.mesh_formats import (
+    UNIT_NAMES,
+    UNITS,
+    MeshError,
+    load_mesh,
+    read_source,
+    sniff_mesh_format,
+    unit_scale,
+)
+from pipeline.meshmap import barycentric_map, edge_lengths, mesh_area, sample_surface, subdivide_long_edges
 
 # The size of an object a robot hand can grasp (bounding-box diagonal, metres): outside it the file's unit is
 # almost surely wrong (millimetres read as metres, or the reverse), and the working mesh would be absurd.
@@ -143,13 +46,13 @@ def load_object(source: str | Path | bytes, filename: str | None = None,
     """
     from pipeline.shapes_cloud import mesh_from_cloud
 
-    data = _read(source)
+    data = read_source(source)
     try:
         vertices, faces = load_mesh(data, filename, units)
         vertices, faces = clean_mesh(vertices, faces)
         _check_size(vertices, units)
         check_one_object(vertices, faces)
-        return vertices, faces, "mesh"
+        return (*subdivide_long_edges(vertices, faces, max_edge_length(vertices, faces)), "mesh")
     except MeshError as exc:
         if exc.code not in ("no_faces", "unsupported_mesh_format"):
             raise
@@ -161,12 +64,28 @@ def load_object(source: str | Path | bytes, filename: str | None = None,
         cloud = validate_cloud(cloud)
     except CloudError as exc:  # a cloud, but not one to make a reference of: its own code and message
         raise MeshError(str(exc), exc.code, exc.details) from exc
-    scale = _scale(units)
+    scale = unit_scale(units)
     cloud = Cloud(cloud.points * scale, cloud.normals)
     _check_size(cloud.points, units)
     vertices, faces = mesh_from_cloud(cloud.points, cloud.normals)
     check_one_object(vertices, faces)
     return vertices, faces, "cloud"
+
+
+# A stored mesh's edges are at most MAX_EDGE (the dataset's meshes were subdivided to 4 mm), or this share of
+# its bounding-box diagonal for a larger object: task values live on the stored vertices and are read
+# linearly between them, and across a 100-face bottle a painted band was off by 0.155 on average. Within
+# MAX_STORED_VERTICES, which a large object's edges are lengthened to keep.
+MAX_EDGE, MAX_EDGE_DIAGONALS, MAX_STORED_VERTICES = 0.004, 0.02, 300_000
+
+
+def max_edge_length(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """The longest edge (metres) a stored mesh (vertices (V, 3), faces (F, 3)) keeps: MAX_EDGE, or
+    MAX_EDGE_DIAGONALS of its diagonal when longer, or what keeps about MAX_STORED_VERTICES (a mesh of
+    equilateral faces of edge e has about area / (0.866 e^2) vertices)."""
+    diagonal = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    budget = np.sqrt(mesh_area(vertices, faces) / (0.866 * MAX_STORED_VERTICES))
+    return max(MAX_EDGE, MAX_EDGE_DIAGONALS * diagonal, float(budget))
 
 
 # glTF is Y-up by its specification (2.0, 3.4 "Coordinate System and Units"); other formats have no rule, and
@@ -178,7 +97,7 @@ DEFAULT_UP = (0.0, 0.0, 1.0)
 def default_up(source: str | Path | bytes, filename: str | None = None) -> np.ndarray:
     """The up axis (3,) of an uploaded object whose client gave none: +Y for a glTF binary (.glb), else +Z."""
     try:
-        kind = sniff_mesh_format(_read(source), filename)
+        kind = sniff_mesh_format(read_source(source), filename)
     except MeshError:  # a cloud, or nothing readable: load_object says which
         kind = None
     return np.array(GLTF_UP if kind == "glb" else DEFAULT_UP)
@@ -328,7 +247,8 @@ def offset_surface(vertices: np.ndarray, faces: np.ndarray, spacing: float,
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     # exact distances only near the surface; far grid points only need to know they are far
     tree = cKDTree(vertices)
-    coarse, _ = tree.query(grid, distance_upper_bound=delta + 3 * spacing + _max_edge(vertices, faces))
+    reach = delta + 3 * spacing + edge_lengths(vertices, faces).max()
+    coarse, _ = tree.query(grid, distance_upper_bound=reach)
     dist = np.full(len(grid), np.inf)
     near = np.isfinite(coarse)
     dist[near] = closest_points(vertices, faces, grid[near])[2]
@@ -350,11 +270,6 @@ def _border_component(mask: np.ndarray) -> np.ndarray:
     """The voxels of a boolean grid connected to its corner voxel (which lies outside the object)."""
     labels, _ = ndimage.label(mask)
     return mask & (labels == labels[0, 0, 0]) if mask[0, 0, 0] else np.zeros_like(mask)
-
-
-def _max_edge(vertices: np.ndarray, faces: np.ndarray) -> float:
-    tri = vertices[faces]
-    return float(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max())
 
 
 def decimate(vertices: np.ndarray, faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:

@@ -21,9 +21,9 @@ import pipeline.baselines as bl
 from bench.cases import view_params
 from bench.dataset import DEFAULT_DATASET, by_name, function_mae, load_dataset
 from pipeline.cloud import Cloud
+from pipeline.mesh_formats import load_mesh
 from pipeline.request import prepare_request
 from pipeline.run import observe
-from pipeline.shapes import load_mesh
 from pipeline.transfer import prepare_reference, read_through_pose
 
 FACTORS = (0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5)

@@ -26,9 +26,9 @@ from bench.dataset import DEFAULT_DATASET, load_dataset
 from bench.novel import DEFAULT_COUNTS, class_counts, scene_rng
 from pipeline.cloud import Cloud
 from pipeline.cloud_clean import clean_points
+from pipeline.mesh_formats import load_mesh
 from pipeline.params import PlanParams
 from pipeline.selection import MAX_POINTS, mesh_signatures, signature_distances
-from pipeline.shapes import load_mesh
 
 PLANE = (0.0, 0.0, 1.0, 0.0)
 

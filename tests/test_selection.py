@@ -12,8 +12,8 @@ from bench.cases import view_params
 from bench.dataset import DEFAULT_DATASET, by_name, load_dataset
 from pipeline.cloud import Cloud
 from pipeline.cloud_clean import clean_points
+from pipeline.mesh_formats import load_mesh
 from pipeline.selection import distance_quantiles, mesh_signatures, signature_distances
-from pipeline.shapes import load_mesh
 
 
 def test_the_distance_is_near_zero_for_the_same_shape_and_grows_with_its_scale() -> None:

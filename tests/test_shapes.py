@@ -11,16 +11,18 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from bench.dataset import DEFAULT_DATASET, by_name, load_dataset
-from pipeline.meshmap import closest_points, face_areas, mesh_area
+from pipeline.mesh_formats import load_mesh
+from pipeline.meshmap import closest_points, face_areas, mesh_area, sample_surface
 from pipeline.shapes import (
     MeshError,
     clean_mesh,
     default_up,
-    load_mesh,
     load_object,
+    max_edge_length,
     working_mesh,
 )
 from pipeline.shapes_cloud import MAX_UNBACKED_AREA, unbacked_area
+from pipeline.taskfn import task_function
 
 
 @pytest.fixture(scope="module")
@@ -310,3 +312,39 @@ def test_a_binary_stl_is_read_by_its_size_whatever_its_header_count(sphere):
             vertices, faces = load_mesh(broken, name)
             assert len(faces) == len(sphere.faces)
             assert mesh_area(vertices, faces) == pytest.approx(sphere.area, rel=1e-4)
+
+
+def test_long_thin_faces_are_split_to_the_stored_edge_bound():
+    """A CAD box of 12 faces, 20 cm long: stored with every edge within max_edge_length (4.6 mm, 2 % of its
+    diagonal), still closed and wound alike, its own 8 corners first, its vertices as many as its area needs
+    (a few times as many as equilateral faces of that edge would have)."""
+    box = trimesh.creation.box((0.1, 0.2, 0.05))
+    vertices, faces, _ = load_object(box.export(file_type="stl"), "box.stl")
+    stored = trimesh.Trimesh(vertices, faces, process=False)
+    edges = np.linalg.norm(vertices[faces[:, [1, 2, 0]]] - vertices[faces], axis=2)
+    limit = max_edge_length(vertices, faces)
+    assert edges.max() <= limit
+    assert stored.is_watertight and stored.is_winding_consistent
+    assert abs(stored.volume / box.volume - 1) < 1e-6 and abs(stored.area / box.area - 1) < 1e-6
+    np.testing.assert_allclose(np.unique(vertices[:8], axis=0), np.unique(box.vertices, axis=0))
+    assert len(vertices) < 4 * box.area / (0.866 * limit**2)
+
+
+def test_a_coarse_mesh_carries_a_painted_function_between_its_vertices(objects):
+    """The mustard bottle decimated to 100 faces: its task function, stored per vertex and read linearly
+    between them, was 0.155 off the GP on the surface on average (and the dataset's length-scale was
+    refused, being below the 47 mm vertex spacing)."""
+    import open3d as o3d
+
+    mustard = objects["ycb_006_mustard_bottle"]
+    dense = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.asarray(mustard.mesh.vertices)),
+                                      o3d.utility.Vector3iVector(np.asarray(mustard.mesh.faces)))
+    coarse = dense.simplify_quadric_decimation(target_number_of_triangles=100)
+    data = trimesh.Trimesh(np.asarray(coarse.vertices), np.asarray(coarse.triangles)).export(file_type="ply")
+    vertices, faces, _ = load_object(data, "coarse.ply")
+    task = mustard.tasks["pour"]
+    g = task_function(vertices, task.points, task.values, task.lengthscale, faces)
+    points, face, barycentric = sample_surface(vertices, faces, 20_000)
+    stored = np.einsum("nk,nk->n", barycentric, g[faces[face]])
+    direct = task_function(points, task.points, task.values, task.lengthscale)  # the GP at the surface
+    assert np.abs(stored - direct).mean() < 0.01

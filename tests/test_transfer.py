@@ -15,8 +15,8 @@ from pipeline import baselines as bl
 from pipeline import fmap
 from pipeline.cloud import Cloud
 from pipeline.cloud_clean import clean_cloud
+from pipeline.mesh_formats import load_mesh
 from pipeline.region import RegionError, graspable_region, utility
-from pipeline.shapes import load_mesh
 from pipeline.transfer import ReferenceModel, TransferError, prepare_reference, transfer
 
 

@@ -11,9 +11,9 @@ from bench.cases import view_params
 from bench.dataset import by_name, function_mae, load_dataset
 from pipeline.cloud import Cloud
 from pipeline.cloud_clean import clean_cloud
+from pipeline.mesh_formats import load_mesh
 from pipeline.params import PlanParams
 from pipeline.run import observe, resolve_viewpoint
-from pipeline.shapes import load_mesh
 from pipeline.transfer import prepare_reference, transfer
 from pipeline.viewpoint import DISTANCE, cone, estimate_viewpoint, fibonacci_sphere
 

@@ -16,6 +16,8 @@ import trimesh
 from sqlalchemy import create_engine, text
 
 from client import TigraspClient
+from pipeline.meshmap import subdivide_long_edges
+from pipeline.shapes import MAX_EDGE
 from server.embedded import serve_in_thread
 from server.settings import Settings
 
@@ -59,8 +61,10 @@ RADIUS, HEIGHT = 0.025, 0.12  # a slim bottle: every gripper of the pipeline can
 
 
 def cylinder() -> trimesh.Trimesh:
-    """A closed bottle-like cylinder (r = 2.5 cm, h = 12 cm) standing on z = 0; about 1,500 vertices."""
-    mesh = trimesh.creation.cylinder(radius=RADIUS, height=HEIGHT, sections=40).subdivide().subdivide()
+    """A closed bottle-like cylinder (r = 2.5 cm, h = 12 cm) standing on z = 0, its edges within the stored
+    meshes' MAX_EDGE (so it is stored as it is sent); about 11,000 vertices."""
+    base = trimesh.creation.cylinder(radius=RADIUS, height=HEIGHT, sections=40)
+    mesh = trimesh.Trimesh(*subdivide_long_edges(base.vertices, base.faces, MAX_EDGE), process=False)
     mesh.apply_translation([0.0, 0.0, HEIGHT / 2])
     return mesh
 
