@@ -50,14 +50,18 @@ def stack():
         try:
             yield World(live.url, live.admin_key), db, start_worker, workers
         finally:
-            for proc in workers:
-                if proc.poll() is None:
-                    proc.terminate()
-                    proc.wait(timeout=30)
+            _stop_workers(workers)
             for pid in detached:
                 _stop(pid)
             db.dispose()
             redis.Redis.from_url(REDIS_URL).delete(QUEUE)
+
+
+def _stop_workers(workers: list[subprocess.Popen]) -> None:
+    for proc in workers:
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(timeout=30)
 
 
 def _stop(pid: int, timeout: float = 30) -> None:
@@ -116,10 +120,7 @@ def test_a_killed_worker_job_is_recovered_by_the_next_worker(stack) -> None:
 
 def test_a_job_whose_message_was_lost_is_sent_again(stack) -> None:
     world, _, start_worker, workers = stack
-    for proc in workers:
-        if proc.poll() is None:
-            proc.terminate()
-            proc.wait(timeout=30)
+    _stop_workers(workers)
     job = world.robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN)
     redis.Redis.from_url(REDIS_URL).delete(QUEUE)  # as a Redis restart without persistence would
     start_worker()
@@ -128,10 +129,7 @@ def test_a_job_whose_message_was_lost_is_sent_again(stack) -> None:
 
 def test_a_worker_outlives_the_shell_that_started_it(stack) -> None:
     world, _, start_worker, workers = stack
-    for proc in workers:
-        if proc.poll() is None:
-            proc.terminate()
-            proc.wait(timeout=30)
+    _stop_workers(workers)
     shell = start_worker(in_a_shell=True)
     pid = psutil.Process(shell.pid).children()[0].pid
     try:

@@ -79,10 +79,12 @@ def partial_view(n: int = 150, seed: int = 0) -> np.ndarray:
 
 
 def middle_band(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
-    """Task annotation: 60 surface points, value 1 on the middle band (4 to 9 cm high), else 0."""
+    """Task annotation: 60 surface points, value 1 on the middle band (4 to 9 cm high), else 0; none within
+    1 cm of the band's edges, where two points a few mm apart would contradict each other."""
     rng = np.random.default_rng(1)
-    idx = rng.choice(len(mesh.vertices), 60, replace=False)
-    points = mesh.vertices[idx]
+    z = mesh.vertices[:, 2]
+    clear = np.flatnonzero((np.abs(z - 0.04) > 0.01) & (np.abs(z - 0.09) > 0.01))
+    points = mesh.vertices[rng.choice(clear, 60, replace=False)]
     return points, ((points[:, 2] > 0.04) & (points[:, 2] < 0.09)).astype(float)
 
 
