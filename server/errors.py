@@ -72,6 +72,16 @@ def _validation_details(exc: RequestValidationError) -> list[dict[str, Any]]:
              "type": e.get("type", "")} for e in exc.errors()]
 
 
+def _expected_media(request: Request) -> str | None:
+    """The media type the request's route reads its body as (form fields and files: multipart), or None."""
+    from fastapi import params
+
+    body = getattr(request.scope.get("route"), "body_field", None)
+    if body is None:
+        return None
+    return "multipart/form-data" if isinstance(body.field_info, params.Form) else "application/json"
+
+
 def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(ApiError)
     async def _api(_: Request, exc: ApiError) -> JSONResponse:
@@ -88,6 +98,12 @@ def install_handlers(app: FastAPI) -> None:
             except ApiError as refused:
                 return error_response(refused.status, refused.code, refused.message, refused.details)
             return error_response(400, "invalid_json", "the body is not valid JSON", {"errors": errors})
+        expected = _expected_media(request)
+        sent = request.headers.get("content-type", "").split(";")[0].strip().lower()
+        mismatch = expected is not None and sent != expected and (sent or expected != "application/json")
+        if mismatch and any(e["loc"][:1] == ["body"] for e in errors):  # JSON is read without a type too
+            return error_response(415, "unsupported_media_type", f"send the body as {expected}",
+                                  {"content_type": sent, "expected": expected})
         first = errors[0] if errors else {"loc": [], "msg": "invalid request"}
         where = ".".join(first["loc"])
         return error_response(422, "validation_error", f"{where}: {first['msg']}", {"errors": errors})
