@@ -197,12 +197,13 @@ class TigraspClient:
         request: dict[str, Any] = {"object_id": object_id, "category": category, "task": task,
                                    "frame_id": frame_id, "params": params or {}}
         headers = {"Idempotency-Key": idempotency_key or uuid.uuid4().hex}
+        wait = float(wait) if wait else None
         query = {"wait": wait} if wait else None
         response = self._request(
             "POST", "/v1/grasp-requests", retry=True, headers=headers, params=query,
             timeout=self.timeout + (wait or 0.0),
             files={"cloud": ("cloud.npy", _npy_bytes(np.asarray(cloud)), "application/octet-stream"),
-                   "request": (None, json.dumps(request), "application/json")},
+                   "request": (None, json.dumps(request, default=_plain), "application/json")},
         )
         body = response.json()
         if response.status_code == 200:
@@ -211,8 +212,9 @@ class TigraspClient:
 
     def get_job(self, job_id: int, wait: float | None = None) -> Job:
         """The job; with ``wait`` (<= 60 s) the server answers when the job ends or time is up."""
+        wait = float(wait) if wait else None
         params = {"wait": wait} if wait else None
-        return Job.from_dict(self._json("GET", f"/v1/jobs/{job_id}", params=params,
+        return Job.from_dict(self._json("GET", f"/v1/jobs/{int(job_id)}", params=params,
                                         timeout=self.timeout + (wait or 0.0)))
 
     def list_jobs(self, status: str | None = None, limit: int = 100, offset: int = 0) -> list[Job]:
@@ -225,22 +227,36 @@ class TigraspClient:
         self._request("DELETE", f"/v1/jobs/{job_id}")
 
     def wait(self, job_id: int, timeout: float = 300.0) -> Job:
-        """Block until the job ends (long polls of <= 60 s); TimeoutError after ``timeout`` seconds."""
+        """Block until the job ends (long polls of <= 60 s); TimeoutError after ``timeout`` seconds. An API
+        that stops answering meanwhile (restarting) is asked again until then: the job lives on in its
+        database."""
         deadline = time.monotonic() + timeout
+        status = "unknown"
         while True:
             left = deadline - time.monotonic()
-            job = self.get_job(job_id, wait=max(0.0, min(60.0, left)) or None)
-            if job.status in TERMINAL:
+            try:
+                job = self.get_job(job_id, wait=max(0.0, min(60.0, left)) or None)
+            except (httpx.TransportError, ApiError) as exc:
+                if isinstance(exc, ApiError) and exc.status not in _RETRY_STATUS or left <= 0:
+                    raise
+                time.sleep(min(self.backoff * 4, max(0.0, left)))
+                continue
+            status = job.status
+            if status in TERMINAL:
                 return job
             if left <= 0:
-                raise TimeoutError(f"job {job_id} still {job.status} after {timeout:g} s")
+                raise TimeoutError(f"job {job_id} still {status} after {timeout:g} s")
 
     def plan(self, cloud: np.ndarray, task: str, object_id: int | None = None, category: str | None = None,
-             frame_id: str = "", params: dict[str, Any] | None = None, timeout: float = 300.0) -> Result:
-        """Request grasps and wait for them; raises JobError unless the job succeeded."""
-        job = self.request_grasps(cloud, task, object_id, category, frame_id, params, wait=min(60.0, timeout))
+             frame_id: str = "", params: dict[str, Any] | None = None, timeout: float = 300.0,
+             idempotency_key: str | None = None) -> Result:
+        """Request grasps and wait for them, ``timeout`` seconds in all; raises JobError unless the job
+        succeeded. Give ``idempotency_key`` to retry a plan whose answer was lost without a second job."""
+        deadline = time.monotonic() + timeout
+        job = self.request_grasps(cloud, task, object_id, category, frame_id, params, wait=min(60.0, timeout),
+                                  idempotency_key=idempotency_key)
         if job.status not in TERMINAL:
-            job = self.wait(job.id, timeout)
+            job = self.wait(job.id, max(0.0, deadline - time.monotonic()))
         if job.status != "succeeded" or job.result is None:
             raise JobError(job)
         return job.result
@@ -274,7 +290,7 @@ class TigraspClient:
     def get_artifact(self, job_id: int, name: str) -> bytes:
         """Bytes of one of a succeeded job's ARTIFACTS (reconstruction.ply, task_values.npy, variance.npy,
         utility.npy, region.npy, observed.npy)."""
-        return self._request("GET", f"/v1/jobs/{job_id}/artifacts/{name}").content
+        return self._request("GET", f"/v1/jobs/{int(job_id)}/artifacts/{_segment(name)}").content
 
     def get_artifact_array(self, job_id: int, name: str) -> np.ndarray:
         """A ``.npy`` artifact as an array (loaded without pickle): float64 (M,) for the per-vertex values,
@@ -297,17 +313,34 @@ class TigraspClient:
     # ------------------------------------------------------------------------------------------------------
 
     def create_review(self, job_id: int, rank: int, verdict: str, comment: str = "") -> Review:
-        body = {"rank": rank, "verdict": verdict, "comment": comment}
+        body = {"rank": _plain(rank) if isinstance(rank, np.generic) else rank, "verdict": verdict,
+                "comment": comment}
         return Review.from_dict(self._json("POST", f"/v1/jobs/{job_id}/reviews", json=body))
 
     def list_reviews(self, job_id: int) -> list[Review]:
         return [Review.from_dict(r) for r in self._json("GET", f"/v1/jobs/{job_id}/reviews")]
 
 
+def _segment(name: str) -> str:
+    """One path segment, escaped so that it reaches the API as it is, which refuses a bad one: 'handover#2'
+    must not be cut to 'handover' at the '#', nor '..' be resolved to the parent (a task path to the object,
+    a DELETE of the task to one of the object). Dots are escaped as well, as the URL would otherwise drop
+    a segment of them."""
+    escaped = quote(str(name), safe="")
+    return escaped.replace(".", "%2E") if set(str(name)) <= {"."} else escaped
+
+
 def _task_path(object_id: int, task: str) -> str:
-    """A task's URL path, its name escaped: 'handover#2' must reach the API (which refuses it), not be cut
-    to 'handover' at the '#' and overwrite that task."""
-    return f"/v1/objects/{object_id}/tasks/{quote(str(task), safe='')}"
+    return f"/v1/objects/{int(object_id)}/tasks/{_segment(task)}"
+
+
+def _plain(value: Any) -> Any:
+    """json.dumps' default for what numpy code hands over: scalars (np.float32, np.int64) and arrays."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON: send numbers, lists or numpy arrays")
 
 
 def _npy_bytes(array: np.ndarray) -> bytes:

@@ -136,6 +136,7 @@ class Grasp:
     contacts: np.ndarray       # (2, 3) metres
     task_value: float
     uncertainty: float
+    opening: float | None = None  # metres the fingers open to before closing; None from a server without it
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Grasp:
@@ -143,7 +144,7 @@ class Grasp:
                    np.asarray(d["orientation"], float), np.asarray(d["rotation"], float), float(d["width"]),
                    np.asarray(d["approach"], float), np.asarray(d["closing"], float),
                    np.asarray(d["contacts"], float).reshape(-1, 3), float(d["task_value"]),
-                   float(d["uncertainty"]))
+                   float(d["uncertainty"]), None if d.get("opening") is None else float(d["opening"]))
 
     def pose(self) -> np.ndarray:
         """The grasp frame as a (4, 4) homogeneous transform (cloud frame <- grasp frame)."""

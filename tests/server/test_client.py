@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tigrasp_live import PLAN, World, live_server
+from tigrasp_live import PLAN, World, cylinder, live_server
 
 from client import ApiError, TigraspClient
 
@@ -70,3 +70,54 @@ def test_a_task_name_is_sent_whole(world: World) -> None:
             world.annotator.put_task(world.object.id, name, before.points, [0.5] * len(before.points))
         assert err.value.status in (404, 422), (name, err.value)
     assert world.annotator.get_task(world.object.id, "pour").version == before.version
+
+
+def test_dot_names_reach_the_api_and_delete_nothing_else(world: World) -> None:
+    """'..' was resolved by the URL to the parent: delete_task(id, '..') deleted the whole object."""
+    extra = world.annotator.upload_object(cylinder().export(file_type="ply"), "cylinder-dots", "dots",
+                                          filename="c.ply")
+    try:
+        for name in ("..", "."):
+            with pytest.raises(ApiError) as err:
+                world.admin.delete_task(extra.id, name)
+            assert err.value.status in (404, 422), (name, err.value)
+            with pytest.raises(ApiError):
+                world.robot.get_task(extra.id, name)
+        with pytest.raises(ApiError) as err:
+            world.robot.get_artifact(1, "../../keys")
+        assert err.value.status in (404, 422)
+        assert world.robot.get_object(extra.id).name == "cylinder-dots"
+    finally:
+        world.admin.delete_object(extra.id)
+
+
+def test_numpy_values_are_sent_as_numbers(world: World) -> None:
+    """What a robot's numpy code hands over (np.float32, np.int64, arrays) raised TypeError in json.dumps."""
+    params = {"support_plane": np.array([0.0, 0.0, 1.0, 0.0]), "k_u": np.float32(0.8),
+              "max_grasps": np.int64(5)}
+    job = world.robot.request_grasps(world.cloud.astype(np.float32), "pour",
+                                     object_id=np.int64(world.object.id), params=params,
+                                     wait=np.float32(30.0))
+    job = world.robot.wait(job.id, timeout=180)
+    assert job.status == "succeeded" and 0 < len(job.result.grasps) <= 5
+    assert job.result.params["k_u"] == pytest.approx(0.8)
+    grasp = job.result.grasps[0]
+    assert grasp.opening is not None and grasp.opening >= grasp.width  # API.md: a grasp adds its opening
+    review = world.reviewer.create_review(job.id, np.int64(0), "approved")
+    assert review.rank == 0
+
+
+def test_wait_asks_again_until_its_timeout_when_the_api_is_away() -> None:
+    """An API restarting answers nothing for a while: wait() gave up after its 3 retries (3.5 s), not at its
+    timeout."""
+    import time
+
+    import httpx
+
+    from server.embedded import free_port
+
+    away = TigraspClient(f"http://127.0.0.1:{free_port()}", "k", backoff=0.05)
+    start = time.monotonic()
+    with pytest.raises(httpx.ConnectError):
+        away.wait(1, timeout=5.0)
+    assert 5.0 <= time.monotonic() - start < 10.0
