@@ -120,22 +120,31 @@ def edge_lengths(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 def subdivide_long_edges(vertices: np.ndarray, faces: np.ndarray, max_edge: float,
                          max_vertices: int = 1_000_000) -> tuple[np.ndarray, np.ndarray]:
-    """The mesh (vertices (V, 3) metres, faces (F, 3)) with every edge longer than ``max_edge`` metres split
-    at its midpoint, pass after pass until none is (or the mesh has ``max_vertices``): each face is cut by
-    how many of its edges were split (in 2, 3 or 4; a cut quad by its shorter diagonal), so a long thin face
-    grows with its length, not fourfold per halving as a 1-to-4 split grows it. The given vertices come
-    first, in their order, then the midpoints, each shared by the faces of its edge: a closed mesh stays
-    closed, and its faces keep their winding."""
+    """The mesh (vertices (V, 3) metres, faces (F, 3)) refined until no face has two edges longer than
+    ``max_edge`` metres (every point of it is then within about max_edge of a corner; a thin face keeps its
+    one long side), or until a pass would take it past ``max_vertices``: each pass splits at its midpoint
+    the longest edge of every such face (longest-edge bisection: a sliver is cut across its length, its
+    pieces as many as its length needs), and each face is cut by how many of its edges were split (in 2, 3
+    or 4; a cut quad by its shorter diagonal). The given vertices come first, in
+    their order, then the midpoints, each shared by the faces of its edge: a closed mesh stays closed, and
+    its faces keep their winding."""
     vertices, faces = np.asarray(vertices, float), np.asarray(faces, np.int64)
-    while len(vertices) < max_vertices:
-        long = edge_lengths(vertices, faces) > max_edge
-        if not long.any():
+    while True:
+        length = edge_lengths(vertices, faces)
+        coarse = np.sort(length, axis=1)[:, 1] > max_edge  # faces with two long edges
+        if not coarse.any():
             break
-        ends = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2)  # (F, 3, 2)
-        edges, inverse = np.unique(np.sort(ends[long], axis=1), axis=0, return_inverse=True)
-        midpoint = np.full(long.shape, -1)
-        midpoint[long] = len(vertices) + inverse.ravel()
-        vertices = np.vstack([vertices, vertices[edges].mean(axis=1)])
+        ends = np.sort(np.stack([faces, np.roll(faces, -1, axis=1)], axis=2), axis=2)  # (F, 3, 2)
+        edges, inverse = np.unique(ends.reshape(-1, 2), axis=0, return_inverse=True)
+        inverse = inverse.reshape(faces.shape)
+        marked = np.zeros(len(edges), bool)
+        marked[inverse[coarse, np.argmax(length[coarse], axis=1)]] = True
+        if len(vertices) + marked.sum() > max_vertices:
+            break
+        number = np.cumsum(marked) - 1 + len(vertices)  # the new vertex of each marked edge
+        long = marked[inverse]
+        midpoint = np.where(long, number[inverse], -1)
+        vertices = np.vstack([vertices, vertices[edges[marked]].mean(axis=1)])
         faces = np.vstack([faces[~long.any(axis=1)], *_split_faces(vertices, faces, midpoint, long)])
     return vertices, faces
 

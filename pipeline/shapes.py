@@ -52,7 +52,8 @@ def load_object(source: str | Path | bytes, filename: str | None = None,
         vertices, faces = clean_mesh(vertices, faces)
         _check_size(vertices, units)
         check_one_object(vertices, faces)
-        return (*subdivide_long_edges(vertices, faces, max_edge_length(vertices, faces)), "mesh")
+        refined = subdivide_long_edges(vertices, faces, max_edge_length(vertices, faces), MAX_STORED_VERTICES)
+        return (*refined, "mesh")
     except MeshError as exc:
         if exc.code not in ("no_faces", "unsupported_mesh_format"):
             raise
@@ -75,8 +76,9 @@ def load_object(source: str | Path | bytes, filename: str | None = None,
 # A stored mesh's edges are at most MAX_EDGE (the dataset's meshes were subdivided to 4 mm), or this share of
 # its bounding-box diagonal for a larger object: task values live on the stored vertices and are read
 # linearly between them, and across a 100-face bottle a painted band was off by 0.155 on average. Within
-# MAX_STORED_VERTICES, which a large object's edges are lengthened to keep.
-MAX_EDGE, MAX_EDGE_DIAGONALS, MAX_STORED_VERTICES = 0.004, 0.02, 300_000
+# MAX_STORED_VERTICES (three times the dataset's largest mesh), which a large object's edges are lengthened
+# to keep and where the refinement of a mesh of many slivers (a CAD cylinder of hundreds of sections) stops.
+MAX_EDGE, MAX_EDGE_DIAGONALS, MAX_STORED_VERTICES = 0.004, 0.02, 100_000
 
 
 def max_edge_length(vertices: np.ndarray, faces: np.ndarray) -> float:
@@ -146,27 +148,26 @@ def check_one_object(vertices: np.ndarray, faces: np.ndarray, n_samples: int = 2
 # ----------------------------------------------------------------------------------------------------------
 
 MIN_FACES = 4  # a tetrahedron: the fewest faces that close a volume
-# Vertices closer than this share of the object's size (the square root of its area: specks far off would
-# stretch a bounding box), and not joined by an edge, are one (weld): copies an exporter wrote per patch or
-# per triangle, rounded or jittered (1e-8 to 1e-6 m on the mug, whose size is 0.24 m: the copies up to 7e-6 m,
-# 3e-5 of it, apart), join, so the pieces count as one component; the dataset's own scans keep theirs (two
-# hold a pair of distinct unjoined vertices 6.0e-5 and 6.4e-5 of their size apart). Far below anything the
-# working mesh resolves (its offset is 2 % of the bounding-box diagonal, its vertex spacing about 1 %).
-WELD_TOLERANCE = 5e-5
+# metres: distinct vertices closer than this are one (weld), unless that would join two ends of an edge:
+# copies an exporter wrote per patch or per triangle, rounded or jittered (1e-8 to 1e-6 m on a mug: the
+# copies up to 7e-6 m apart), join, so the pieces count as one component. Real surfaces keep theirs: the
+# dataset's closest distinct unjoined vertices are 14 um apart, a lid can rest 20 um above its box, and a
+# long cylinder's rim vertices can lie 16 um apart. Absolute, not a share of the size: a large object's
+# surfaces are no nearer to touching.
+WELD_DISTANCE = 1e-5
 
 
 def clean_mesh(vertices: np.ndarray, faces: np.ndarray,
                min_component_area: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
-    """Weld vertices closer than WELD_TOLERANCE of the size (exact copies too), drop degenerate and duplicate
-    faces, components with less than ``min_component_area`` of the total area (scan debris; a handle shell is
-    far larger), unreferenced vertices. Vertices and faces that stay keep the file's order.
+    """Weld copies of vertices (exact, or within WELD_DISTANCE), drop degenerate and duplicate faces,
+    components with less than ``min_component_area`` of the total area (scan debris; a handle shell is far
+    larger), unreferenced vertices. Vertices and faces that stay keep the file's order.
     """
     import trimesh
 
     vertices = np.asarray(vertices, float)
     faces = np.asarray(faces, np.int64)
-    size = np.sqrt(mesh_area(vertices, faces))
-    mesh = trimesh.Trimesh(vertices, weld(vertices, faces, WELD_TOLERANCE * size), process=False)
+    mesh = trimesh.Trimesh(vertices, weld(vertices, faces, WELD_DISTANCE), process=False)
     mesh.update_faces(mesh.nondegenerate_faces(height=1e-12))
     mesh.update_faces(mesh.unique_faces())
     label = trimesh.graph.connected_component_labels(mesh.face_adjacency, len(mesh.faces))
@@ -181,25 +182,26 @@ def clean_mesh(vertices: np.ndarray, faces: np.ndarray,
 
 
 def weld(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> np.ndarray:
-    """faces (F, 3) re-indexed so that vertices (V, 3) joined by a chain of pairs closer than ``tolerance``
-    metres share one index, the first of them in the file's order. A pair that an edge joins is not welded
-    unless it coincides: a short edge of the mesh's own is kept, while an exporter's copies lie on separate
-    pieces."""
+    """faces (F, 3) re-indexed so that copies of a vertex share one index, the first of them in the file's
+    order: exact copies (vertices (V, 3)), and distinct points joined by a chain of pairs closer than
+    ``tolerance`` metres, unless that chain holds both ends of an edge (welding would collapse it: such
+    points stay apart). Pairs are sought among distinct points only, so a vertex an STL repeats for each of
+    its thousands of faces costs one point, not the square of its copies."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    pairs = cKDTree(vertices).query_pairs(tolerance, output_type="ndarray")
-    if len(pairs) == 0:
-        return faces
-    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    n = len(vertices)
-    joined = np.isin(pairs[:, 0] * n + pairs[:, 1], edges[:, 0] * n + edges[:, 1])
-    apart = np.any(vertices[pairs[:, 0]] != vertices[pairs[:, 1]], axis=1)
-    pairs = pairs[~(joined & apart)]
+    unique, exact = np.unique(vertices, axis=0, return_inverse=True)
+    exact = exact.ravel()
+    n = len(unique)
+    pairs = cKDTree(unique).query_pairs(tolerance, output_type="ndarray")
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    _, label = connected_components(graph, directed=False)
-    first = np.full(label.max() + 1, n)
-    np.minimum.at(first, label, np.arange(n))
+    _, group = connected_components(graph, directed=False)
+    ends = exact[np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])]
+    collapsing = (group[ends[:, 0]] == group[ends[:, 1]]) & (ends[:, 0] != ends[:, 1])
+    group = np.where(np.isin(group, group[ends[collapsing, 0]]), n + np.arange(n), group)
+    label = group[exact]
+    first = np.full(label.max() + 1, len(vertices))
+    np.minimum.at(first, label, np.arange(len(vertices)))
     return first[label][faces]
 
 

@@ -14,11 +14,14 @@ from bench.dataset import DEFAULT_DATASET, by_name, load_dataset
 from pipeline.mesh_formats import load_mesh
 from pipeline.meshmap import closest_points, face_areas, mesh_area, sample_surface
 from pipeline.shapes import (
+    MAX_STORED_VERTICES,
+    WELD_DISTANCE,
     MeshError,
     clean_mesh,
     default_up,
     load_object,
     max_edge_length,
+    weld,
     working_mesh,
 )
 from pipeline.shapes_cloud import MAX_UNBACKED_AREA, unbacked_area
@@ -315,19 +318,19 @@ def test_a_binary_stl_is_read_by_its_size_whatever_its_header_count(sphere):
 
 
 def test_long_thin_faces_are_split_to_the_stored_edge_bound():
-    """A CAD box of 12 faces, 20 cm long: stored with every edge within max_edge_length (4.6 mm, 2 % of its
-    diagonal), still closed and wound alike, its own 8 corners first, its vertices as many as its area needs
-    (a few times as many as equilateral faces of that edge would have)."""
+    """A CAD box of 12 faces, 20 cm long: stored with no face that has two edges over max_edge_length (4.6 mm,
+    2 % of its diagonal), still closed and wound alike, its own 8 corners first, its vertices as many as its
+    area needs (a few times as many as equilateral faces of that edge would have)."""
     box = trimesh.creation.box((0.1, 0.2, 0.05))
     vertices, faces, _ = load_object(box.export(file_type="stl"), "box.stl")
     stored = trimesh.Trimesh(vertices, faces, process=False)
-    edges = np.linalg.norm(vertices[faces[:, [1, 2, 0]]] - vertices[faces], axis=2)
+    edges = np.sort(np.linalg.norm(vertices[faces[:, [1, 2, 0]]] - vertices[faces], axis=2), axis=1)
     limit = max_edge_length(vertices, faces)
-    assert edges.max() <= limit
+    assert edges[:, 1].max() <= limit < edges[:, 2].max() < 2 * limit
     assert stored.is_watertight and stored.is_winding_consistent
     assert abs(stored.volume / box.volume - 1) < 1e-6 and abs(stored.area / box.area - 1) < 1e-6
     np.testing.assert_allclose(np.unique(vertices[:8], axis=0), np.unique(box.vertices, axis=0))
-    assert len(vertices) < 4 * box.area / (0.866 * limit**2)
+    assert len(vertices) < 3 * box.area / (0.866 * limit**2)
 
 
 def test_a_coarse_mesh_carries_a_painted_function_between_its_vertices(objects):
@@ -348,3 +351,41 @@ def test_a_coarse_mesh_carries_a_painted_function_between_its_vertices(objects):
     stored = np.einsum("nk,nk->n", barycentric, g[faces[face]])
     direct = task_function(points, task.points, task.values, task.lengthscale)  # the GP at the surface
     assert np.abs(stored - direct).mean() < 0.01
+
+
+def test_welding_never_collapses_an_edge_even_through_a_chain():
+    """A fan whose rim vertices lie 3.9 um apart, each joined to the next by an edge: pairs within the 10 um
+    weld distance chain the whole rim (every second vertex is 7.9 um off), which collapsed every face."""
+    sections = 1600
+    angle = np.linspace(0.0, 2 * np.pi, sections, endpoint=False)
+    rim = np.stack([1e-3 * np.cos(angle), 1e-3 * np.sin(angle), np.zeros(sections)], axis=1)
+    vertices = np.vstack([[0.0, 0.0, 0.0], rim])
+    step = np.arange(sections)
+    faces = np.stack([np.zeros(sections, int), 1 + step, 1 + (step + 1) % sections], axis=1)
+    np.testing.assert_array_equal(weld(vertices, faces, WELD_DISTANCE), faces)
+
+
+def test_welding_costs_one_point_per_vertex_however_often_a_file_repeats_it():
+    """An STL repeats a cylinder's cap centre once per section: the pairs of its 6,000 copies took 0.3 GB
+    (a 20,000-section file took the server's whole memory); exact copies are now one point first."""
+    import tracemalloc
+
+    cylinder = trimesh.creation.cylinder(radius=0.05, height=0.25, sections=6000)
+    soup = trimesh.Trimesh(*load_mesh(cylinder.export(file_type="stl"), "c.stl"), process=False)
+    tracemalloc.start()
+    welded = weld(np.asarray(soup.vertices), np.asarray(soup.faces), WELD_DISTANCE)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 100e6
+    assert len(np.unique(welded)) == len(cylinder.vertices)
+
+
+def test_a_mesh_of_many_slivers_is_refined_within_the_stored_budget():
+    """A CAD cylinder of 256 sections (slivers 1 mm wide, 20 cm long): the refinement stops at
+    MAX_STORED_VERTICES, a closed mesh still, its own vertices first (unbounded it reached 200,000)."""
+    cylinder = trimesh.creation.cylinder(radius=0.04, height=0.2, sections=256)
+    vertices, faces, _ = load_object(cylinder.export(file_type="ply"), "cad.ply")
+    stored = trimesh.Trimesh(vertices, faces, process=False)
+    assert len(cylinder.vertices) < len(vertices) <= MAX_STORED_VERTICES
+    assert stored.is_watertight and abs(stored.volume / cylinder.volume - 1) < 1e-6
+    np.testing.assert_allclose(vertices[:len(cylinder.vertices)], cylinder.vertices, atol=1e-7)  # float32

@@ -61,8 +61,8 @@ RADIUS, HEIGHT = 0.025, 0.12  # a slim bottle: every gripper of the pipeline can
 
 
 def cylinder() -> trimesh.Trimesh:
-    """A closed bottle-like cylinder (r = 2.5 cm, h = 12 cm) standing on z = 0, its edges within the stored
-    meshes' MAX_EDGE (so it is stored as it is sent); about 11,000 vertices."""
+    """A closed bottle-like cylinder (r = 2.5 cm, h = 12 cm) standing on z = 0, refined as a stored mesh is
+    (pipeline.shapes: no face with two edges over MAX_EDGE), so it is stored as sent; about 9,000 vertices."""
     base = trimesh.creation.cylinder(radius=RADIUS, height=HEIGHT, sections=40)
     mesh = trimesh.Trimesh(*subdivide_long_edges(base.vertices, base.faces, MAX_EDGE), process=False)
     mesh.apply_translation([0.0, 0.0, HEIGHT / 2])
