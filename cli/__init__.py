@@ -72,7 +72,8 @@ def _numbers(text: str, kind: type) -> list:
 
 def check_arguments(args: argparse.Namespace) -> str | None:
     """What is wrong with the shared options of the commands (``--limit``, ``--k-u``, ``--epsilon``,
-    ``--k-u-sweep``, ``--clients``, ``--requests``, ``--workers``), or None: refused before any work."""
+    ``--k-u-sweep``, ``--clients``, ``--requests``, ``--workers``, ``--concurrency``, ``--seed``, ``--port``),
+    or None: refused before any work."""
     limit, k_u, epsilon = (getattr(args, name, None) for name in ("limit", "k_u", "epsilon"))
     if limit is not None and limit < 1:
         return f"--limit must be at least 1, got {limit}"
@@ -91,10 +92,13 @@ def check_arguments(args: argparse.Namespace) -> str | None:
             values = []
         if not values or not all(ok(v) for v in values):
             return f"{flag} must be comma-separated {what}, got {text!r}"
-    for attr, low in (("requests", 0), ("workers", 1)):
+    for attr, low in (("requests", 0), ("workers", 1), ("concurrency", 1), ("seed", 0)):
         value = getattr(args, attr, None)
         if isinstance(value, int) and value < low:
             return f"--{attr} must be at least {low}, got {value}"
+    port = getattr(args, "port", None)
+    if isinstance(port, int) and not 1 <= port <= 65535:
+        return f"--port must be 1 to 65535, got {port}"
     return None
 
 
@@ -109,6 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     except DatasetError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: stopped as asked, not a failure to show a traceback for
+        print("interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

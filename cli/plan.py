@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 
 DEFAULT_CACHE = Path("var") / "cache"  # from the working directory: an installed package's folder is not ours
@@ -230,15 +231,17 @@ def run(args: argparse.Namespace) -> int:
         result = plan_grasps(reference, values, cloud, params, task=task_name, frame_id=args.frame_id,
                              progress=lambda stage, fraction: print(f"  {fraction:4.0%} {stage}", flush=True))
     except (PlanError, CloudError, MeshError, TaskError, TransferError, ViewsError) as exc:
-        print(f"error ({exc.code}): {exc}")
+        print(f"error ({exc.code}): {exc}", file=sys.stderr)
         if exc.code == "point_off_surface" and args.units != "m":
             print(f"  the task's points are metres in the reference's frame: --units {args.units} scales the "
-                  "reference file only")
+                  "reference file only", file=sys.stderr)
         return 2
     except (ValueError, OSError) as exc:
-        print(f"error: {exc}")
+        print(f"error: {exc}", file=sys.stderr)
         return 2
-    out = {**result.to_dict(), "timings": {"reference": t_reference, **result.timings},
+    # the API.md Result: no database here, so no stored object or task version to name
+    out = {**result.to_dict(), "reference_object_id": None, "task_version": None,
+           "timings": {"reference": t_reference, **result.timings},
            "reference": {"name": reference.name, "cached": cached}, "params": result.params}
     try:
         args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -248,7 +251,7 @@ def run(args: argparse.Namespace) -> int:
             for name, data in result.artifacts().items():
                 (args.artifacts / name).write_bytes(data)
     except OSError as exc:
-        print(f"error: could not write the result: {exc}")
+        print(f"error: could not write the result: {exc}", file=sys.stderr)
         return 2
     print_summary(out)
     print(f"result: {args.out.resolve()}")

@@ -7,6 +7,7 @@ together, each cleaned with its own camera (pipeline.views), as ``tigrasp plan``
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 
@@ -29,33 +30,48 @@ def run(args: argparse.Namespace) -> int:
     import trimesh
 
     from cli.plan import read_views, table_found
-    from pipeline.cloud import CloudError
+    from pipeline.cloud import MIN_POINTS, CloudError, check_view
     from pipeline.params import PlanError, PlanParams
     from pipeline.run import observe, resolve_support_plane, resolve_viewpoint
-    from pipeline.views import ViewsError
+    from pipeline.views import ViewsError, check_views
 
     missing = [str(path) for path in args.cloud if not path.is_file()]
     if missing:
-        print(f"error (not_found): no file {', '.join(missing)}")
+        print(f"error (not_found): no file {', '.join(missing)}", file=sys.stderr)
+        return 2
+    if args.points < MIN_POINTS:
+        print(f"error: --points must be at least {MIN_POINTS}, got {args.points}", file=sys.stderr)
+        return 2
+    if args.out.suffix.lower() != ".ply":
+        print(f"error: --out must be a .ply file (it carries the per-vertex variance), got {args.out}",
+              file=sys.stderr)
         return 2
     try:
         raw, viewpoint, views = read_views(args.cloud, args.viewpoint)
         params = PlanParams(support_plane=args.support_plane, viewpoint=viewpoint, views=views)
+        if params.views is None:  # the request-time checks of tigrasp plan and the service
+            check_view(raw.points, params.plane, params.camera)
+        else:
+            check_views(raw.points, params.plane, params.views)
         start = time.perf_counter()
         params, table = resolve_support_plane(raw, params)
         params, estimated = resolve_viewpoint(raw, params, target_points=args.points)
         cloud, result, _ = observe(raw, params, target_points=args.points)
         seconds = time.perf_counter() - start
     except (CloudError, PlanError, ViewsError) as exc:
-        print(f"error ({exc.code}): {exc}")
+        print(f"error ({exc.code}): {exc}", file=sys.stderr)
         return 2
-    except ValueError as exc:
-        print(f"error: {exc}")
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     mesh = trimesh.Trimesh(result.vertices, result.faces, vertex_normals=result.normals, process=False)
     mesh.vertex_attributes["variance"] = result.variance  # a per-vertex scalar property in the PLY
-    mesh.export(args.out, file_type=args.out.suffix.lstrip(".").lower() or "ply")
+    try:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        mesh.export(args.out, file_type="ply")
+    except OSError as exc:
+        print(f"error: could not write the mesh: {exc}", file=sys.stderr)
+        return 2
     d = result.diagnostics
     if table is not None:
         print(table_found(table))

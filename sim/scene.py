@@ -19,7 +19,7 @@ import pybullet as pb
 import trimesh
 from scipy.spatial.transform import Rotation
 
-DEFAULT_CACHE = Path(__file__).resolve().parent.parent / "var" / "cache" / "sim"
+DEFAULT_CACHE = Path("var") / "cache" / "sim"  # from the working directory: the package's folder is not ours
 TIME_STEP = 1.0 / 240.0
 FRICTION = 1.0  # rubber finger pads on plastic / fruit skin
 DENSITY = 400.0  # kg / m^3 of the object's convex hull: light household objects (0.05-0.5 kg)

@@ -405,6 +405,17 @@ def test_command_line_writes_the_mesh(tmp_path, capsys):
     mesh = trimesh.load(out, process=False)
     assert len(mesh.vertices) > 500
     assert main(["reconstruct", "--cloud", str(tmp_path / "missing.npy"), "--out", str(out)]) == 2
+    capsys.readouterr()
+    # what tigrasp plan and the service refuse, and outputs it cannot write: one line on stderr, no traceback
+    table = ["--support-plane", "0", "0", "1", "0"]
+    for extra, says in ((["--viewpoint", "0.3", "0", "-0.5"], "(invalid_viewpoint)"),
+                        (["--points", "0"], "--points must be at least 50"),
+                        (["--out", str(tmp_path / "mesh.obj")], "--out must be a .ply file"),
+                        (["--out", str(out / "under_a_file.ply")], "could not write the mesh")):
+        flags = ["--out", str(out)] + extra if "--out" not in extra else extra
+        assert main(["reconstruct", "--cloud", str(cloud), *table, *flags]) == 2, extra
+        printed = capsys.readouterr()
+        assert says in printed.err and "Traceback" not in printed.err, (extra, printed.err)
 
 
 @pytest.mark.skipif(not (DEFAULT_DATASET / "index.json").exists(), reason="dataset not present")
