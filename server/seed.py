@@ -49,13 +49,14 @@ def load_demo(db: Database, root: Path = DATASET, precompute: bool = False) -> l
                                     lengthscale=ell, description=f"dataset definition ({len(points)} points)",
                                     vertex_values=tasks.encode_values(g), graspable_fraction=fraction))
         obj.tasks = rows
-        with db.write() as s:
-            s.add(obj)
+        stored.append((obj, vertices, faces))
+    with db.write() as s:  # all or none: a start interrupted half-way must not leave a partial demo for good
+        s.add_all([obj for obj, _, _ in stored])
+    for obj, vertices, faces in stored:
+        log.info("demo: stored %s (%s, %d vertices, tasks %s)", obj.name, obj.category, len(vertices),
+                 ", ".join(t.task for t in obj.tasks))
         if precompute:
             from server.jobs.execute import reference_model
 
             reference_model(db, obj.mesh_hash, vertices, faces, obj.up)
-        stored.append(obj.name)
-        log.info("demo: stored %s (%s, %d vertices, tasks %s)", obj.name, obj.category, len(vertices),
-                 ", ".join(t.task for t in rows))
-    return stored
+    return [obj.name for obj, _, _ in stored]

@@ -169,3 +169,30 @@ def test_a_pickled_array_is_never_loaded() -> None:
     np.save(buffer, np.array([object()], dtype=object), allow_pickle=True)
     with pytest.raises(ArrayError, match="unreadable"):
         from_npy(buffer.getvalue(), "O", (1,))
+
+
+def test_an_interrupted_demo_load_leaves_nothing_and_the_next_start_loads_it_all(tmp_path, monkeypatch):
+    """Ctrl-C during the first start's demo load had stored the first references one by one: later starts
+    saw a database that was not empty and never loaded the rest."""
+    from server import seed
+    from server.services import meshes
+
+    db = Database(f"sqlite:///{tmp_path / 'demo.db'}")
+    db.migrate()
+    ingest, calls = meshes.ingest, []
+
+    def interrupted_third(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return ingest(*args, **kwargs)
+
+    monkeypatch.setattr(meshes, "ingest", interrupted_third)
+    with pytest.raises(KeyboardInterrupt):
+        seed.load_demo(db)
+    with db.session() as s:
+        assert s.scalars(select(RefObject.name)).all() == []
+    monkeypatch.setattr(meshes, "ingest", ingest)
+    stored = seed.load_demo(db)
+    assert len(stored) == len(seed.reference_records()) >= 3
+    db.dispose()
