@@ -31,6 +31,20 @@ def _worker(log_level: str, with_parent: bool) -> None:
     run_worker(load_settings(), loglevel=log_level.upper(), with_parent=with_parent)
 
 
+def _redis_answers(url: str) -> bool:
+    """Whether the broker at ``url`` answers; says why not on stderr (Celery would retry it for minutes)."""
+    import sys
+
+    import redis
+
+    try:
+        redis.Redis.from_url(url, socket_connect_timeout=5).ping()
+    except (redis.RedisError, OSError) as exc:
+        print(f"tigrasp: cannot reach Redis at {url}: {exc}", file=sys.stderr)
+        return False
+    return True
+
+
 def run(args: argparse.Namespace) -> int:
     import multiprocessing
 
@@ -38,7 +52,10 @@ def run(args: argparse.Namespace) -> int:
                            "blas_threads": "TIGRASP_BLAS_THREADS"})
     configure_logging(args.log_level)
     os.environ["TIGRASP_QUEUE"] = "celery"
-    open_database(load_settings().database_url).dispose()  # migrated: a worker may start before the API
+    settings = load_settings()
+    open_database(settings.database_url).dispose()  # migrated: a worker may start before the API
+    if not _redis_answers(settings.redis_url):
+        return 2
     if args.concurrency <= 1:
         _worker(args.log_level, with_parent=False)
         return 0

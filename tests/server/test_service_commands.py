@@ -78,3 +78,12 @@ def test_workers_stop_on_sigterm_and_take_their_children_with_them(tmp_path) -> 
            "TIGRASP_CELERY_QUEUE": "tigrasp-sigterm-test-" + uuid.uuid4().hex[:8]}
     _stops_cleanly_on_sigterm([TIGRASP, "worker", "--concurrency", "2", "--log-level", "info"], env, 2,
                               " ready.")
+
+
+def test_a_worker_without_its_broker_says_so_at_once(tmp_path) -> None:
+    """Celery retried an unreachable Redis up to 100 times before giving up."""
+    env = {**os.environ, "TIGRASP_DATABASE_URL": f"sqlite:///{tmp_path / 'w.db'}"}
+    done = subprocess.run([TIGRASP, "worker", "--redis-url", "redis://127.0.0.1:1/0"], env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "cannot reach Redis at redis://127.0.0.1:1/0" in done.stderr
+    assert "Traceback" not in done.stderr
