@@ -43,7 +43,7 @@ def _grasp(world: World, headers: dict | None = None, **kwargs: object) -> httpx
 
 
 def test_malformed_cloud_files_are_422_not_500(world):
-    before = snapshot(world.db)
+    before = _stored(world)
     request = {"object_id": world.object.id, "task": "pour"}
     for data in (BAD_PCD, BAD_PLY, b"[" * 100_000 + b"]" * 100_000):
         error = _error(_grasp(world, **grasp_multipart(data, request)), 422, "unreadable_cloud")
@@ -51,11 +51,11 @@ def test_malformed_cloud_files_are_422_not_500(world):
     body = b'{"object_id": %d, "task": "pour", "cloud": {"points": [[%s, 0, 0]]}}' % (world.object.id,
                                                                                       b"9" * 5000)
     _error(_grasp(world, content=body, headers={"content-type": "application/json"}), 400, "invalid_json")
-    assert snapshot(world.db) == before
+    assert _stored(world) == before
 
 
 def test_geometry_that_cannot_work_is_refused_at_request_time(world):
-    before = snapshot(world.db)
+    before = _stored(world)
     good = {"object_id": world.object.id, "task": "pour", "cloud": {"points": world.cloud.tolist()}}
     down = _error(_grasp(world, json={**good, "params": {"support_plane": [0, 0, -1, 0]}}), 422,
                   "too_few_points")
@@ -68,7 +68,7 @@ def test_geometry_that_cannot_work_is_refused_at_request_time(world):
     assert "millimetres" in _error(_grasp(world, json=mm), 422, "implausible_size")["message"]
     normals = {**good, "cloud": {"points": world.cloud.tolist(), "normals": world.cloud[:10].tolist()}}
     assert "(10, 3)" in _error(_grasp(world, json=normals), 422, "invalid_cloud_shape")["message"]
-    assert snapshot(world.db) == before
+    assert _stored(world) == before
 
 
 def test_a_cloud_of_two_views_is_planned_as_one(world):
@@ -84,14 +84,14 @@ def test_a_cloud_of_two_views_is_planned_as_one(world):
     def params(**extra: object) -> dict:
         return {**request, "params": {"support_plane": [0, 0, 1, 0], **extra}}
 
-    before = snapshot(world.db)
+    before = _stored(world)
     short = [views[0], {**views[1], "n_points": len(back) - 1}]
     assert "add up to" in _error(_grasp(world, json=params(views=short)), 422, "invalid_views")["message"]
     _error(_grasp(world, json=params(viewpoint=CAMERA, views=views)), 422, "invalid_views")
     inside = [views[0], {**views[1], "viewpoint": back[0].tolist()}]
     error = _error(_grasp(world, json=params(views=inside)), 422, "invalid_viewpoint")
     assert error["message"].startswith("view 1: ") and error["details"]["view"] == 1
-    assert snapshot(world.db) == before
+    assert _stored(world) == before
     response = _grasp(world, json=params(views=views), params={"wait": 60})
     assert response.status_code == 200, response.text
     job = response.json()
@@ -114,7 +114,7 @@ def test_unusual_but_valid_clouds_are_accepted(world):
 
 
 def test_reference_in_the_wrong_unit_is_refused_with_the_fix(world):
-    before = snapshot(world.db)
+    before = _stored(world)
     annotator = {"X-API-Key": world.keys["annotator"].key}
     big = cylinder().apply_scale(1000.0).export(file_type="stl")
     response = httpx.post(f"{world.url}/v1/objects", headers=annotator, timeout=30,
@@ -124,7 +124,7 @@ def test_reference_in_the_wrong_unit_is_refused_with_the_fix(world):
     response = httpx.post(f"{world.url}/v1/objects", headers=annotator, timeout=30,
                           files={"file": ("tiny.stl", tiny)}, data={"name": "tiny", "category": "bottle"})
     _error(response, 422, "implausible_size")
-    assert snapshot(world.db) == before
+    assert _stored(world) == before
     response = httpx.post(f"{world.url}/v1/objects", headers=annotator, timeout=30,
                           files={"file": ("mm.stl", big)},
                           data={"name": "名前 " + "ä" * 190, "category": "bottle", "units": "mm"})
