@@ -308,4 +308,4 @@ def test_plan_takes_a_records_only_task_and_explains_one_without_tasks(tmp_path,
         code = main(["plan", "--reference", str(tmp_path / "none.obj"), "--task", str(record), "--cloud",
                      str(DEFAULT_DATASET / "clouds" / "ycb_013_apple__view0.npz"),
                      "--out", str(tmp_path / "result.json")])
-        assert code == 2 and says in capsys.readouterr().out
+        assert code == 2 and says in capsys.readouterr().err

@@ -54,8 +54,11 @@ def test_task_points_given_in_millimetres_with_a_millimetre_reference_get_the_hi
     assert np.isfinite(written["stats"]["graspable_fraction"])
     result = Result.from_dict(written)  # the API.md Result, as the client reads it
     assert result.reference_object_id is None and len(result.grasps) == len(written["grasps"])
-    code, out = _plan(tmp_path, capsys, "{", "--units", "mm")
-    assert code == 2 and capsys.readouterr().out == ""  # errors go to stderr (_plan read them both)
+    (tmp_path / "task.json").write_text("{")
+    code = main(["plan", "--reference", str(tmp_path / "ref.obj"), "--task", str(tmp_path / "task.json"),
+                 "--cloud", str(CLOUD), "--units", "mm", "--out", str(tmp_path / "out.json")])
+    printed = capsys.readouterr()
+    assert code == 2 and printed.out == "" and "task.json is not valid JSON" in printed.err  # errors: stderr
 
 
 @pytest.mark.parametrize(("argv", "says"), [

@@ -136,10 +136,10 @@ def test_plan_reports_bad_files_without_a_traceback(tmp_path, capsys):
     reference.write_bytes(trimesh.creation.cylinder(radius=0.03, height=0.1).export(file_type="stl"))
     base = ["plan", "--reference", str(reference), "--out", str(tmp_path / "o.json")]
     assert main([*base, "--task", str(task), "--cloud", str(cloud)]) == 2
-    assert "JSON object" in capsys.readouterr().out
+    assert "JSON object" in capsys.readouterr().err
     task.write_text(json.dumps({"points": [[0.03, 0, 0]], "values": [1]}))
     assert main([*base, "--task", str(task), "--cloud", str(cloud)]) == 2
-    assert "unreadable_cloud" in capsys.readouterr().out
+    assert "unreadable_cloud" in capsys.readouterr().err
     np.savez(cloud, points=POINTS, T_world_camera=np.zeros(3))
     assert main([*base, "--task", str(task), "--cloud", str(cloud)]) == 2
-    assert "T_world_camera" in capsys.readouterr().out
+    assert "T_world_camera" in capsys.readouterr().err
