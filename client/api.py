@@ -231,7 +231,6 @@ class TigraspClient:
         that stops answering meanwhile (restarting) is asked again until then: the job lives on in its
         database."""
         deadline = time.monotonic() + timeout
-        status = "unknown"
         while True:
             left = deadline - time.monotonic()
             try:
@@ -241,11 +240,10 @@ class TigraspClient:
                     raise
                 time.sleep(min(self.backoff * 4, max(0.0, left)))
                 continue
-            status = job.status
-            if status in TERMINAL:
+            if job.status in TERMINAL:
                 return job
             if left <= 0:
-                raise TimeoutError(f"job {job_id} still {status} after {timeout:g} s")
+                raise TimeoutError(f"job {job_id} still {job.status} after {timeout:g} s")
 
     def plan(self, cloud: np.ndarray, task: str, object_id: int | None = None, category: str | None = None,
              frame_id: str = "", params: dict[str, Any] | None = None, timeout: float = 300.0,

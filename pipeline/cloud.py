@@ -203,16 +203,28 @@ def point_spacing(points: np.ndarray, sample: int = 20_000) -> float:
     return float(np.median(distance))
 
 
+def separate_objects(points: np.ndarray, gap: float) -> tuple[list[np.ndarray], float] | None:
+    """The groups of points (N, 3) that separate_groups finds ``gap`` metres apart and that hold at least
+    OBJECT_SHARE of them (index arrays, largest first), with the distance (metres) between the two largest:
+    separate objects. None when the second group is smaller: one object (and specks, or a glimpse of a
+    neighbour, which the outlier test takes)."""
+    groups = separate_groups(points, gap)
+    groups = [g for g in groups if len(g) >= OBJECT_SHARE * len(points)]
+    if len(groups) < 2:
+        return None
+    return groups, float(cKDTree(points[groups[0]]).query(points[groups[1]])[0].min())
+
+
 def check_one_object(points: np.ndarray) -> None:
     """Raise CloudError ``several_objects`` when the points (N, 3, the table's already dropped) fall into two
     or more groups OBJECT_GAP apart of which the second holds at least OBJECT_SHARE of them: the transfer
     would take the neighbour for part of the object. The gap widens to OBJECT_GAP_SPACINGS point spacings
     in a sparse cloud, where holes that wide are sampling, not space."""
-    groups = separate_groups(points, max(OBJECT_GAP, OBJECT_GAP_SPACINGS * point_spacing(points, 2000)))
-    if len(groups) < 2 or len(groups[1]) < OBJECT_SHARE * len(points):
+    found = separate_objects(points, max(OBJECT_GAP, OBJECT_GAP_SPACINGS * point_spacing(points, 2000)))
+    if found is None:
         return
-    apart = float(cKDTree(points[groups[0]]).query(points[groups[1]])[0].min())
-    sizes = [len(g) for g in groups if len(g) >= OBJECT_SHARE * len(points)]
+    groups, apart = found
+    sizes = [len(g) for g in groups]
     raise CloudError(f"the cloud holds {len(sizes)} separate objects ({', '.join(map(str, sizes))} points; "
                      f"the two largest {100 * apart:.0f} cm apart): send the points of one object (segment "
                      "it from its neighbours, or crop the cloud closer around it)", "several_objects",

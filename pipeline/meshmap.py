@@ -125,9 +125,9 @@ def subdivide_long_edges(vertices: np.ndarray, faces: np.ndarray, max_edge: floa
     one long side), or until a pass would take it past ``max_vertices``: each pass splits at its midpoint
     the longest edge of every such face (longest-edge bisection: a sliver is cut across its length, its
     pieces as many as its length needs), and each face is cut by how many of its edges were split (in 2, 3
-    or 4; a cut quad by its shorter diagonal). The given vertices come first, in
-    their order, then the midpoints, each shared by the faces of its edge: a closed mesh stays closed, and
-    its faces keep their winding."""
+    or 4; a cut quad by its shorter diagonal). The given vertices come first, in their order, then the
+    midpoints, each shared by the faces of its edge: a closed mesh stays closed, and its faces keep their
+    winding."""
     vertices, faces = np.asarray(vertices, float), np.asarray(faces, np.int64)
     while True:
         length = edge_lengths(vertices, faces)

@@ -19,7 +19,7 @@ import scipy.sparse as sp
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from pipeline.cloud import OBJECT_GAP, OBJECT_SHARE, Cloud, CloudError, separate_groups, validate_cloud
+from pipeline.cloud import OBJECT_GAP, Cloud, CloudError, separate_objects, validate_cloud
 from pipeline.cloud_formats import read_cloud
 from pipeline.mesh_formats import (
     UNIT_NAMES,
@@ -127,15 +127,15 @@ def _units_hint(size: float, units: str) -> str:
 
 def check_one_object(vertices: np.ndarray, faces: np.ndarray, n_samples: int = 20_000) -> None:
     """Raise MeshError ``several_objects`` when the surface (vertices (V, 3) metres, faces (F, 3)) falls into
-    groups at least OBJECT_GAP apart (pipeline.cloud.separate_groups on points sampled by area) of which the
+    groups at least OBJECT_GAP apart (pipeline.cloud.separate_objects on points sampled by area) of which the
     second holds OBJECT_SHARE of the area: the working mesh keeps one connected surface, so the others would
     be dropped. A handle modelled as its own shell a few millimetres from the body, or specks, pass."""
     points = sample_surface(vertices, faces, n_samples)[0]
-    groups = separate_groups(points, OBJECT_GAP)
-    if len(groups) < 2 or len(groups[1]) < OBJECT_SHARE * len(points):
+    found = separate_objects(points, OBJECT_GAP)
+    if found is None:
         return
-    apart = float(cKDTree(points[groups[0]]).query(points[groups[1]])[0].min())
-    shares = [round(len(g) / len(points), 3) for g in groups if len(g) >= OBJECT_SHARE * len(points)]
+    groups, apart = found
+    shares = [round(len(g) / len(points), 3) for g in groups]
     percent = ", ".join(f"{100 * a:.0f}" for a in shares)
     raise MeshError(f"the file holds {len(shares)} separate objects ({percent} % of the surface; the two "
                     f"largest {100 * apart:.0f} cm apart): send one object per file (delete the others, or "

@@ -72,6 +72,11 @@ def _validation_details(exc: RequestValidationError) -> list[dict[str, Any]]:
              "type": e.get("type", "")} for e in exc.errors()]
 
 
+def media_type(request: Request) -> str:
+    """The request's Content-Type without its parameters, lower case ("" when it sent none)."""
+    return request.headers.get("content-type", "").split(";")[0].strip().lower()
+
+
 def _expected_media(request: Request) -> str | None:
     """The media type the request's route reads its body as (form fields and files: multipart), or None."""
     from fastapi import params
@@ -83,9 +88,12 @@ def _expected_media(request: Request) -> str | None:
 
 
 def install_handlers(app: FastAPI) -> None:
+    def api_response(exc: ApiError) -> JSONResponse:
+        return error_response(exc.status, exc.code, exc.message, exc.details, exc.headers)
+
     @app.exception_handler(ApiError)
     async def _api(_: Request, exc: ApiError) -> JSONResponse:
-        return error_response(exc.status, exc.code, exc.message, exc.details, exc.headers)
+        return api_response(exc)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -96,10 +104,10 @@ def install_handlers(app: FastAPI) -> None:
             try:  # who may send is told before what is wrong with the body
                 await run_in_threadpool(authorize_route, request)
             except ApiError as refused:
-                return error_response(refused.status, refused.code, refused.message, refused.details)
+                return api_response(refused)
             return error_response(400, "invalid_json", "the body is not valid JSON", {"errors": errors})
         expected = _expected_media(request)
-        sent = request.headers.get("content-type", "").split(";")[0].strip().lower()
+        sent = media_type(request)
         mismatch = expected is not None and sent != expected and (sent or expected != "application/json")
         if mismatch and any(e["loc"][:1] == ["body"] for e in errors):  # JSON is read without a type too
             return error_response(415, "unsupported_media_type", f"send the body as {expected}",

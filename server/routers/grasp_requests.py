@@ -27,7 +27,7 @@ from db.models import TERMINAL_STATUSES, Job, RefObject, TaskVersion
 from db.session import Database
 from server.auth import Caller, require
 from server.deps import DB, object_or_404
-from server.errors import ApiError, from_pipeline
+from server.errors import ApiError, from_pipeline, media_type
 from server.jobs.runners import QueueUnavailable
 from server.routers.jobs import Wait, read_job, wait_for_job
 from server.schemas import GraspRequestFields, GraspRequestIn, JobAccepted, JobOut
@@ -107,7 +107,7 @@ async def parse(request: Request) -> tuple[GraspRequestFields, Any]:
 
     The body is read here; decoding and checking it (CPU work) runs in a worker thread, off the event loop.
     """
-    media = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    media = media_type(request)
     if media == "application/json":
         return await run_in_threadpool(_decode_json, await request.body())
     if media == "multipart/form-data":
