@@ -97,9 +97,10 @@ def _json_cloud(cloud: Any) -> Any:
 def _numbers(rows: Any) -> np.ndarray:
     """Nested JSON lists of numbers as float64; strings and booleans (which numpy would convert) are a
     TypeError."""
-    if np.asarray(rows).dtype.kind in "USb":
+    array = np.asarray(rows)  # the lists are read once; only mixed ones (None, huge integers) once more
+    if array.dtype.kind in "USb":
         raise TypeError("expected numbers")
-    return np.asarray(rows, dtype=np.float64)
+    return array.astype(np.float64) if array.dtype.kind in "iuf" else np.asarray(rows, dtype=np.float64)
 
 
 async def parse(request: Request) -> tuple[GraspRequestFields, Any]:
