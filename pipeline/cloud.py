@@ -203,13 +203,21 @@ def point_spacing(points: np.ndarray, sample: int = 20_000) -> float:
     return float(np.median(distance))
 
 
-def separate_objects(points: np.ndarray, gap: float) -> tuple[list[np.ndarray], float] | None:
+def separate_objects(points: np.ndarray, gap: float,
+                     share: float = OBJECT_SHARE) -> tuple[list[np.ndarray], float] | None:
     """The groups of points (N, 3) that separate_groups finds ``gap`` metres apart and that hold at least
-    OBJECT_SHARE of them (index arrays, largest first), with the distance (metres) between the two largest:
+    ``share`` of them (index arrays, largest first), with the distance (metres) between the two largest:
     separate objects. None when the second group is smaller: one object (and specks, or a glimpse of a
     neighbour, which the outlier test takes)."""
-    groups = separate_groups(points, gap)
-    groups = [g for g in groups if len(g) >= OBJECT_SHARE * len(points)]
+    groups = [g for g in separate_groups(points, gap) if len(g) >= share * len(points)]
+    # separate_groups links voxels, so groups a little nearer than gap can come apart: those are one
+    merged = True
+    while merged and len(groups) > 1:
+        tree = cKDTree(points[groups[0]])
+        near = [k for k in range(1, len(groups)) if tree.query(points[groups[k]])[0].min() < gap]
+        merged = bool(near)
+        groups = [np.concatenate([groups[0], *(groups[k] for k in near)]),
+                  *(g for k, g in enumerate(groups) if k and k not in near)]
     if len(groups) < 2:
         return None
     return groups, float(cKDTree(points[groups[0]]).query(points[groups[1]])[0].min())
@@ -226,7 +234,7 @@ def check_one_object(points: np.ndarray) -> None:
     groups, apart = found
     sizes = [len(g) for g in groups]
     raise CloudError(f"the cloud holds {len(sizes)} separate objects ({', '.join(map(str, sizes))} points; "
-                     f"the two largest {100 * apart:.0f} cm apart): send the points of one object (segment "
+                     f"the two largest {100 * apart:.1f} cm apart): send the points of one object (segment "
                      "it from its neighbours, or crop the cloud closer around it)", "several_objects",
                      {"points_per_object": sizes, "gap_m": apart})
 

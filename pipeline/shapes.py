@@ -125,20 +125,28 @@ def _units_hint(size: float, units: str) -> str:
                      for u in order) + " (form field units, or --units)"
 
 
+# A part of the surface holding at least this share of its area is part of the object: OBJECT_GAP or more
+# from the rest it is a second object (check_one_object), nearer it is kept in the working mesh, bridged to
+# the body when the offset leaves it apart (a handle modelled a centimetre or two off it). Smaller parts are
+# specks, dropped.
+MIN_PART_SHARE = 0.01
+
+
 def check_one_object(vertices: np.ndarray, faces: np.ndarray, n_samples: int = 20_000) -> None:
     """Raise MeshError ``several_objects`` when the surface (vertices (V, 3) metres, faces (F, 3)) falls into
     groups at least OBJECT_GAP apart (pipeline.cloud.separate_objects on points sampled by area) of which the
-    second holds OBJECT_SHARE of the area: the working mesh keeps one connected surface, so the others would
-    be dropped. A handle modelled as its own shell a few millimetres from the body, or specks, pass."""
+    second holds MIN_PART_SHARE of the area: the working mesh keeps one connected surface, so the others
+    would be dropped or bridged to the first. A handle modelled as its own shell off the body, or specks,
+    pass."""
     points = sample_surface(vertices, faces, n_samples)[0]
-    found = separate_objects(points, OBJECT_GAP)
+    found = separate_objects(points, OBJECT_GAP, MIN_PART_SHARE)
     if found is None:
         return
     groups, apart = found
     shares = [round(len(g) / len(points), 3) for g in groups]
     percent = ", ".join(f"{100 * a:.0f}" for a in shares)
     raise MeshError(f"the file holds {len(shares)} separate objects ({percent} % of the surface; the two "
-                    f"largest {100 * apart:.0f} cm apart): send one object per file (delete the others, or "
+                    f"largest {100 * apart:.1f} cm apart): send one object per file (delete the others, or "
                     "export one node of a scene that places a mesh more than once)",
                     "several_objects", {"area_fraction_per_object": shares, "gap_m": apart})
 
@@ -236,7 +244,9 @@ def offset_surface(vertices: np.ndarray, faces: np.ndarray, spacing: float,
     """Outer sheet of {x : dist(x, surface) = delta}, by marching cubes on a grid of ``spacing`` metres.
 
     The outside is the part of {dist > delta} connected to the grid's border, so voids inside the solid and
-    the inner sheet of the offset are not kept; the result is watertight and, for one object, connected.
+    the inner sheet of the offset are not kept. Parts of the surface the offset leaves apart (more than
+    2 delta from the rest, and MIN_PART_SHARE of the area or more) are joined by a strut of radius delta
+    between their nearest points, so the result is watertight and, for one object, connected.
     """
     from skimage.measure import marching_cubes
 
@@ -254,18 +264,57 @@ def offset_surface(vertices: np.ndarray, faces: np.ndarray, spacing: float,
     dist = np.full(len(grid), np.inf)
     near = np.isfinite(coarse)
     dist[near] = closest_points(vertices, faces, grid[near])[2]
-    dist = dist.reshape(shape)
-    free = dist > delta
-    outside = _border_component(free)
-    # morphological opening of the outside: passages narrower than ~2 (delta + 2 spacing) through the solid
-    # (spurious scan tunnels) are filled, while real holes such as a mug's handle stay open
-    ball = ndimage.generate_binary_structure(3, 1)
-    eroded = _border_component(ndimage.binary_erosion(outside, ball, iterations=2, border_value=1))
-    outside = ndimage.binary_dilation(eroded, ball, iterations=2) & outside
-    phi = np.where(outside, np.minimum(dist, delta + 3 * spacing) - delta,
-                   -np.abs(np.minimum(dist, delta + 3 * spacing) - delta))
+    outside = _opened_outside(dist.reshape(shape), delta)
+    samples = sample_surface(vertices, faces, 20_000)[0]
+    cell = tuple(np.clip(np.rint((samples - lo) / spacing).astype(int), 0, shape - 1).T)
+    part = ndimage.label(~outside)[0][cell]
+    struts = part_bridges(samples[part > 0], part[part > 0])
+    if struts:
+        for a, b in struts:
+            dist = np.minimum(dist, segment_distance(grid, a, b))
+        outside = _opened_outside(dist.reshape(shape), delta)
+    dist = np.minimum(dist.reshape(shape), delta + 3 * spacing) - delta
+    phi = np.where(outside, dist, -np.abs(dist))
     verts, tris, _, _ = marching_cubes(phi, level=0.0, spacing=(spacing,) * 3)
     return verts + lo, tris.astype(np.int64)  # skimage winds outward (towards rising phi)
+
+
+def _opened_outside(dist: np.ndarray, delta: float) -> np.ndarray:
+    """The grid's outside: voxels further than delta from the surface (dist: a 3-D grid, metres) connected to
+    its border, after a morphological opening: passages narrower than ~2 (delta + 2 spacing) through the
+    solid (spurious scan tunnels) are filled, while real holes such as a mug's handle stay open."""
+    outside = _border_component(dist > delta)
+    ball = ndimage.generate_binary_structure(3, 1)
+    eroded = _border_component(ndimage.binary_erosion(outside, ball, iterations=2, border_value=1))
+    return ndimage.binary_dilation(eroded, ball, iterations=2) & outside
+
+
+def part_bridges(samples: np.ndarray, part: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Segments (a, b), each (3,) metres, that join every part of a surface holding MIN_PART_SHARE of its
+    samples (points (N, 3) uniform by area; part (N,): the solid component each lies in) to the largest
+    part: each in turn, nearest first, from its point nearest to what is joined already (a minimum
+    spanning tree over the parts, in their nearest points)."""
+    labels, counts = np.unique(part, return_counts=True)
+    kept = labels[counts >= MIN_PART_SHARE * len(part)]
+    main = labels[np.argmax(counts)]
+    joined = samples[part == main]
+    pending = [samples[part == label] for label in kept if label != main]
+    struts = []
+    while pending:
+        tree = cKDTree(joined)
+        nearest = [tree.query(points) for points in pending]
+        k = int(np.argmin([d.min() for d, _ in nearest]))
+        i = int(np.argmin(nearest[k][0]))
+        struts.append((pending[k][i], joined[nearest[k][1][i]]))
+        joined = np.vstack([joined, pending.pop(k)])
+    return struts
+
+
+def segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N,) metres from each point (N, 3) to the segment from a to b (3,)."""
+    ab = b - a
+    t = np.clip((points - a) @ ab / max(float(ab @ ab), 1e-24), 0.0, 1.0)
+    return np.linalg.norm(points - a - t[:, None] * ab, axis=1)
 
 
 def _border_component(mask: np.ndarray) -> np.ndarray:

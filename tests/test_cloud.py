@@ -464,12 +464,15 @@ def test_a_cloud_of_two_objects_is_refused_and_says_how_far_apart():
 
     with pytest.raises(CloudError) as info:
         check_view(beside(0.06), table, view.viewpoint)
-    assert info.value.code == "several_objects" and "6 cm apart" in str(info.value)
+    assert info.value.code == "several_objects" and "6.0 cm apart" in str(info.value)
     assert info.value.details["points_per_object"] == [len(view.points), len(apple)]
     assert info.value.details["gap_m"] == pytest.approx(0.06, abs=0.002)
     with pytest.raises(CloudError):
         clean_cloud(Cloud(beside(0.06)), viewpoint=view.viewpoint, support_plane=table)
     assert len(separate_groups(beside(0.5 * OBJECT_GAP))) == 1  # close neighbours are not told apart
+    check_one_object(beside(0.95 * OBJECT_GAP))  # nearer than OBJECT_GAP, though apart to the voxels
+    with pytest.raises(CloudError, match="3.3 cm apart"):
+        check_one_object(beside(1.1 * OBJECT_GAP))
     check_one_object(beside(0.06)[: len(view.points) + len(apple) // 20])  # a glimpse of a neighbour passes
     for seed in range(5):  # thinned to 300 points, where the gap widens to 12 spacings (4 cm), still two
         thinned = beside(0.06)[np.random.default_rng(seed).choice(len(view.points) + len(apple), 300,

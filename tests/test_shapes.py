@@ -202,10 +202,11 @@ def test_two_objects_in_one_file_are_refused(sphere):
         assert err.value.details["gap_m"] == pytest.approx(0.15, abs=0.01)
 
 
-@pytest.mark.parametrize("gap", [0.0, 0.015])
+@pytest.mark.parametrize("gap", [0.0, 0.015, 0.025])
 def test_a_handle_shell_apart_from_its_body_or_specks_are_one_object(objects, gap):
-    """pybullet_mug's handle is its own closed shell: moved up to 15 mm out from the body it is still the
-    mug's; specks scattered around are debris, not a second object."""
+    """pybullet_mug's handle is its own closed shell: moved up to 25 mm out from the body it is still the
+    mug's, and the working mesh keeps it (bridged to the body where the offset leaves it apart), so its task
+    values carry over; specks scattered around are debris, not a second object."""
     mug = objects["pybullet_mug"]
     vertices, faces = load_mesh(mug.mesh_path)
     label = trimesh.graph.connected_component_labels(
@@ -219,6 +220,28 @@ def test_a_handle_shell_apart_from_its_body_or_specks_are_one_object(objects, ga
         file_type="ply")
     stored, kept, _ = load_object(data, "mug.ply")
     assert mesh_area(stored, kept) == pytest.approx(mesh_area(vertices, faces), rel=1e-6)
+    work = working_mesh(vertices, faces)
+    assert len(trimesh.Trimesh(work.vertices, work.faces, process=False).split(only_watertight=True)) == 1
+    drink = mug.function("drink")
+    assert (work.to_working @ drink).max() > 0.9
+    assert np.abs(work.to_stored @ (work.to_working @ drink) - drink)[handle].mean() < 0.05
+
+
+def test_a_small_object_beside_the_reference_is_refused_not_bridged(objects, sphere):
+    """A ball with 3 % of the area 6 cm from the mug is a second object, though far smaller than the mug: the
+    working mesh would have to bridge it to the mug."""
+    vertices, faces = load_mesh(objects["pybullet_mug"].mesh_path)
+    radius = np.sqrt(0.03 * mesh_area(vertices, faces) / (4 * np.pi))
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=radius)
+    centre = vertices.mean(axis=0)
+    ball.apply_translation([vertices[:, 0].max() + 0.06 + radius, centre[1], centre[2]])
+    data = trimesh.util.concatenate([trimesh.Trimesh(vertices, faces, process=False), ball]).export(
+        file_type="ply")
+    with pytest.raises(MeshError, match="one object per file") as err:
+        load_object(data, "mug.ply")
+    assert err.value.code == "several_objects"
+    assert err.value.details["area_fraction_per_object"][1] == pytest.approx(0.03, abs=0.005)
+    assert err.value.details["gap_m"] == pytest.approx(0.06, abs=0.003)
 
 
 def _cloud_with_outliers(mesh: trimesh.Trimesh, n: int, seed: int) -> np.ndarray:
