@@ -203,12 +203,10 @@ def point_spacing(points: np.ndarray, sample: int = 20_000) -> float:
     return float(np.median(distance))
 
 
-def separate_objects(points: np.ndarray, gap: float,
-                     share: float = OBJECT_SHARE) -> tuple[list[np.ndarray], float] | None:
+def separate_objects(points: np.ndarray, gap: float, share: float = OBJECT_SHARE) -> list[np.ndarray]:
     """The groups of points (N, 3) that separate_groups finds ``gap`` metres apart and that hold at least
-    ``share`` of them (index arrays, largest first), with the distance (metres) between the two largest:
-    separate objects. None when the second group is smaller: one object (and specks, or a glimpse of a
-    neighbour, which the outlier test takes)."""
+    ``share`` of them (index arrays, largest first): separate objects when there are two or more. Smaller
+    groups (specks, or a glimpse of a neighbour, which the outlier test takes) are left out."""
     groups = [g for g in separate_groups(points, gap) if len(g) >= share * len(points)]
     # separate_groups links voxels, so groups a little nearer than gap can come apart: those are one
     merged = True
@@ -218,9 +216,12 @@ def separate_objects(points: np.ndarray, gap: float,
         merged = bool(near)
         groups = [np.concatenate([groups[0], *(groups[k] for k in near)]),
                   *(g for k, g in enumerate(groups) if k and k not in near)]
-    if len(groups) < 2:
-        return None
-    return groups, float(cKDTree(points[groups[0]]).query(points[groups[1]])[0].min())
+    return groups
+
+
+def gap_between(points: np.ndarray, first: np.ndarray, second: np.ndarray) -> float:
+    """The distance (metres) between two groups of points (N, 3), given as index arrays."""
+    return float(cKDTree(points[first]).query(points[second])[0].min())
 
 
 def check_one_object(points: np.ndarray) -> None:
@@ -228,10 +229,10 @@ def check_one_object(points: np.ndarray) -> None:
     or more groups OBJECT_GAP apart of which the second holds at least OBJECT_SHARE of them: the transfer
     would take the neighbour for part of the object. The gap widens to OBJECT_GAP_SPACINGS point spacings
     in a sparse cloud, where holes that wide are sampling, not space."""
-    found = separate_objects(points, max(OBJECT_GAP, OBJECT_GAP_SPACINGS * point_spacing(points, 2000)))
-    if found is None:
+    groups = separate_objects(points, max(OBJECT_GAP, OBJECT_GAP_SPACINGS * point_spacing(points, 2000)))
+    if len(groups) < 2:
         return
-    groups, apart = found
+    apart = gap_between(points, groups[0], groups[1])
     sizes = [len(g) for g in groups]
     raise CloudError(f"the cloud holds {len(sizes)} separate objects ({', '.join(map(str, sizes))} points; "
                      f"the two largest {100 * apart:.1f} cm apart): send the points of one object (segment "

@@ -19,7 +19,7 @@ import scipy.sparse as sp
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from pipeline.cloud import OBJECT_GAP, Cloud, CloudError, separate_objects, validate_cloud
+from pipeline.cloud import OBJECT_GAP, Cloud, CloudError, gap_between, separate_objects, validate_cloud
 from pipeline.cloud_formats import read_cloud
 from pipeline.mesh_formats import (
     UNIT_NAMES,
@@ -42,7 +42,7 @@ def load_object(source: str | Path | bytes, filename: str | None = None,
     """A reference object from a mesh file or a full point cloud file: (vertices, faces, "mesh" | "cloud").
 
     Raises MeshError ``implausible_size`` when the object is not 1 cm to 3 m across (a unit mix-up), and
-    ``several_objects`` when the file holds more than one (check_one_object).
+    ``several_objects`` when the file holds more than one (one_object).
     """
     from pipeline.shapes_cloud import mesh_from_cloud
 
@@ -51,7 +51,8 @@ def load_object(source: str | Path | bytes, filename: str | None = None,
         vertices, faces = load_mesh(data, filename, units)
         vertices, faces = clean_mesh(vertices, faces)
         _check_size(vertices, units)
-        check_one_object(vertices, faces)
+        vertices, faces = one_object(vertices, faces)
+        _check_size(vertices, units)  # again: dropped specks may have made its box seem larger
         refined = subdivide_long_edges(vertices, faces, max_edge_length(vertices, faces), MAX_STORED_VERTICES)
         return (*refined, "mesh")
     except MeshError as exc:
@@ -68,8 +69,7 @@ def load_object(source: str | Path | bytes, filename: str | None = None,
     scale = unit_scale(units)
     cloud = Cloud(cloud.points * scale, cloud.normals)
     _check_size(cloud.points, units)
-    vertices, faces = mesh_from_cloud(cloud.points, cloud.normals)
-    check_one_object(vertices, faces)
+    vertices, faces = one_object(*mesh_from_cloud(cloud.points, cloud.normals))
     return vertices, faces, "cloud"
 
 
@@ -126,29 +126,48 @@ def _units_hint(size: float, units: str) -> str:
 
 
 # A part of the surface holding at least this share of its area is part of the object: OBJECT_GAP or more
-# from the rest it is a second object (check_one_object), nearer it is kept in the working mesh, bridged to
-# the body when the offset leaves it apart (a handle modelled a centimetre or two off it). Smaller parts are
-# specks, dropped.
+# from the rest it is a second object (one_object), nearer it is kept in the working mesh, bridged to the
+# body when the offset leaves it apart (a handle modelled a centimetre or two off it). Smaller parts are
+# specks: dropped on upload when OBJECT_GAP or more away (they would stretch the object's bounding box), and
+# left out of the working mesh when the offset leaves them apart.
 MIN_PART_SHARE = 0.01
 
 
-def check_one_object(vertices: np.ndarray, faces: np.ndarray, n_samples: int = 20_000) -> None:
-    """Raise MeshError ``several_objects`` when the surface (vertices (V, 3) metres, faces (F, 3)) falls into
-    groups at least OBJECT_GAP apart (pipeline.cloud.separate_objects on points sampled by area) of which the
-    second holds MIN_PART_SHARE of the area: the working mesh keeps one connected surface, so the others
-    would be dropped or bridged to the first. A handle modelled as its own shell off the body, or specks,
-    pass."""
-    points = sample_surface(vertices, faces, n_samples)[0]
-    found = separate_objects(points, OBJECT_GAP, MIN_PART_SHARE)
-    if found is None:
-        return
-    groups, apart = found
-    shares = [round(len(g) / len(points), 3) for g in groups]
-    percent = ", ".join(f"{100 * a:.0f}" for a in shares)
-    raise MeshError(f"the file holds {len(shares)} separate objects ({percent} % of the surface; the two "
-                    f"largest {100 * apart:.1f} cm apart): send one object per file (delete the others, or "
-                    "export one node of a scene that places a mesh more than once)",
-                    "several_objects", {"area_fraction_per_object": shares, "gap_m": apart})
+def one_object(vertices: np.ndarray, faces: np.ndarray,
+               n_samples: int = 20_000) -> tuple[np.ndarray, np.ndarray]:
+    """The surface (vertices (V, 3) metres, faces (F, 3)) without its far specks: the connected components
+    with no point within OBJECT_GAP of the largest part. Vertices and faces that stay keep their order.
+
+    Raises MeshError ``several_objects`` when the surface falls into groups at least OBJECT_GAP apart
+    (pipeline.cloud.separate_objects on points sampled by area) of which the second holds MIN_PART_SHARE of
+    the area: the working mesh keeps one connected surface, so the others would be dropped or bridged to
+    the first. A handle modelled as its own shell off the body passes.
+    """
+    import trimesh
+
+    points, face, _ = sample_surface(vertices, faces, n_samples)
+    groups = separate_objects(points, OBJECT_GAP, MIN_PART_SHARE)
+    if len(groups) >= 2:
+        apart = gap_between(points, groups[0], groups[1])
+        shares = [round(len(g) / len(points), 3) for g in groups]
+        percent = ", ".join(f"{100 * a:.0f}" for a in shares)
+        raise MeshError(f"the file holds {len(shares)} separate objects ({percent} % of the surface; the two "
+                        f"largest {100 * apart:.1f} cm apart): send one object per file (delete the others, "
+                        "or export one node of a scene that places a mesh more than once)",
+                        "several_objects", {"area_fraction_per_object": shares, "gap_m": apart})
+    near = cKDTree(points[groups[0]]).query(points)[0] < OBJECT_GAP
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    component = trimesh.graph.connected_component_labels(mesh.face_adjacency, len(faces))
+    sampled = np.zeros(component.max() + 1, bool)
+    sampled[component[face]] = True
+    kept = np.zeros_like(sampled)
+    kept[component[face[near]]] = True
+    keep = kept[component] | ~sampled[component]  # a component too small to be sampled is no speck to drop
+    if keep.all():
+        return vertices, faces
+    mesh.update_faces(keep)
+    mesh.remove_unreferenced_vertices()
+    return np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
 
 
 # ----------------------------------------------------------------------------------------------------------

@@ -227,6 +227,21 @@ def test_a_handle_shell_apart_from_its_body_or_specks_are_one_object(objects, ga
     assert np.abs(work.to_stored @ (work.to_working @ drink) - drink)[handle].mean() < 0.05
 
 
+def test_a_far_speck_is_dropped_and_leaves_the_objects_box_as_it_is(objects):
+    """A blob with 0.5 % of the area 20 cm from the mug (too large to be cleaned away as debris, too small to
+    be a second object) is not stored: it would stretch the bounding box that sizes the working mesh."""
+    vertices, faces = load_mesh(objects["pybullet_mug"].mesh_path)
+    radius = np.sqrt(0.005 * mesh_area(vertices, faces) / (4 * np.pi))
+    blob = trimesh.creation.icosphere(subdivisions=3, radius=radius)
+    blob.apply_translation(vertices.max(axis=0) + 0.2)
+    data = trimesh.util.concatenate([trimesh.Trimesh(vertices, faces, process=False), blob]).export(
+        file_type="ply")
+    stored, kept, _ = load_object(data, "mug.ply")
+    assert np.allclose(stored.min(axis=0), vertices.min(axis=0)) and np.allclose(stored.max(axis=0),
+                                                                               vertices.max(axis=0))
+    assert mesh_area(stored, kept) == pytest.approx(mesh_area(vertices, faces), rel=1e-6)
+
+
 def test_a_small_object_beside_the_reference_is_refused_not_bridged(objects, sphere):
     """A ball with 3 % of the area 6 cm from the mug is a second object, though far smaller than the mug: the
     working mesh would have to bridge it to the mug."""
