@@ -30,7 +30,8 @@ from pipeline.mesh_formats import (
     sniff_mesh_format,
     unit_scale,
 )
-from pipeline.meshmap import barycentric_map, edge_lengths, mesh_area, sample_surface, subdivide_long_edges
+from pipeline.meshmap import barycentric_map, edge_lengths, mesh_area, sample_surface
+from pipeline.refine import subdivide_long_edges
 
 # The size of an object a robot hand can grasp (bounding-box diagonal, metres): outside it the file's unit is
 # almost surely wrong (millimetres read as metres, or the reverse), and the working mesh would be absurd.

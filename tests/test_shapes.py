@@ -12,7 +12,7 @@ from scipy.spatial import cKDTree
 
 from bench.dataset import DEFAULT_DATASET, by_name, load_dataset
 from pipeline.mesh_formats import load_mesh
-from pipeline.meshmap import closest_points, face_areas, mesh_area, sample_surface
+from pipeline.meshmap import closest_points, edge_lengths, face_areas, mesh_area, sample_surface
 from pipeline.shapes import (
     MAX_STORED_VERTICES,
     WELD_DISTANCE,
@@ -419,11 +419,14 @@ def test_welding_costs_one_point_per_vertex_however_often_a_file_repeats_it():
 
 
 def test_a_mesh_of_many_slivers_is_refined_within_the_stored_budget():
-    """A CAD cylinder of 256 sections (slivers 1 mm wide, 20 cm long): the refinement stops at
-    MAX_STORED_VERTICES, a closed mesh still, its own vertices first (unbounded it reached 200,000)."""
+    """A CAD cylinder of 256 sections (slivers 1 mm wide, 20 cm long) is refined all over within a third of
+    MAX_STORED_VERTICES, a closed mesh still, its own vertices first: its slivers are cut along their length
+    at once (halving them stopped at 59,000 vertices with faces still too coarse; unbounded it reached
+    200,000)."""
     cylinder = trimesh.creation.cylinder(radius=0.04, height=0.2, sections=256)
     vertices, faces, _ = load_object(cylinder.export(file_type="ply"), "cad.ply")
     stored = trimesh.Trimesh(vertices, faces, process=False)
-    assert len(cylinder.vertices) < len(vertices) <= MAX_STORED_VERTICES
+    assert len(cylinder.vertices) < len(vertices) <= MAX_STORED_VERTICES // 3
+    assert (np.sort(edge_lengths(vertices, faces), axis=1)[:, 1] <= max_edge_length(vertices, faces)).all()
     assert stored.is_watertight and abs(stored.volume / cylinder.volume - 1) < 1e-6
     np.testing.assert_allclose(vertices[:len(cylinder.vertices)], cylinder.vertices, atol=1e-7)  # float32

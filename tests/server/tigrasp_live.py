@@ -16,7 +16,7 @@ import trimesh
 from sqlalchemy import create_engine, text
 
 from client import TigraspClient
-from pipeline.meshmap import subdivide_long_edges
+from pipeline.refine import subdivide_long_edges
 from pipeline.shapes import MAX_EDGE
 from server.embedded import serve_in_thread
 from server.settings import Settings
@@ -62,7 +62,7 @@ RADIUS, HEIGHT = 0.025, 0.12  # a slim bottle: every gripper of the pipeline can
 
 def cylinder() -> trimesh.Trimesh:
     """A closed bottle-like cylinder (r = 2.5 cm, h = 12 cm) standing on z = 0, refined as a stored mesh is
-    (pipeline.shapes: no face with two edges over MAX_EDGE), so it is stored as sent; about 9,000 vertices."""
+    (pipeline.shapes: no face with two edges over MAX_EDGE), so it is stored as sent; about 3,000 vertices."""
     base = trimesh.creation.cylinder(radius=RADIUS, height=HEIGHT, sections=40)
     mesh = trimesh.Trimesh(*subdivide_long_edges(base.vertices, base.faces, MAX_EDGE), process=False)
     mesh.apply_translation([0.0, 0.0, HEIGHT / 2])
