@@ -46,8 +46,6 @@ def _redis_answers(url: str) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    import multiprocessing
-
     apply_overrides(args, {"database_url": "TIGRASP_DATABASE_URL", "redis_url": "TIGRASP_REDIS_URL",
                            "blas_threads": "TIGRASP_BLAS_THREADS"})
     configure_logging(args.log_level)
@@ -59,18 +57,51 @@ def run(args: argparse.Namespace) -> int:
     if args.concurrency <= 1:
         _worker(args.log_level, with_parent=False)
         return 0
+    return _supervise(args.concurrency, args.log_level)
+
+
+# a worker that dies after running this long (killed, or out of a stuck job) is replaced; one that dies
+# sooner failed to start, and starting it again would fail again
+MIN_WORKER_LIFETIME = 10.0
+
+
+def _supervise(n: int, log_level: str) -> int:
+    """Run n worker processes until SIGTERM or Ctrl-C; a worker that dies on its own (not exit 0) after
+    MIN_WORKER_LIFETIME is replaced. Returns the highest exit status of those not replaced (a signal's
+    number for one killed by it)."""
+    import logging
+    import multiprocessing
+    import time
+    from multiprocessing.connection import wait
+
     context = multiprocessing.get_context("spawn")
-    processes = [context.Process(target=_worker, args=(args.log_level, True), daemon=False)
-                 for _ in range(args.concurrency)]
+    started: dict[multiprocessing.process.BaseProcess, float] = {}
+    statuses = [0]
+
+    def start() -> None:
+        process = context.Process(target=_worker, args=(log_level, True), daemon=False)
+        process.start()
+        started[process] = time.monotonic()
+
     interrupt_on_sigterm()
-    for p in processes:
-        p.start()
     try:
-        for p in processes:
-            p.join()
+        for _ in range(n):
+            start()
+        while started:
+            wait([p.sentinel for p in started])
+            for process in [p for p in started if p.exitcode is not None]:
+                lived = time.monotonic() - started.pop(process)
+                if process.exitcode == 0 or lived < MIN_WORKER_LIFETIME:
+                    statuses.append(process.exitcode)
+                    continue
+                logging.getLogger("tigrasp.worker").warning(
+                    "worker %s exited with status %s after %.0f s: starting another", process.pid,
+                    process.exitcode, lived)
+                start()
     except KeyboardInterrupt:  # each worker finishes its job (Celery's warm shutdown on SIGTERM), then exits
-        for p in processes:
-            p.terminate()
-        for p in processes:
-            p.join()
-    return max((p.exitcode or 0) for p in processes)
+        for process in started:
+            process.terminate()
+        for process in started:
+            process.join()
+            statuses.append(process.exitcode or 0)
+    return max(abs(s or 0) for s in statuses)

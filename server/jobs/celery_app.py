@@ -39,7 +39,8 @@ def make_celery(settings: Settings) -> Celery:
     def run_job_task(job_id: int) -> str:
         from server.jobs.execute import run_job
 
-        return run_job(settings.database_url, int(job_id), settings.heartbeat_seconds)
+        return run_job(settings.database_url, int(job_id), settings.heartbeat_seconds,
+                       settings.job_timeout_seconds)
 
     @app.task(name=PREPARE_NAME)
     def prepare_task(object_id: int) -> bool:

@@ -9,8 +9,12 @@ from __future__ import annotations
 
 import logging
 import math
+import os
+import signal
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -43,6 +47,58 @@ class JobFailure(Exception):
     def __init__(self, code: str, message: str) -> None:
         super().__init__(message)
         self.code = code
+
+
+# seconds a job may overrun its timeout inside one long C call (which a signal cannot break into) before its
+# process exits: a worker never stays stuck on a job that was given up
+EXIT_GRACE = 60.0
+STUCK_EXIT_CODE = 70  # EX_SOFTWARE: what a runner or supervisor sees when a stuck worker gave up
+
+
+@contextmanager
+def deadline(timeout: float | None, grace: float = EXIT_GRACE) -> Iterator[None]:
+    """Raise JobFailure ``job_timeout`` in this thread once ``timeout`` seconds have passed (SIGALRM: at the
+    next Python instruction, so a stage deep in one long C call finishes that call first); when even that
+    does not come within ``grace`` seconds more, exit the process with STUCK_EXIT_CODE. Off the main thread,
+    where Python handles no signals, or without a timeout, only the watchdog's timeout applies."""
+    if timeout is None or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    start = time.monotonic()
+
+    def expire(signum: int, frame: Any) -> None:
+        left = timeout - (time.monotonic() - start)
+        if left > 1e-3:  # an alarm set before ours (a test runner's timeout) came first: it is its turn
+            outer.clear()
+            signal.setitimer(signal.ITIMER_REAL, left)
+            if callable(previous):
+                previous(signum, frame)
+            return
+        raise JobFailure("job_timeout", f"the job ran longer than {timeout:g} s (worker "
+                         f"{store.worker_id()}); send a smaller cloud or raise TIGRASP_JOB_TIMEOUT_SECONDS")
+
+    def stuck() -> None:
+        log.error("a job overran its %g s timeout by %g s inside one call: this worker exits", timeout, grace)
+        logging.shutdown()
+        os._exit(STUCK_EXIT_CODE)
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    earlier = signal.setitimer(signal.ITIMER_REAL, timeout)[0]
+    outer = [earlier] if earlier > 0 else []  # an alarm set before ours, still to come
+    if 0 < earlier < timeout:
+        signal.setitimer(signal.ITIMER_REAL, earlier)
+    last_resort = threading.Timer(timeout + grace, stuck)
+    last_resort.daemon = True
+    last_resort.start()
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+        last_resort.cancel()
+        if outer:  # the alarm set before ours, for the time it has left
+            signal.setitimer(signal.ITIMER_REAL, max(earlier - (time.monotonic() - start), 1e-3))
 
 
 class Reporter:
@@ -82,8 +138,10 @@ class Reporter:
                 return
 
 
-def run_job(database_url: str, job_id: int, heartbeat_seconds: float = 5.0) -> str:
-    """Run a queued job to its end; returns its final status ("skipped" if another worker has it)."""
+def run_job(database_url: str, job_id: int, heartbeat_seconds: float = 5.0,
+            timeout: float | None = None) -> str:
+    """Run a queued job to its end; returns its final status ("skipped" if another worker has it). A job
+    planning for longer than ``timeout`` seconds fails with ``job_timeout`` (deadline)."""
     db = get_database(database_url)
     attempt = store.claim(db, job_id, store.worker_id())
     if attempt is None:
@@ -94,7 +152,8 @@ def run_job(database_url: str, job_id: int, heartbeat_seconds: float = 5.0) -> s
     beat.start()
     timings: dict[str, float] = {}
     try:
-        result, artifacts, reference_id, version = _plan(db, job_id, reporter, timings)
+        with deadline(timeout):
+            result, artifacts, reference_id, version = _plan(db, job_id, reporter, timings)
         ok = store.finish(db, job_id, attempt, result, timings, artifacts, reference_id, version,
                           reporter.log + [["done", 1.0]])
         return "succeeded" if ok else "abandoned"

@@ -101,12 +101,12 @@ def init_pool_worker(blas_threads: int, stopping: Event) -> None:
     init_worker(blas_threads)
 
 
-def _run(database_url: str, job_id: int, heartbeat_seconds: float) -> str:
+def _run(database_url: str, job_id: int, heartbeat_seconds: float, timeout: float) -> str:
     from server.jobs.execute import run_job
 
     if _stopping is not None and _stopping.is_set():  # handed over before the stop: left queued, unclaimed
         return "skipped"
-    return run_job(database_url, job_id, heartbeat_seconds)
+    return run_job(database_url, job_id, heartbeat_seconds, timeout)
 
 
 def _prepare(database_url: str, object_id: int) -> bool:
@@ -169,14 +169,14 @@ class LocalRunner:
                 self._spare(live)
                 self._pool.shutdown(wait=False)
                 self._pool = self._new_pool()
+            job = (self.settings.database_url, job_id, self.settings.heartbeat_seconds,
+                   self.settings.job_timeout_seconds)
             try:
-                future = self._pool.submit(_run, self.settings.database_url, job_id,
-                                           self.settings.heartbeat_seconds)
+                future = self._pool.submit(_run, *job)
             except BrokenProcessPool:
                 log.warning("local pool broken: starting a new one")
                 self._pool = self._new_pool()
-                future = self._pool.submit(_run, self.settings.database_url, job_id,
-                                           self.settings.heartbeat_seconds)
+                future = self._pool.submit(_run, *job)
             self._inflight[job_id] = future
             pool = self._pool
         future.add_done_callback(lambda f, j=job_id, p=pool: self._done(j, f, p))

@@ -16,6 +16,7 @@ import pytest
 import redis
 from tigrasp_live import PLAN, REDIS_URL, TIGRASP, World, live_server, pg_schema
 
+from cli.worker import MIN_WORKER_LIFETIME
 from db.models import Job
 from db.session import Database
 
@@ -32,17 +33,19 @@ def stack():
         workers: list[subprocess.Popen] = []
         detached: list[int] = []
 
-        def start_worker(in_a_shell: bool = False) -> subprocess.Popen:
-            """A worker process; in_a_shell: started in the background of a shell (`tigrasp worker &`)
-            which prints its pid and stays until its stdin is closed, as a login shell until logout."""
-            command = [TIGRASP, "worker", "--log-level", "WARNING"]
+        def start_worker(in_a_shell: bool = False, *options: str, **settings: str) -> subprocess.Popen:
+            """A worker process (with more command-line options, and TIGRASP_* settings); in_a_shell:
+            started in the background of a shell (`tigrasp worker &`) which prints its pid and stays until
+            its stdin is closed, as a login shell until logout."""
+            command = [TIGRASP, "worker", "--log-level", "WARNING", *options]
             if in_a_shell:
                 shell = subprocess.Popen(["bash", "-c", '"$@" >/dev/null 2>&1 </dev/null & echo $!; read _',
                                           "bash", *command], env=env, stdin=subprocess.PIPE,
                                          stdout=subprocess.PIPE, text=True)
                 detached.append(int(shell.stdout.readline()))
                 return shell
-            proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+            proc = subprocess.Popen(command, env={**env, **settings}, stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.PIPE)
             workers.append(proc)
             return proc
 
@@ -143,3 +146,53 @@ def test_a_worker_outlives_the_shell_that_started_it(stack) -> None:
         assert world.robot.wait(second.id, timeout=180).status == "succeeded"
     finally:
         _stop(pid)
+
+
+def test_a_worker_ends_a_job_past_its_timeout_itself_and_takes_the_next(stack) -> None:
+    """The API's watchdog fails an overdue job in the database, but only the worker can stop computing it:
+    with a 0.5 s timeout each job is ended by its worker (its id in the message), which goes on to the next
+    one (it had planned on, whatever the timeout)."""
+    world, _, start_worker, workers = stack
+    _stop_workers(workers)
+    worker = start_worker(False, TIGRASP_JOB_TIMEOUT_SECONDS="0.5")
+    for _ in range(2):
+        job = world.robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN)
+        final = world.robot.wait(job.id, timeout=120)
+        assert final.status == "failed" and final.error["code"] == "job_timeout"
+        assert f":{worker.pid})" in final.error["message"]
+    _stop_workers(workers)
+
+
+def _spawned(parent: psutil.Process) -> set[int]:
+    """The pids of a process's live multiprocessing workers (not its resource tracker)."""
+    pids = set()
+    for child in parent.children():
+        try:
+            if child.status() != psutil.STATUS_ZOMBIE and "spawn_main" in " ".join(child.cmdline()):
+                pids.add(child.pid)
+        except psutil.Error:  # gone, or a zombie, as we looked
+            continue
+    return pids
+
+
+def test_a_worker_of_several_that_dies_is_replaced(stack) -> None:
+    """`tigrasp worker --concurrency 2`: a worker killed (or gone out of a stuck job) after its start-up is
+    replaced, so the capacity holds; the replacement takes jobs."""
+    world, _, start_worker, workers = stack
+    _stop_workers(workers)
+    parent = psutil.Process(start_worker(False, "--concurrency", "2").pid)
+    deadline = time.monotonic() + 60
+    while len(_spawned(parent)) < 2:
+        assert time.monotonic() < deadline, "the workers did not start"
+        time.sleep(0.2)
+    first = _spawned(parent)
+    time.sleep(MIN_WORKER_LIFETIME + 0.5)  # a worker that dies sooner failed to start: it is not replaced
+    os.kill(min(first), signal.SIGKILL)
+    while not _spawned(parent) - first:
+        assert time.monotonic() < deadline + 30, "no worker replaced the killed one"
+        time.sleep(0.2)
+    assert len(_spawned(parent)) == 2
+    for _ in range(2):
+        job = world.robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN)
+        assert world.robot.wait(job.id, timeout=180).status == "succeeded"
+    _stop_workers(workers)
