@@ -4,7 +4,11 @@ command with a message that says what to give instead, before any work is done."
 from __future__ import annotations
 
 import argparse
+import sys
+from collections.abc import Callable
 from pathlib import Path
+
+from bench.errors import DatasetError
 
 
 def dataset_folder(value: str) -> Path:
@@ -57,16 +61,26 @@ def check_parser(description: str) -> argparse.ArgumentParser:
     return parser
 
 
+def run_check(main: Callable[[], object]) -> None:
+    """Run a scripts/ check's main: a DatasetError (a bad dataset folder, an unknown --objects name) is one
+    line on stderr and exit status 2, as from tigrasp."""
+    try:
+        main()
+    except DatasetError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 def pick_objects(objects: list, names: list[str] | None, what: str = "objects") -> list:
     """The objects (DatasetObject-like, with .name) whose names are given, all of them when none is;
-    SystemExit naming the unknown names and the choices."""
+    DatasetError (exit status 2, as for any bad option) naming the unknown names and the choices."""
     if not names:
         return objects
     known = {o.name for o in objects}
     unknown = [n for n in names if n not in known]
     if unknown:
-        raise SystemExit(f"not {what} of the dataset: {', '.join(unknown)}; choose from "
-                         f"{', '.join(sorted(known))}")
+        raise DatasetError(f"not {what} of the dataset: {', '.join(unknown)}; choose from "
+                           f"{', '.join(sorted(known))}")
     return [o for o in objects if o.name in set(names)]
 
 

@@ -2,5 +2,5 @@
 
 
 class DatasetError(ValueError):
-    """A dataset folder that does not follow its README's format; the message names the file and what to
-    fix. The command lines answer it with exit code 2."""
+    """A dataset folder that does not follow its README's format (the message names the file and what to
+    fix), or an object asked for that it does not hold. The command lines answer it with exit code 2."""

@@ -27,6 +27,7 @@ from bench.arguments import (
     withheld_with_more_views,
 )
 from bench.dataset import DEFAULT_DATASET
+from bench.errors import DatasetError
 from bench.grasps import summarise
 from bench.procedural import CLASSES
 from bench.report import pct, write_report
@@ -183,7 +184,7 @@ def load_references(dataset: Path, counts: dict[str, int]) -> dict:
     named = by_name(load_dataset(dataset))
     missing = [REFERENCES[c] for c in CLASSES if counts[c] and REFERENCES[c] not in named]
     if missing:
-        raise SystemExit(f"the dataset {dataset} lacks the class reference(s) {', '.join(missing)}")
+        raise DatasetError(f"the dataset {dataset} lacks the class reference(s) {', '.join(missing)}")
     return {c: prepare(named[REFERENCES[c]]) for c in CLASSES if counts[c]}
 
 

@@ -18,6 +18,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from bench.arguments import dataset_folder, output_file, pick_objects
+from bench.errors import DatasetError
 from bench.report import write_report
 
 DEFAULT_LEVELS = "1,4,16"
@@ -120,8 +121,8 @@ def run(args: argparse.Namespace) -> int:
     tasks = sorted({t for o in objects if o.role == "reference" and o.category == target.category
                     for t in o.tasks})
     if args.task not in tasks:
-        raise SystemExit(f"no {target.category} reference has the task {args.task!r}; choose from "
-                         f"{', '.join(tasks) or 'none (the class has no reference)'}")
+        raise DatasetError(f"no {target.category} reference has the task {args.task!r}; choose from "
+                           f"{', '.join(tasks) or 'none (the class has no reference)'}")
     view = target.views()[0]
     params = {"support_plane": view.support_plane.tolist(), "viewpoint": view.viewpoint.tolist()}
     levels = [int(n) for n in args.clients.split(",")]

@@ -92,7 +92,7 @@ def check_arguments(args: argparse.Namespace) -> str | None:
             values = []
         if not values or not all(ok(v) for v in values):
             return f"{flag} must be comma-separated {what}, got {text!r}"
-    for attr, low in (("requests", 0), ("workers", 1), ("concurrency", 1), ("seed", 0)):
+    for attr, low in (("requests", 0), ("workers", 1), ("concurrency", 1), ("seed", 0), ("trials", 1)):
         value = getattr(args, attr, None)
         if isinstance(value, int) and value < low:
             return f"--{attr} must be at least {low}, got {value}"

@@ -24,7 +24,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from bench.arguments import check_parser
+from bench.arguments import check_parser, run_check
 from bench.cases import test_cases
 from bench.dataset import View, load_dataset, part_success
 from bench.tabletop import with_table
@@ -131,4 +131,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_check(main)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bench.arguments import check_parser
+from bench.arguments import check_parser, run_check
 from bench.cases import test_cases, view_params
 from bench.dataset import View, load_dataset
 from bench.grasps import plan_view
@@ -91,4 +91,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_check(main)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bench.arguments import add_objects, check_parser, pick_objects
+from bench.arguments import add_objects, check_parser, pick_objects, run_check
 from bench.cases import with_neighbour
 from bench.dataset import by_name, load_dataset
 from pipeline.cloud import CloudError, check_view
@@ -61,4 +61,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_check(main)

@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from bench.arguments import add_objects, check_parser, pick_objects
+from bench.arguments import add_objects, check_parser, pick_objects, run_check
 from bench.cases import view_params
 from bench.dataset import View, chamfer_mm, load_dataset
 from pipeline.cloud import Cloud
@@ -63,4 +63,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_check(main)

@@ -18,7 +18,7 @@ import tempfile
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from bench.arguments import check_parser
+from bench.arguments import check_parser, run_check
 from bench.dataset import View, load_dataset
 from bench.tabletop import with_table
 from pipeline.table import find_table
@@ -76,4 +76,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_check(main)

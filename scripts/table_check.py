@@ -33,7 +33,7 @@ from dataclasses import replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from bench.arguments import check_parser
+from bench.arguments import check_parser, run_check
 from bench.cases import test_cases, view_params
 from bench.dataset import View, load_dataset, part_success
 from bench.tabletop import with_table
@@ -130,4 +130,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_check(main)

@@ -92,8 +92,6 @@ def run(args: argparse.Namespace) -> int:
     from bench.dataset import by_name, load_dataset
     from sim.trial import run_trial
 
-    if args.trials < 1:
-        raise SystemExit("--trials must be at least 1")
     objects = by_name(load_dataset(args.dataset))
     tests = pick_objects([o for o in objects.values() if o.role == "test" and o.reference in objects],
                          args.objects, "test objects")

@@ -16,6 +16,7 @@ from cli import main
     (["eval", "grasps", "--transfer", "magic"], "invalid choice: 'magic'"),
     (["bench", "pipeline", "--dataset", "/nonexistent"], "not a dataset folder"),
     (["sim", "--gripper", "robotiq"], "invalid choice: 'robotiq'"),
+    (["sim", "--trials", "0"], "--trials must be at least 1"),
     (["eval", "grasps", "--k-u", "2"], "--k-u must be in [0, 1]"),
     (["eval", "grasps", "--epsilon", "1"], "--epsilon must be in [0, 1)"),
     (["eval", "grasps", "--k-u-sweep", "a,b"], "--k-u-sweep must be comma-separated numbers"),
@@ -50,23 +51,24 @@ def test_withheld_cameras_and_more_views_are_refused_together(command, tmp_path,
 
 
 @pytest.mark.parametrize("argv", [["eval", "transfer"], ["bench", "reconstruct"], ["sim"]])
-def test_unknown_objects_are_named_with_the_choices(argv, tmp_path):
-    with pytest.raises(SystemExit) as stop:
-        main([*argv, "--objects", "ycb_999_nothing", "--out", str(tmp_path / "out.json")])
-    assert "ycb_999_nothing" in str(stop.value.code) and "ycb_021_bleach_cleanser" in str(stop.value.code)
+def test_unknown_objects_are_named_with_the_choices(argv, tmp_path, capsys):
+    """Exit status 2, as for any bad option (it was 1, a failure of the run)."""
+    assert main([*argv, "--objects", "ycb_999_nothing", "--out", str(tmp_path / "out.json")]) == 2
+    said = capsys.readouterr().err
+    assert "ycb_999_nothing" in said and "ycb_021_bleach_cleanser" in said
     assert not (tmp_path / "out.json").exists()
 
 
-def test_objects_are_named_with_spaces_or_commas(tmp_path):
+def test_objects_are_named_with_spaces_or_commas(tmp_path, capsys):
     parser = argparse.ArgumentParser()
     add_objects(parser, "test objects")
     assert parser.parse_args(["--objects", "ycb_014_lemon,ycb_017_orange", "ycb_025_mug"]).objects == [
         "ycb_014_lemon", "ycb_017_orange", "ycb_025_mug"]
     assert parser.parse_args([]).objects is None
-    with pytest.raises(SystemExit) as stop:  # the list reaches the command whole: both names are checked
-        main(["eval", "transfer", "--objects", "ycb_014_lemon,ycb_999_nothing",
-              "--out", str(tmp_path / "o.json")])
-    assert str(stop.value.code).startswith("not test objects of the dataset: ycb_999_nothing; choose from")
+    # the list reaches the command whole: both names are checked
+    assert main(["eval", "transfer", "--objects", "ycb_014_lemon,ycb_999_nothing",
+                 "--out", str(tmp_path / "o.json")]) == 2
+    assert capsys.readouterr().err.startswith("error: not test objects of the dataset: ycb_999_nothing;")
 
 
 @pytest.mark.parametrize("argv", [["eval", "grasps"], ["bench", "pipeline"], ["sim"], ["bench", "service"]])
@@ -96,7 +98,6 @@ def test_a_writable_output_is_left_as_it_was(tmp_path):
     (["--task", "juggle"], "choose from handover, open, pour"),
     (["--object", "ycb_026_sponge"], "the class has no reference"),
 ])
-def test_the_service_benchmark_names_a_wrong_object_or_task(argv, says):
-    with pytest.raises(SystemExit) as stop:
-        main(["bench", "service", *argv])
-    assert says in str(stop.value.code)
+def test_the_service_benchmark_names_a_wrong_object_or_task(argv, says, capsys):
+    assert main(["bench", "service", *argv]) == 2
+    assert says in capsys.readouterr().err
