@@ -202,7 +202,7 @@ class TigraspClient:
         response = self._request(
             "POST", "/v1/grasp-requests", retry=True, headers=headers, params=query,
             timeout=self.timeout + (wait or 0.0),
-            files={"cloud": ("cloud.npy", _npy_bytes(np.asarray(cloud)), "application/octet-stream"),
+            files={"cloud": ("cloud.npy", _npy_bytes(cloud), "application/octet-stream"),
                    "request": (None, json.dumps(request, default=_plain), "application/json")},
         )
         body = response.json()
@@ -341,9 +341,18 @@ def _plain(value: Any) -> Any:
     raise TypeError(f"{type(value).__name__} is not JSON: send numbers, lists or numpy arrays")
 
 
-def _npy_bytes(array: np.ndarray) -> bytes:
+def _npy_bytes(array: Any) -> bytes:
+    """A cloud (an array, or what np.asarray takes) as ``.npy`` bytes. A masked array with masked points is
+    refused (ValueError): its masked entries hold whatever the data had there (often zeros: points at the
+    origin), and would be sent as points."""
+    if np.ma.isMaskedArray(array):
+        masked = np.ma.getmaskarray(array).reshape(len(array), -1).any(axis=1)
+        if masked.any():
+            raise ValueError(f"the cloud is a masked array with {int(masked.sum())} masked points: send the "
+                             "others (cloud[~np.ma.getmaskarray(cloud).any(axis=1)]); if it holds several "
+                             "views, count their points again")
     buffer = io.BytesIO()
-    np.save(buffer, np.ascontiguousarray(array), allow_pickle=False)
+    np.save(buffer, np.ascontiguousarray(np.ma.getdata(array)), allow_pickle=False)
     return buffer.getvalue()
 
 

@@ -121,3 +121,19 @@ def test_wait_asks_again_until_its_timeout_when_the_api_is_away() -> None:
     with pytest.raises(httpx.ConnectError):
         away.wait(1, timeout=5.0)
     assert 5.0 <= time.monotonic() - start < 10.0
+
+
+def test_a_masked_cloud_is_refused_before_it_is_sent(world: World) -> None:
+    """np.asarray drops a mask: the masked points (zeros here, as a depth camera's invalid pixels often are)
+    went to the server as points at the origin. They are now refused by the client, saying what to send;
+    a masked array with nothing masked goes as its data."""
+    cloud = np.ma.masked_array(world.cloud.copy(), mask=np.zeros(world.cloud.shape, bool))
+    cloud[:10] = np.ma.masked
+    cloud.data[:10] = 0.0
+    with pytest.raises(ValueError, match="10 masked points"):
+        world.robot.request_grasps(cloud, "pour", object_id=world.object.id, params=PLAN)
+    with pytest.raises(ValueError, match="masked points"):
+        world.admin.upload_object(cloud, "masked", "bottle")
+    whole = np.ma.masked_array(world.cloud, mask=False)
+    job = world.robot.request_grasps(whole, "pour", object_id=world.object.id, params=PLAN, wait=30)
+    assert world.robot.wait(job.id, timeout=180).status == "succeeded"
