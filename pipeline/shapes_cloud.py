@@ -51,8 +51,9 @@ def mesh_from_cloud(points: np.ndarray, normals: np.ndarray | None = None,
     except RuntimeError as exc:
         raise failed from exc
     density = np.asarray(density)
-    if len(density):
-        mesh.remove_vertices_by_mask(density < np.quantile(density, 0.02))
+    if len(density):  # the least supported surface, unless points back it (as on a scan's sparser side)
+        low = density < np.quantile(density, 0.02)
+        mesh.remove_vertices_by_mask(low & beyond_local_reach(tree, points, np.asarray(mesh.vertices)))
     vertices, faces = np.asarray(mesh.vertices, float), np.asarray(mesh.triangles, np.int64)
     faces = faces[backed_components(tree, spacing, vertices, faces)]
     if len(faces) == 0:
@@ -147,8 +148,24 @@ def unbacked_area(tree: cKDTree, spacing: float, vertices: np.ndarray,
 
 def far_faces(tree: cKDTree, spacing: float, vertices: np.ndarray,
               faces: np.ndarray) -> tuple[np.ndarray, float]:
-    """(F,) bool: the faces (by their centroids) further than ``reach`` from every point of the cloud they
-    were made from (tree: its KD-tree; spacing: its median nearest-neighbour distance, metres), and reach
-    (metres): three point spacings, at least 3 mm."""
-    reach = max(3.0 * spacing, 0.003)
+    """(F,) bool: the faces (by their centroids) beyond cloud_reach of every point of the cloud they were made
+    from (tree: its KD-tree; spacing: its median nearest-neighbour distance, metres), and that reach."""
+    reach = float(cloud_reach(spacing))
     return tree.query(vertices[faces].mean(axis=1), distance_upper_bound=reach)[0] > reach, reach
+
+
+def cloud_reach(spacing: float | np.ndarray) -> float | np.ndarray:
+    """How far (metres) surface made from a cloud of ``spacing`` (metres, one or per point) may lie from its
+    points and still be backed by them: three spacings, at least 3 mm."""
+    return np.maximum(3.0 * np.asarray(spacing, float), 0.003)
+
+
+def beyond_local_reach(tree: cKDTree, points: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """(Q,) bool: the query points (Q, 3) further from their nearest cloud point than cloud_reach of the
+    spacing there (the mean nearest-neighbour distance over that point and its 8 nearest neighbours): a scan
+    denser on one side (that saw the top more) backs its sparse side as far apart as its points are there.
+    points (N, 3) metres; tree: their KD-tree."""
+    distance, neighbour = tree.query(points, k=min(9, len(points)))
+    local = distance[:, 1][neighbour].mean(axis=1) if len(points) > 1 else np.zeros(len(points))
+    gap, nearest = tree.query(query)
+    return gap > cloud_reach(local)[nearest]

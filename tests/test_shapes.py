@@ -430,3 +430,17 @@ def test_a_mesh_of_many_slivers_is_refined_within_the_stored_budget():
     assert (np.sort(edge_lengths(vertices, faces), axis=1)[:, 1] <= max_edge_length(vertices, faces)).all()
     assert stored.is_watertight and abs(stored.volume / cylinder.volume - 1) < 1e-6
     np.testing.assert_allclose(vertices[:len(cylinder.vertices)], cylinder.vertices, atol=1e-7)  # float32
+
+
+def test_a_cloud_sparser_on_one_side_is_meshed_whole():
+    """A scan that saw the top of a capsule 16 times denser than its bottom: the least supported Poisson
+    surface was cut by a density threshold for the whole cloud, which fell on the sparse bottom (12 % of the
+    area lost in holes); it is cut now only where no point backs it (under 1 % lost)."""
+    capsule = trimesh.creation.capsule(height=0.1, radius=0.03)
+    points, face = trimesh.sample.sample_surface(capsule, 30_000, seed=1)
+    below = points[:, 2] < np.median(points[:, 2])
+    keep = ~below | (np.arange(len(points)) % 16 == 0)
+    cloud = np.hstack([points[keep], capsule.face_normals[face[keep]]])
+    vertices, faces, source = load_object(_npy(cloud))
+    assert source == "cloud"
+    assert mesh_area(vertices, faces) == pytest.approx(capsule.area, rel=0.02)
