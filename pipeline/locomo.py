@@ -19,11 +19,19 @@ import time
 from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from pipeline.baselines import Frame
 from pipeline.cloud_clean import scene_frame
 from pipeline.collision import blocked_pairs, hits_points, table_free
+from pipeline.contacts import (
+    antipodal_pairs,
+    contact_likelihood,
+    distinct_pairs,
+    duplicates,
+    grasp_rotations,
+    thin_candidates,
+    zero_moment_shift,
+)
 from pipeline.grippers import Gripper
 
 
@@ -99,126 +107,6 @@ class GraspSet:
 
 
 # ----------------------------------------------------------------------------------------------------------
-# contact quality
-# ----------------------------------------------------------------------------------------------------------
-
-def zero_moment_shift(surface: np.ndarray, centres: np.ndarray, radius: float) -> np.ndarray:
-    """z_i = mean of the surface points within ``radius`` of centre i, minus centre i. (K, 3).
-
-    surface: (M, 3) points sampling the object's surface; centres: (K, 3). A flat patch gives z = 0; curvature
-    shifts the mean along the normal, an edge or a thin part shifts it sideways.
-    """
-    neighbours = cKDTree(surface).query_ball_point(centres, radius)
-    counts = np.fromiter((len(n) for n in neighbours), np.int64, len(centres))
-    flat = np.fromiter((i for n in neighbours for i in n), np.int64, int(counts.sum()))
-    owner = np.repeat(np.arange(len(centres)), counts)
-    sums = np.stack([np.bincount(owner, surface[flat, a], len(centres)) for a in range(3)], axis=1)
-    means = np.where(counts[:, None] > 0, sums / np.maximum(counts, 1)[:, None], centres)
-    return means - centres
-
-
-def contact_likelihood(shift: np.ndarray, sigma: float) -> np.ndarray:
-    """l_i = exp(-|z_i|^2 / 2 sigma^2), (K,) in (0, 1], for zero-moment shifts (K, 3)."""
-    return np.exp(-np.einsum("ki,ki->k", shift, shift) / (2.0 * sigma**2))
-
-
-# ----------------------------------------------------------------------------------------------------------
-# candidates
-# ----------------------------------------------------------------------------------------------------------
-
-def thin_candidates(points: np.ndarray, spacing: float, max_count: int) -> np.ndarray:
-    """Indices (sorted) of points (N, 3) thinned to one per voxel of ``spacing`` metres; the voxel grows until
-    at most ``max_count`` remain. The point kept in a voxel is its first; deterministic."""
-    if len(points) <= 1:
-        return np.arange(len(points))
-    voxel = spacing
-    while True:
-        keys = np.floor((points - points.min(axis=0)) / voxel).astype(np.int64)
-        dims = keys.max(axis=0) + 1
-        flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
-        _, first = np.unique(flat, return_index=True)
-        if len(first) <= max_count:
-            return np.sort(first)
-        voxel *= 1.05 * np.sqrt(len(first) / max_count)  # a surface's count falls as the voxel's area
-
-
-def antipodal_pairs(points: np.ndarray, normals: np.ndarray, min_width: float, max_width: float,
-                    friction_angle: float) -> tuple[np.ndarray, np.ndarray]:
-    """Index pairs (P, 2) and widths (P,) of antipodal contacts within [min_width, max_width] metres.
-
-    points, normals: (K, 3), outward unit normals. With axis a = (p_j - p_i) / |p_j - p_i|, the pair is kept
-    when n_i . a <= -cos(friction_angle) and n_j . a >= cos(friction_angle): both normals within the friction
-    cone about the line of closing. Each unordered pair appears once (i < j).
-    """
-    if len(points) < 2:
-        return np.zeros((0, 2), np.int64), np.zeros(0)
-    pairs = cKDTree(points).query_pairs(max_width, output_type="ndarray").astype(np.int64)
-    if len(pairs) == 0:
-        return pairs.reshape(0, 2), np.zeros(0)
-    d = points[pairs[:, 1]] - points[pairs[:, 0]]
-    width = np.linalg.norm(d, axis=1)
-    axis = d / np.maximum(width, 1e-12)[:, None]
-    cos = np.cos(np.radians(friction_angle))
-    keep = ((width >= min_width)
-            & (np.einsum("pi,pi->p", normals[pairs[:, 0]], axis) <= -cos)
-            & (np.einsum("pi,pi->p", normals[pairs[:, 1]], axis) >= cos))
-    return pairs[keep], width[keep]
-
-
-def grasp_rotations(closing: np.ndarray, n_angles: int) -> np.ndarray:
-    """Rotations (P, A, 3, 3) with columns [approach x, closing y, z = x × y], approaches sampled every
-    360 / A degrees about each unit closing axis (P, 3). Proper rotations (det = +1)."""
-    y = closing / np.linalg.norm(closing, axis=1, keepdims=True)
-    helper = np.where((np.abs(y[:, 2]) < 0.9)[:, None], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
-    b1 = np.cross(y, helper)
-    b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
-    b2 = np.cross(y, b1)
-    theta = 2.0 * np.pi * np.arange(n_angles) / n_angles
-    x = np.cos(theta)[None, :, None] * b1[:, None] + np.sin(theta)[None, :, None] * b2[:, None]
-    yy = np.broadcast_to(y[:, None], x.shape)
-    return np.stack([x, yy, np.cross(x, yy)], axis=-1)
-
-
-# ----------------------------------------------------------------------------------------------------------
-# ranking and suppression
-# ----------------------------------------------------------------------------------------------------------
-
-def distinct_pairs(centres: np.ndarray, axes: np.ndarray, score: np.ndarray, cell: float,
-                   per_cell: int = 1) -> np.ndarray:
-    """Indices of contact pairs, keeping the ``per_cell`` best pairs per cell of ``cell`` metres of the grasp
-    centre (P, 3) and per direction bin (about 20 degrees) of the unit axis (P, 3) up to sign: neighbouring
-    candidates give near-identical grasps, with much the same collisions. Each cell's best come first, in
-    score order, then each cell's second best, and so on: a budget of collision checks reaches every cell
-    before it spends anything on a cell's alternatives."""
-    order = np.argsort(-score, kind="stable")
-    sign = np.sign(axes[np.arange(len(axes)), np.argmax(np.abs(axes), axis=1)])
-    keys = np.concatenate([np.floor((centres - centres.min(axis=0)) / cell),
-                           np.round(3.0 * sign[:, None] * axes) + 3], axis=1).astype(np.int64)
-    dims = keys.max(axis=0) + 1
-    flat = np.ravel_multi_index(keys.T, dims)[order]
-    grouped = np.argsort(flat, kind="stable")  # each cell's pairs together, best first
-    starts = np.flatnonzero(np.r_[True, flat[grouped][1:] != flat[grouped][:-1]])
-    rank = np.empty(len(flat), np.int64)
-    rank[grouped] = np.arange(len(flat)) - np.repeat(starts, np.diff(np.r_[starts, len(flat)]))
-    kept = np.flatnonzero(rank < per_cell)  # positions in score order
-    return order[kept[np.argsort(rank[kept], kind="stable")]]
-
-
-def duplicates(positions: np.ndarray, rotations: np.ndarray, kept_positions: np.ndarray,
-               kept_rotations: np.ndarray, distance: float, angle: float) -> np.ndarray:
-    """(G,) True where a grasp (G, 3), (G, 3, 3) repeats a kept one (K, 3), (K, 3, 3): centre within
-    ``distance``, approach within ``angle`` degrees and closing axis within ``angle`` up to sign (a parallel
-    jaw is symmetric, so the same pair seen from its other end is the same grasp)."""
-    if len(kept_positions) == 0:
-        return np.zeros(len(positions), bool)
-    cos = np.cos(np.radians(angle))
-    near = np.linalg.norm(positions[:, None] - kept_positions[None], axis=2) < distance
-    same_approach = rotations[:, :, 0] @ kept_rotations[:, :, 0].T > cos
-    same_closing = np.abs(rotations[:, :, 1] @ kept_rotations[:, :, 1].T) > cos
-    return (near & same_approach & same_closing).any(axis=1)
-
-
-# ----------------------------------------------------------------------------------------------------------
 # the planner
 # ----------------------------------------------------------------------------------------------------------
 
@@ -277,16 +165,20 @@ def scored_pairs(surface: np.ndarray, normals: np.ndarray, candidates: np.ndarra
 
 
 def free_grasps(pairs: Pairs, above: np.ndarray, gripper: Gripper, obstacles: np.ndarray, inward: np.ndarray,
-                max_grasps: int, p: LocomoParams, diag: dict) -> tuple[list[int], np.ndarray]:
+                max_grasps: int, p: LocomoParams, diag: dict,
+                dense: np.ndarray | None = None) -> tuple[list[int], np.ndarray]:
     """The best collision-free, mutually distinct poses, best score first: (pair index per grasp, rotations
     (G, 3, 3)).
 
     pairs are in the order to check them (distinct_pairs'); above: (P, A) poses clear of the support plane;
+    obstacles: (K, 3) the thinned collision points every pose is screened with, by the inflated boxes;
+    dense: (D, 3) all of them (None: obstacles), none of which may lie inside a kept pose's bare boxes;
     inward: (P, 3) unit directions towards the object's middle (a pair's angles are tried from the outside
     in). Counts go into diag.
     """
     centres, openings = pairs.centres, gripper.opening(pairs.width)
     boxes = gripper.boxes(openings, p.approach_sweep, p.collision_margin)
+    bare = gripper.boxes(openings, p.approach_sweep)
     kept_pair: list[int] = []
     kept_rot = np.zeros((0, 3, 3))
     n_cloud = n_checked = n_blocked = 0
@@ -309,13 +201,20 @@ def free_grasps(pairs: Pairs, above: np.ndarray, gripper: Gripper, obstacles: np
         alignment = np.einsum("paj,pj->pa", rot[..., 0], inward[sl])
         for q in np.flatnonzero(free.any(axis=1)):  # best pair first, greedy suppression
             for angle in np.argsort(-alignment[q]):
-                if free[q, angle] and not duplicates(centres[[start + q]], rot[q, angle][None],
-                                                     centres[kept_pair], kept_rot, p.nms_distance,
-                                                     p.nms_angle)[0]:
-                    kept_pair.append(start + q)
-                    kept_rot = np.concatenate([kept_rot, rot[q, angle][None]])
-                    if len(kept_pair) == max_grasps:
-                        break
+                if not free[q, angle] or duplicates(centres[[start + q]], rot[q, angle][None],
+                                                    centres[kept_pair], kept_rot, p.nms_distance,
+                                                    p.nms_angle)[0]:
+                    continue
+                # the thinned points are a few millimetres apart, so a box can clip the surface between
+                # them by more than the margin: a pose is kept only once no point at all lies in the hand
+                if dense is not None and hits_points(rot[q, angle][None], centres[[start + q]],
+                                                     bare[[start + q]], dense)[0]:
+                    n_cloud += 1
+                    continue
+                kept_pair.append(start + q)
+                kept_rot = np.concatenate([kept_rot, rot[q, angle][None]])
+                if len(kept_pair) == max_grasps:
+                    break
             if len(kept_pair) == max_grasps:
                 break
         if len(kept_pair) == max_grasps:
@@ -334,6 +233,52 @@ def _stroke_note(widths: np.ndarray, gripper: Gripper) -> str:
     return (f"; the part is about as wide as the {gripper.name}'s {1000 * gripper.max_width:.0f} mm stroke "
             f"(contacts {1000 * widths.min():.0f}-{1000 * widths.max():.0f} mm apart), so the open fingers "
             "cannot pass around it: a gripper with a wider stroke may reach it")
+
+
+def _table_note(pairs: Pairs, plane: np.ndarray | None, gripper: Gripper, p: LocomoParams) -> str:
+    """What to add to 'every approach comes near the support plane' [nx, ny, nz, d] when it is plain why no
+    pose fits: every pair's centre lies lower than the fingertips reach below a grasp's centre from straight
+    above (half the pad, collision_margin, table_margin), a part lying flat or smaller than the pad; or every
+    pair closes across the plane (its axis within 45 degrees of the normal), one finger under the object,
+    the part being wider than the stroke every other way."""
+    if plane is None or len(pairs) == 0:
+        return ""
+    n = plane[:3] / np.linalg.norm(plane[:3])
+    highest = float((pairs.centres @ n).max() + plane[3] / np.linalg.norm(plane[:3]))
+    reach = gripper.tip + p.collision_margin + p.table_margin
+    if highest < reach:
+        return (f"; the contacts lie at most {1000 * highest:.0f} mm above it, and the {gripper.name}'s "
+                f"fingertips reach {1000 * reach:.0f} mm below the contacts even from straight above (half "
+                f"the {1000 * gripper.pad_length:.0f} mm pad, the collision margin and table_margin): the "
+                "part is too low on the support plane, or too small, for the fingers to close on it")
+    if (np.abs(pairs.axis @ n) > np.cos(np.radians(45.0))).all():
+        return (f"; every pair closes across the support plane, one finger under the object: the part is "
+                f"wider than the {gripper.name}'s {1000 * gripper.max_width:.0f} mm stroke in every other "
+                "direction, and a gripper with a wider stroke may reach it")
+    return ""
+
+
+def _no_pair_reason(points: np.ndarray, normals: np.ndarray, gripper: Gripper, p: LocomoParams) -> str:
+    """Why the region's contact candidates (K, 3), with unit normals (K, 3), hold no pair for the stroke:
+    facing pairs that are all too wide (an object wider than the stroke: another gripper may do), too close
+    (a sheet thinner than min_width), or none at all (a region on one side of the part: no gripper can)."""
+    if len(points) < 2:
+        return ("the region holds a single contact candidate (it is smaller than the candidate spacing): a "
+                "parallel-jaw grasp needs two facing contacts in it")
+    reach = float(np.linalg.norm(np.ptp(points, axis=0))) + 1e-6
+    _, width = antipodal_pairs(points, normals, 0.0, reach, p.friction_angle)
+    usable = 1000 * (gripper.max_width - 2.0 * p.collision_margin - 1e-3)
+    stroke = f"the {gripper.name}'s {1000 * gripper.max_width:.0f} mm stroke"
+    if (width >= p.min_width).any():
+        return (f"no antipodal pair of contacts in the region fits {stroke}: the nearest facing contacts are "
+                f"{1000 * width[width >= p.min_width].min():.0f} mm apart, more than the {usable:.0f} mm it "
+                "leaves within the fingers' margins; a gripper with a wider stroke may reach them")
+    if len(width):
+        return (f"no antipodal pair of contacts in the region fits {stroke}: the facing contacts are under "
+                f"{1000 * p.min_width:.0f} mm apart (min_width), too thin a part to grasp")
+    return (f"no two contacts in the region face each other (normals within {p.friction_angle:.0f} degrees "
+            "of the line between them), whatever the stroke: the region covers one side of the part only, "
+            "so no parallel-jaw grasp has both contacts in it")
 
 
 def plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper: Gripper, observed: np.ndarray,
@@ -377,8 +322,8 @@ def _plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper:
     pairs = scored_pairs(surface, normals, candidates, gripper, utility, support, p)
     diag.update(n_candidates=int(len(candidates)), n_pairs=len(pairs))
     if len(pairs) == 0:
-        return GraspSet.empty(f"no antipodal pair of contacts in the region fits the {gripper.name}'s "
-                              f"{1000 * gripper.max_width:.0f} mm stroke", "no_antipodal_pairs", diag)
+        return GraspSet.empty(_no_pair_reason(surface[candidates], normals[candidates], gripper, p),
+                              "no_antipodal_pairs", diag)
 
     pairs = pairs.take(distinct_pairs(pairs.centres, pairs.axis, pairs.score, p.nms_distance / 2,
                                       p.pairs_per_cell))
@@ -393,17 +338,18 @@ def _plan(surface: np.ndarray, normals: np.ndarray, region: np.ndarray, gripper:
                 n_poses=int(above[usable].sum()))
     if len(usable) == 0:
         return GraspSet.empty(f"every approach to the {len(pairs)} antipodal contact pairs comes within "
-                              f"{1000 * p.table_margin:.0f} mm of the support plane (table_margin)",
-                              "all_colliding", diag)
+                              f"{1000 * p.table_margin:.0f} mm of the support plane (table_margin)"
+                              + _table_note(pairs, plane, gripper, p), "all_colliding", diag)
     pairs, above = pairs.take(usable), above[usable]
     inward = surface.mean(axis=0) - pairs.centres
     inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-9)
     # what the palm and fingers must not touch: the observed points and the reconstructed surface, thinned
-    # together (they overlap on the seen side) to at most half the thickness of an inflated finger
-    obstacles = np.concatenate([observed, surface])
+    # together (they overlap on the seen side) to at most half the thickness of an inflated finger to screen
+    # the poses; all of them must lie outside the hand of a pose kept
+    dense = np.concatenate([observed, surface])
     spacing = min(p.obstacle_spacing, 0.5 * gripper.finger_thickness + p.collision_margin)
-    obstacles = obstacles[thin_candidates(obstacles, spacing, len(obstacles))]
-    kept, rotations = free_grasps(pairs, above, gripper, obstacles, inward, max_grasps, p, diag)
+    obstacles = dense[thin_candidates(dense, spacing, len(dense))]
+    kept, rotations = free_grasps(pairs, above, gripper, obstacles, inward, max_grasps, p, diag, dense)
     diag["seconds"] = time.perf_counter() - t0
     if not kept:
         reason = (f"every one of the {diag['n_checked']} checked grasp poses collides with the observed "

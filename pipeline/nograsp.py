@@ -30,6 +30,12 @@ SEEN_RADIUS = 0.01
 FREE_MARGIN = 0.004  # metres in front of the observed surface that count as seen empty
 HIDDEN_HINT = ("so the task's part may be hidden from the camera: observe it from another side "
                "(stats.suggested_viewpoint, when the request gave its viewpoint)")
+# with the camera known and no viewpoint to suggest (nextview.suggest_viewpoint: the best view of the part is
+# about the present one, or the part sits at the object's middle), pointing at stats.suggested_viewpoint
+# would send a robot looking for a null
+UNREACHABLE_HINT = ("so the task's part may be hidden from the camera, and no other viewpoint would show "
+                    "more of it (stats.suggested_viewpoint is null): it may face the support plane or lie "
+                    "inside the object")
 
 
 @dataclass
@@ -115,7 +121,9 @@ def explain(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarray,
     view = None
     if part is not None and params.camera is not None:
         view = suggest_viewpoint(where.vertices, where.values, part, where.seen, params.camera, params.up)
-    return NoGrasp(_reason(grasps, params, recon, u, part is not None), part is not None,
+    hint = None if part is None else UNREACHABLE_HINT if params.camera is not None and view is None \
+        else HIDDEN_HINT
+    return NoGrasp(_reason(grasps, params, recon, u, hint), part is not None,
                    None if view is None else view.tolist(), unseen)
 
 
@@ -138,16 +146,16 @@ def _reconstruction_part(grasps: GraspSet, params: PlanParams, recon: Surface, u
     return region if region.any() and recon.seen[region].mean() < UNSEEN_REGION else None
 
 
-def _reason(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarray, hidden: bool) -> str:
-    """The planner's reason, and what to try."""
+def _reason(grasps: GraspSet, params: PlanParams, recon: Surface, u: np.ndarray, hidden: str | None) -> str:
+    """The planner's reason, and what to try; hidden: None, or what to say of a part out of sight."""
     if grasps.reason_code == "empty_region":
         weight, name = _weight(params, recon, u)
         where = " on the observed points" if params.region == "observed" else ""
         text = (f"the graspable region is empty: the largest {name}{where} is {float(weight.max()):.2f}, not "
                 f"above epsilon = {params.epsilon}")
         if hidden:
-            return f"{text}; the highest values lie on surface the camera did not see, {HIDDEN_HINT}"
+            return f"{text}; the highest values lie on surface the camera did not see, {hidden}"
         return f"{text}; lower epsilon (or k_u), or observe the task's part of the object"
     if hidden:  # the reconstruction there is a smooth guess, not the part
-        return f"{grasps.reason}; the task's part lies mostly where the camera did not see, {HIDDEN_HINT}"
+        return f"{grasps.reason}; the task's part lies mostly where the camera did not see, {hidden}"
     return grasps.reason
