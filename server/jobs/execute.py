@@ -49,6 +49,13 @@ class JobFailure(Exception):
         self.code = code
 
 
+class JobTimedOut(BaseException):
+    """The job's deadline passed. A BaseException, as KeyboardInterrupt is, so that no ``except Exception``
+    on the way (a reader that turns any error into a format error) takes it for something else."""
+
+    code = "job_timeout"
+
+
 # seconds a job may overrun its timeout inside one long C call (which a signal cannot break into) before its
 # process exits: a worker never stays stuck on a job that was given up
 EXIT_GRACE = 60.0
@@ -57,7 +64,7 @@ STUCK_EXIT_CODE = 70  # EX_SOFTWARE: what a runner or supervisor sees when a stu
 
 @contextmanager
 def deadline(timeout: float | None, grace: float = EXIT_GRACE) -> Iterator[None]:
-    """Raise JobFailure ``job_timeout`` in this thread once ``timeout`` seconds have passed (SIGALRM: at the
+    """Raise JobTimedOut in this thread once ``timeout`` seconds have passed (SIGALRM: at the
     next Python instruction, so a stage deep in one long C call finishes that call first); when even that
     does not come within ``grace`` seconds more, exit the process with STUCK_EXIT_CODE. Off the main thread,
     where Python handles no signals, or without a timeout, only the watchdog's timeout applies."""
@@ -75,8 +82,8 @@ def deadline(timeout: float | None, grace: float = EXIT_GRACE) -> Iterator[None]
             if callable(previous):
                 previous(signum, frame)
             return
-        raise JobFailure("job_timeout", f"the job ran longer than {timeout:g} s (worker "
-                         f"{store.worker_id()}); send a smaller cloud or raise TIGRASP_JOB_TIMEOUT_SECONDS")
+        raise JobTimedOut(f"the job ran longer than {timeout:g} s (worker {store.worker_id()}); send a "
+                          "smaller cloud or raise TIGRASP_JOB_TIMEOUT_SECONDS")
 
     def stuck() -> None:
         log.error("a job overran its %g s timeout by %g s inside one call: this worker exits", timeout, grace)
@@ -159,8 +166,8 @@ def run_job(database_url: str, job_id: int, heartbeat_seconds: float = 5.0,
         return "succeeded" if ok else "abandoned"
     except JobAborted:
         return "abandoned"
-    except Exception as exc:  # every failure ends the job with a reason, never leaves it running
-        if isinstance(exc, PipelineError | JobFailure | ApiError):
+    except (Exception, JobTimedOut) as exc:  # every failure ends the job with a reason, never leaves it open
+        if isinstance(exc, PipelineError | JobFailure | ApiError | JobTimedOut):
             code, message = exc.code, str(exc)
         else:  # a bug, or the database away (SQLAlchemy's own .code is no error code of ours)
             log.exception("job %s failed", job_id)

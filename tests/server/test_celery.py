@@ -158,7 +158,7 @@ def test_a_worker_ends_a_job_past_its_timeout_itself_and_takes_the_next(stack) -
     for _ in range(2):
         job = world.robot.request_grasps(world.cloud, "pour", object_id=world.object.id, params=PLAN)
         final = world.robot.wait(job.id, timeout=120)
-        assert final.status == "failed" and final.error["code"] == "job_timeout"
+        assert final.status == "failed" and final.error["code"] == "job_timeout", final.error
         assert f":{worker.pid})" in final.error["message"]
     _stop_workers(workers)
 

@@ -9,12 +9,12 @@ import time
 
 import pytest
 
-from server.jobs.execute import STUCK_EXIT_CODE, JobFailure, deadline
+from server.jobs.execute import STUCK_EXIT_CODE, JobTimedOut, deadline
 
 
 def test_a_job_past_its_deadline_is_ended_at_its_next_instruction() -> None:
     start = time.monotonic()
-    with pytest.raises(JobFailure, match="longer than 0.2 s") as failure, deadline(0.2, grace=30):
+    with pytest.raises(JobTimedOut, match="longer than 0.2 s") as failure, deadline(0.2, grace=30):
         while True:  # a stage that would never end
             sum(range(1000))
     assert failure.value.code == "job_timeout"
@@ -50,7 +50,7 @@ def test_an_alarm_set_before_the_deadline_still_comes() -> None:
     try:
         start = time.monotonic()
         signal.setitimer(signal.ITIMER_REAL, 0.1)
-        with pytest.raises(JobFailure), deadline(0.3, grace=30):
+        with pytest.raises(JobTimedOut), deadline(0.3, grace=30):
             while True:
                 sum(range(1000))
         assert len(fired) == 1 and fired[0] - start < 0.25
@@ -62,3 +62,14 @@ def test_an_alarm_set_before_the_deadline_still_comes() -> None:
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
+
+
+def test_a_deadline_passes_through_code_that_catches_every_error() -> None:
+    """A reader that turns any Exception into its own format error (as the array and cloud readers do) must
+    not turn the timeout into an internal error: the job would fail as a bug, not as job_timeout."""
+    with pytest.raises(JobTimedOut), deadline(0.2, grace=30):
+        while True:
+            try:
+                sum(range(1000))
+            except Exception as exc:
+                raise ValueError("unreadable") from exc
