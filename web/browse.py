@@ -104,6 +104,16 @@ class BrowsePanel:
             self.session.focus("/object")
             self.frame()
 
+    def show(self) -> None:
+        """Put the object chosen in the lists back on screen, framed (after a job was looked at: choosing the
+        same object again is no change a list reports)."""
+        with self.session.lock:
+            if self.obj is None:
+                self.session.notify("No object to show", "Pick a category and an object first.", error=True)
+                return
+            self.session.focus("/object")
+            self.frame()
+
     def _show_choice(self) -> None:
         """The dropdowns back on the object shown, after another could not be fetched."""
         if self.obj is None:
@@ -113,23 +123,30 @@ class BrowsePanel:
             self.object.options = [o.name for o in self.objects.get(self.obj.category, [])] or [self.obj.name]
             self.object.value = self.obj.name
 
-    def load_tasks(self, prefer: str | None = None) -> None:
-        """(Re)load this object's task functions; prefer: the task to colour by afterwards."""
+    def load_tasks(self, prefer: str | None = None, redraw: bool = True) -> bool:
+        """(Re)load this object's task functions; prefer: the task to colour by afterwards; redraw: False
+        when the caller redraws anyway (a mesh is sent whole: a large one twice is slow). False when the API
+        refused (the person is told, and the mesh is shown without them)."""
         assert self.obj is not None
         api = self.session.api
+        loaded = True
         try:
             tasks = {t.task: t for t in api.list_tasks(self.obj.id)}
             values = {name: api.get_task_values(self.obj.id, name) for name in tasks}
         except ApiError as exc:  # the mesh is shown uncoloured: no stale task of another object
             self.session.notify(f"Cannot load the tasks of {self.obj.name}", exc.message, error=True)
-            tasks, values = {}, {}
+            tasks, values, loaded = {}, {}, False
         self.tasks, self.values = tasks, values
         options = [*self.tasks, *([OVERLAY] if len(self.tasks) > 1 else []), NO_TASK]
         current = prefer if prefer in options else self.color_by.value
         with self.quiet:
             self.color_by.options = options
             self.color_by.value = current if current in options else options[0]
-        self.redraw()
+        if redraw:
+            self.redraw()
+        else:
+            self._describe()
+        return loaded
 
     # -- drawing ------------------------------------------------------------------------------------------
 

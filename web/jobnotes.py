@@ -1,11 +1,14 @@
-"""What a job's Result says to its reviewer, beyond the grasps: the rule of its region, its cameras and
-its table to draw, and the sentences on its pose, its table and its reference. Functions of the Result's
-params and stats (API.md), so they can be read and tested without a viewer.
+"""What a job's Result says to its reviewer, beyond the grasps: the rule of its region (and what to grey
+out), its cameras and its table to draw, and the sentences on its pose, its table and its reference.
+Functions of the Result's params and stats (API.md), so they can be read and tested without a viewer.
 """
 
 from __future__ import annotations
 
+import numpy as np
+
 DEFAULT_EPSILON = 0.5  # API.md's default, for results stored before they carried their params
+JOB_REGION, WHAT_IF, NO_REGION = "outside the job's region", "u <= what-if epsilon", "nothing"  # grey-outs
 
 
 def timings_markdown(timings: dict[str, float]) -> str:
@@ -22,6 +25,25 @@ def region_rule(params: dict) -> str:
     if mode == "uncertainty":
         return f"u > {eps:.2f}, k_u = {float(params.get('k_u', 0.8)):.2f}"
     return f"g > {eps:.2f}" + (" on observed points" if mode == "observed" else "")
+
+
+def shown_region(
+    fields: dict[str, np.ndarray], params: dict, choice: str, what_if: float
+) -> tuple[np.ndarray | None, str]:
+    """(vertices drawn in colour, (M,) bool, or None to grey nothing; a caption) for a grey-out choice.
+
+    fields: the job's per-vertex artifacts by name (``region.npy`` bool, absent for a job that predates it:
+    u > the job's epsilon stands in, which is its region whenever region = uncertainty); params: the Result's
+    effective parameters; what_if: the epsilon for the WHAT_IF choice.
+    """
+    if choice == NO_REGION:
+        return None, ""
+    if choice == WHAT_IF:
+        return fields["utility.npy"] > what_if, f"What-if region u > {what_if:.2f}"
+    if "region.npy" in fields:
+        return fields["region.npy"], f"The job's region ({region_rule(params)})"
+    eps = float(params.get("epsilon", DEFAULT_EPSILON))
+    return fields["utility.npy"] > eps, f"u > {eps:.2f} (the job predates region.npy)"
 
 
 def job_cameras(params: dict, stats: dict) -> list[tuple[str, list[float], str, tuple[int, int, int]]]:

@@ -100,9 +100,13 @@ class PaintPanel:
         self._show_function()  # the browse panel draws the mesh itself once the new object is loaded
 
     def load_saved(self) -> None:
-        """Start from the stored version of the named task (its points, values, length-scale, description)."""
+        """Start from the latest stored version of the named task (its points, values, length-scale,
+        description): loaded again, as another annotator may have saved one since this object was opened."""
+        if not self.browse.load_tasks(redraw=False):  # change() below redraws
+            return
         saved = self.browse.tasks.get(self.task.value.strip())
         if saved is None:
+            self.browse.redraw()  # in the tasks' colours as loaded
             self.session.notify("Nothing saved yet", f"'{self.task.value}' has no version on this object.")
             return
         with self.quiet:
@@ -133,7 +137,7 @@ class PaintPanel:
             points[selected] = hit.point
             self.change(replace(self.draft, points=points))
         else:
-            self.change(self.draft.with_point(hit.point, float(self.value.value)))
+            self.change(self.draft.with_point(hit.point, self._in_range(self.value)))
             self._select(len(self.draft.points) - 1)
 
     # -- widgets ------------------------------------------------------------------------------------------
@@ -157,11 +161,20 @@ class PaintPanel:
         if index is None:
             return
         values = self.draft.values.copy()
-        values[index] = float(self.value.value)
+        values[index] = self._in_range(self.value)
         self.change(replace(self.draft, values=values))
 
     def _relength(self) -> None:
-        self.change(replace(self.draft, lengthscale=float(self.lengthscale.value) / 1000.0))
+        self.change(replace(self.draft, lengthscale=self._in_range(self.lengthscale) / 1000.0))
+
+    def _in_range(self, slider: viser.GuiSliderHandle) -> float:
+        """A slider's value within its bounds, and shown so: the number box beside a slider takes any number
+        typed (a value of 1.7, a length-scale of 500 mm) until it loses the focus."""
+        value = float(np.clip(float(slider.value), slider.min, slider.max))
+        if value != slider.value:
+            with self.quiet:
+                slider.value = value
+        return value
 
     def _delete(self) -> None:
         index = self._selected()
@@ -234,6 +247,8 @@ class PaintPanel:
             )
             return
         try:
+            if self._saved_meanwhile(obj.id, name):
+                return
             saved = self.session.api.put_task(
                 obj.id,
                 name,
@@ -248,3 +263,33 @@ class PaintPanel:
         self.session.notify("Saved", f"{name} v{saved.version} on {obj.name} ({len(saved.points)} points).")
         self.browse.load_tasks(prefer=name)
         self.status.content = f"Saved **{name} v{saved.version}**. Further edits make the next version."
+
+    def _saved_meanwhile(self, object_id: int, name: str) -> bool:
+        """Whether the task changed on the server since this tab last loaded it (another annotator saved a
+        version, or deleted it): then nothing is saved, the person is told, and the tasks are loaded again,
+        so that pressing Save once more, knowing, stores the draft over it. Without this, every save is a new
+        version on top of whatever is there: one annotator's work would silently bury the other's.
+
+        The API has no conditional PUT, so a save landing between this check and the PUT still wins."""
+        known = self.browse.tasks.get(name)
+        try:
+            current: int | None = self.session.api.get_task(object_id, name).version
+        except ApiError as exc:
+            if exc.code != "task_not_found":
+                raise
+            current = None
+        seen = None if known is None else known.version
+        if current == seen:
+            return False
+        if current is None:
+            what = f"{name} v{seen} was deleted since you loaded it. Your draft is kept: press Save again"
+        else:
+            since = "this object" if seen is None else f"v{seen}"
+            what = (f"someone saved {name} v{current} since you loaded {since}. Your draft is kept: colour "
+                    f"by {name} to look at theirs, 'Start from saved version' to take it up (Undo brings "
+                    "your draft back), or press Save again")
+        self.browse.load_tasks(redraw=self.browse.override is None)  # else the draft stays on screen
+        self.status.content = f"**Not saved:** {what} to store your draft as the next version."
+        self.session.notify(f"'{name}' changed meanwhile", "Nothing was saved: see the Paint panel.",
+                            error=True)
+        return True

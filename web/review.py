@@ -20,11 +20,15 @@ from client import ApiError, Job
 from web.colormap import NEUTRAL, colorbar_html, viridis
 from web.jobnotes import (
     DEFAULT_EPSILON,
+    JOB_REGION,
+    NO_REGION,
+    WHAT_IF,
     job_cameras,
     job_support_plane,
     pose_warning,
     reference_note,
     region_rule,
+    shown_region,
     table_note,
     timings_markdown,
 )
@@ -43,8 +47,8 @@ from web.scene import (
 from web.session import Quiet, Session
 
 FIELDS = {"u (utility)": "utility.npy", "g (task value)": "task_values.npy", "variance": "variance.npy"}
-JOB_REGION, WHAT_IF, NO_REGION = "outside the job's region", "u <= what-if epsilon", "nothing"
 POLL_SECONDS = 2.0
+LISTED = 50  # the newest jobs listed
 NO_JOBS = "(no jobs yet)"
 NO_GRASPS = "(no grasps)"
 
@@ -67,25 +71,6 @@ def labelled_job_id(label: str) -> int | None:
     return int(head[1:]) if head.startswith("#") and head[1:].isdigit() else None
 
 
-def shown_region(
-    fields: dict[str, np.ndarray], params: dict, choice: str, what_if: float
-) -> tuple[np.ndarray | None, str]:
-    """(vertices drawn in colour, (M,) bool, or None to grey nothing; a caption) for a grey-out choice.
-
-    fields: the job's per-vertex artifacts by name (``region.npy`` bool, absent for a job that predates it:
-    u > the job's epsilon stands in, which is its region whenever region = uncertainty); params: the Result's
-    effective parameters; what_if: the epsilon for the WHAT_IF choice.
-    """
-    if choice == NO_REGION:
-        return None, ""
-    if choice == WHAT_IF:
-        return fields["utility.npy"] > what_if, f"What-if region u > {what_if:.2f}"
-    if "region.npy" in fields:
-        return fields["region.npy"], f"The job's region ({region_rule(params)})"
-    eps = float(params.get("epsilon", DEFAULT_EPSILON))
-    return fields["utility.npy"] > eps, f"u > {eps:.2f} (the job predates region.npy)"
-
-
 class ReviewPanel:
     """The Jobs folder of a reviewer (or admin)."""
 
@@ -99,7 +84,7 @@ class ReviewPanel:
         self.faces = np.zeros((0, 3), dtype=np.int64)
         self.index = 0
         self.observed = np.zeros((0, 3))
-        self.following: int | None = None  # the job whose event stream is being read
+        self.following: tuple[int, object] | None = None  # the job whose stream is read, its reader's token
 
         gui = session.client.gui
         with gui.add_folder("Review jobs"):
@@ -140,17 +125,23 @@ class ReviewPanel:
         while not self.session.closed.wait(POLL_SECONDS):
             try:
                 self.refresh_jobs()
-            except (ApiError, httpx.HTTPError):  # the API restarting: try again on the next tick
+            except (ApiError, httpx.HTTPError):  # the API restarting (the login panel says so): next tick
                 continue
+            except RuntimeError:  # a logout closed its client mid-request: the loop ends
+                if not self.session.closed.is_set():
+                    raise
 
     def refresh_jobs(self) -> None:
         """Refill the job list (newest first), keeping the selection; show the newest job if none is shown,
         and re-show the shown one when its status changed (it finished)."""
-        jobs = sorted(self.session.api.list_jobs(limit=50), key=lambda j: -j.id)
+        jobs = sorted(self.session.api.list_jobs(limit=LISTED), key=lambda j: -j.id)
         with self.session.lock:
+            shown = self.job
+            # The job on screen stays listed when newer ones push it off: the list would name another.
+            if shown is not None and all(j.id != shown.id for j in jobs):
+                jobs.append(shown)
             self.jobs = {j.id: j for j in jobs}
             options = [job_label(j) for j in jobs] or [NO_JOBS]
-            shown = self.job
             current = self.jobs.get(shown.id) if shown is not None else None
             # A choice made in the browser can arrive after a refresh and name a label that is gone: the
             # list then shows the shown job's current label again.
@@ -164,19 +155,27 @@ class ReviewPanel:
                 if self.session.workspace == "/job":  # not while an admin is painting meanwhile
                     self.select(current.id)
 
-    def _follow(self, job_id: int) -> None:
-        """Read a running job's event stream into the progress bar; reload the job when it is done."""
+    def _follow(self, token: tuple[int, object]) -> None:
+        """Read a running job's event stream into the progress bar; reload the job when it is done. Stops
+        as soon as another job is shown (select gives following another token)."""
+        job_id = token[0]
         try:
             for event in self.session.api.events(job_id):
-                if self.session.closed.is_set() or self.following != job_id:
-                    return
-                if event.event == "stage":
-                    self.progress.value = 100.0 * float(event.data.get("progress", 0.0))
-                    self.state.content = f"Running: **{event.data.get('stage')}**"
+                with self.session.lock:
+                    if self.session.closed.is_set() or self.following is not token:
+                        return
+                    if event.event == "stage":
+                        self.progress.value = 100.0 * float(event.data.get("progress", 0.0))
+                        self.state.content = f"Running: **{event.data.get('stage')}**"
         except (ApiError, httpx.HTTPError) as exc:
-            self.state.content = f"Lost the event stream ({exc}); the list keeps polling."
+            with self.session.lock:
+                if self.following is token and not self.session.closed.is_set():
+                    self.following = None  # showing the job again reads its stream again
+                    self.state.content = f"Lost the event stream ({exc}); the list keeps polling."
             return
-        if self.following == job_id:
+        with self.session.lock:
+            if self.following is not token:
+                return
             self.following = None
             if self.session.workspace == "/job":  # not while an admin paints meanwhile
                 self.select(job_id)
@@ -192,7 +191,7 @@ class ReviewPanel:
             job = api.get_job(job_id)
         except ApiError as exc:
             with self.session.lock:
-                self.job = None
+                self.job, self.following = None, None
                 self._show_nothing(f"**Cannot load job {job_id}:** {exc.message}")
             return
         with self.session.lock:
@@ -200,11 +199,15 @@ class ReviewPanel:
             self.session.focus("/job")
             self.timings.content = timings_markdown(job.timings)
             self.progress.value = 100.0 * job.progress if not job.done else 100.0
+            # Only the job shown is followed: a stream still read for one shown before would write its
+            # progress over this job's state and, once it ended, put that job on screen in this one's place.
+            if job.done:
+                self.following = None
+            elif self.following is None or self.following[0] != job.id:
+                self.following = (job.id, object())
+                threading.Thread(target=self._follow, args=(self.following,), daemon=True).start()
             if not job.done:
                 self._show_nothing(f"{job.status}: **{job.stage or 'waiting'}**")
-                if self.following != job.id:
-                    self.following = job.id
-                    threading.Thread(target=self._follow, args=(job.id,), daemon=True).start()
                 return
             if job.status != "succeeded" or job.result is None:
                 message = (job.error or {}).get("message") or "ended without a result"
@@ -242,6 +245,23 @@ class ReviewPanel:
             self.draw()
             aim_camera(self.session.client.camera, self.vertices.min(axis=0), self.vertices.max(axis=0))
             self.show_reviews()
+
+    def show(self) -> None:
+        """Put the job chosen in the list back on screen, framed (after the reference object was looked at:
+        choosing the same job again is no change a list reports); one that ended meanwhile as it is now."""
+        with self.session.lock:
+            shown = self.job
+            listed = self.jobs.get(shown.id) if shown is not None else None
+            if shown is None or (listed is not None and listed.status != shown.status):
+                job_id = shown.id if shown is not None else labelled_job_id(self.job_list.value)
+                if job_id is None:
+                    self.session.notify("No job to show", "No job is listed yet.", error=True)
+                    return
+                self.select(job_id)
+                return
+            self.session.focus("/job")
+            if self.fields:
+                aim_camera(self.session.client.camera, self.vertices.min(axis=0), self.vertices.max(axis=0))
 
     def _show_nothing(self, state: str) -> None:
         """A job without a scene to show (running, failed, cancelled, unreadable): its state, and no grasps,
@@ -338,6 +358,10 @@ class ReviewPanel:
         """Store a verdict on the selected grasp through the API."""
         if self.job is None or self.job.result is None or not self.job.result.grasps or not self.fields:
             self.session.notify("Nothing to review", "Select a finished job with grasps first.", error=True)
+            return
+        if self.session.workspace != "/job":  # an admin's or reviewer's object is on screen instead
+            self.session.notify("The job is not on screen", "Show the job first, then give your verdict.",
+                                error=True)
             return
         rank = self.job.result.grasps[self.index].rank
         try:
