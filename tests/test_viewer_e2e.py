@@ -13,19 +13,18 @@ import json
 import os
 import re
 import secrets
-import socket
 import subprocess
 import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
-import httpx
 import numpy as np
 import open3d as o3d
 import pytest
 from playwright.sync_api import BrowserContext, Page, expect, sync_playwright
 from playwright.sync_api import TimeoutError as PlaywrightTimeout
+from viewer_live import CHROMIUM_ARGS, UI_TIMEOUT_MS, free_port, wait_http
 
 from client import Job, TigraspClient
 
@@ -33,31 +32,6 @@ ROOT = Path(__file__).resolve().parents[1]
 DATASET = ROOT / "data" / "dataset"
 ARTIFACTS = ROOT / "test-artifacts" / "viewer"
 TIGRASP = str(Path(sys.executable).with_name("tigrasp"))
-CHROMIUM_ARGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run",
-]  # fmt: skip
-UI_TIMEOUT_MS = 90_000  # a software-rendered browser on a busy 2-core machine is slow, never wrong
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait_http(url: str, proc: subprocess.Popen, log: Path, seconds: float = 120.0) -> None:
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"{url} exited with {proc.returncode}:\n{log.read_text()[-3000:]}")
-        try:
-            if httpx.get(url, timeout=2.0).status_code == 200:
-                return
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.3)
-    raise RuntimeError(f"{url} did not come up:\n{log.read_text()[-3000:]}")
 
 
 def _start(args: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
@@ -73,15 +47,15 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
         **os.environ, "TIGRASP_ADMIN_KEY": admin_key, "TIGRASP_DATABASE_URL": f"sqlite:///{tmp}/tigrasp.db",
         "TIGRASP_WORKERS": "1",
     }  # fmt: skip
-    api_url = f"http://127.0.0.1:{_free_port()}"
-    viewer_port = _free_port()
+    api_url = f"http://127.0.0.1:{free_port()}"
+    viewer_port = free_port()
     procs = []
     try:
         api_log = tmp / "serve.log"
         procs.append(
             _start([TIGRASP, "serve", "--port", api_url.rsplit(":", 1)[1], "--no-demo"], env, api_log)
         )
-        _wait_http(f"{api_url}/health", procs[-1], api_log)
+        wait_http(f"{api_url}/health", procs[-1], api_log)
         admin = TigraspClient(api_url, admin_key)
         keys = {
             role: admin.create_key(f"e2e-{role}", role).key for role in ("annotator", "reviewer", "robot")
@@ -109,7 +83,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
         viewer_log = tmp / "viewer.log"
         viewer_args = [TIGRASP, "viewer", "--api", api_url, "--port", str(viewer_port)]
         procs.append(_start(viewer_args, env, viewer_log))
-        _wait_http(f"http://127.0.0.1:{viewer_port}", procs[-1], viewer_log)
+        wait_http(f"http://127.0.0.1:{viewer_port}", procs[-1], viewer_log)
         yield {"viewer": f"http://127.0.0.1:{viewer_port}", "keys": keys, "admin": admin, "robot": robot,
                "submit": submit, "mug": objects["ycb_025_mug"], "job_id": job.id}  # fmt: skip
     finally:

@@ -80,11 +80,22 @@ def exit_with_parent(parent: int, interval: float = 2.0) -> None:
 _stopping: Event | None = None  # in a pool worker: set once its server stops (init_pool_worker)
 
 
+# What the pipeline imports inside its functions: imported at a worker's start as well, so that no job pays
+# for them and no job's timeout (execute.deadline, a signal) lands inside an import, which would leave the
+# module half initialised for the worker's later jobs
+LAZY_IMPORTS = ("open3d", "trimesh", "skimage.measure", "scipy.sparse.csgraph", "scipy.sparse.linalg",
+                "pyFM.mesh", "pyFM.functional", "pyFM.signatures.WKS_functions", "pycpd")
+
+
 def init_worker(blas_threads: int) -> None:
     """Process start-up: pin threads, import the pipeline once (so the first job does not pay for it)."""
+    import importlib
+
     pin_threads(blas_threads)
     import pipeline.run  # noqa: F401 (warm import: numpy, scipy, open3d, trimesh)
 
+    for name in LAZY_IMPORTS:
+        importlib.import_module(name)
     pin_threads(blas_threads)  # libraries loaded by that import
 
 
