@@ -23,8 +23,7 @@ import numpy as np
 import open3d as o3d
 import pytest
 from playwright.sync_api import BrowserContext, Page, expect, sync_playwright
-from playwright.sync_api import TimeoutError as PlaywrightTimeout
-from viewer_live import CHROMIUM_ARGS, UI_TIMEOUT_MS, free_port, wait_http
+from viewer_live import CHROMIUM_ARGS, UI_TIMEOUT_MS, choose, field, free_port, log_in, open_page, wait_http
 
 from client import Job, TigraspClient
 
@@ -115,44 +114,6 @@ def _watch(page: Page, errors: list[str]) -> None:
     page.on("pageerror", lambda e: errors.append(f"{page.url}: {e}"))
 
 
-def _open(context: BrowserContext, url: str) -> Page:
-    page = context.new_page()
-    page.set_default_timeout(UI_TIMEOUT_MS)
-    page.goto(url)
-    page.get_by_role("button", name="Log in").wait_for()
-    # The browser's own note that WebGL runs in software covers part of the view: close it.
-    page.locator(".mantine-Notification-closeButton").first.click()
-    return page
-
-
-def _field(page: Page, label: str):
-    """A viser text input by its label (its <label for> does not name the input)."""
-    return page.locator(
-        f'xpath=//label[text()="{label}"]/ancestor::div[contains(@class,"mantine-Flex-root")][1]//input[not(@type="hidden")]'
-    )
-
-
-def _choose(page: Page, label: str, option: str, tries: int = 6) -> None:
-    """Pick an option of a viser dropdown (a Mantine select) by its label. A click that lands while the
-    server is replacing the dropdown's options (after a save) can leave its list closed on a busy machine,
-    so the list is opened again, up to ``tries`` times 15 s; an option that never appears still fails."""
-    for attempt in range(tries):
-        page.get_by_role("combobox", name=label).click()
-        try:
-            page.get_by_role("option", name=option, exact=True).click(timeout=15_000)
-            return
-        except PlaywrightTimeout:
-            if attempt == tries - 1:
-                raise
-            page.keyboard.press("Escape")
-
-
-def _log_in(page: Page, key: str, shows: str) -> None:
-    _field(page, "API key").fill(key)
-    page.get_by_role("button", name="Log in").click()
-    page.get_by_text(shows).first.wait_for()
-
-
 def _shot(page: Page, name: str) -> np.ndarray:
     """Screenshot into test-artifacts/viewer/NAME.png; returns its pixels (H, W, 3) uint8."""
     path = ARTIFACTS / f"{name}.png"
@@ -215,9 +176,9 @@ def _selected_point(page: Page) -> str:
 @pytest.fixture(scope="module")
 def annotator(stack: dict, browser: tuple) -> Iterator[Page]:
     """A tab logged in with the annotator's key (it stays open: the stranger's tab is opened beside it)."""
-    page = _open(browser[0], stack["viewer"])
+    page = open_page(browser[0], stack["viewer"])
     _shot(page, "01_login")
-    _log_in(page, stack["keys"]["annotator"], "Paint a task function")
+    log_in(page, stack["keys"]["annotator"], "Paint a task function")
     yield page
     page.close()
 
@@ -225,7 +186,7 @@ def annotator(stack: dict, browser: tuple) -> Iterator[Page]:
 def test_annotator_paints_and_saves_a_task_version(stack: dict, browser: tuple, annotator: Page) -> None:
     page, errors = annotator, browser[1]
     assert page.get_by_text("Review jobs").count() == 0  # an annotator cannot review or approve
-    _choose(page, "Category", "mug")
+    choose(page, "Category", "mug")
     page.get_by_text("ycb_025_mug (mug").wait_for()
     _shot(page, "02_annotator_logged_in")
 
@@ -244,7 +205,7 @@ def test_annotator_paints_and_saves_a_task_version(stack: dict, browser: tuple, 
     page.get_by_text("2 points, length-scale").wait_for()
     # The next click moves the selected (second) point; deleting it is undone too.
     before = _clicked_at(page)
-    _choose(page, "A click on the mesh", "Move selected")
+    choose(page, "A click on the mesh", "Move selected")
     _click_until_moved(page, cx + 10, cy - 35, before)
     moved = _clicked_at(page)
     page.get_by_text("2 points, length-scale").wait_for()
@@ -274,7 +235,7 @@ def test_a_browser_that_has_not_logged_in_sees_no_object(
     context, errors = browser
     # The annotator's tab shows an object; a tab opened beside it, not logged in, shows nothing.
     annotator.get_by_text("vertices, ").first.wait_for()
-    stranger = _open(context, stack["viewer"])
+    stranger = open_page(context, stack["viewer"])
     time.sleep(3.0)  # let the stranger's viewer render whatever it was sent
     stranger_pixels = _scene_pixels(_shot(stranger, "06_not_logged_in"))
     shown_pixels = _scene_pixels(_shot(annotator, "07_logged_in_beside_it"))
@@ -282,7 +243,7 @@ def test_a_browser_that_has_not_logged_in_sees_no_object(
     assert stranger.get_by_text("ycb_").count() == 0
     assert np.ptp(stranger_pixels.reshape(-1, 3), axis=0).max() <= 8  # one flat background colour
     assert np.ptp(shown_pixels.reshape(-1, 3), axis=0).max() > 60  # the object is drawn for the other tab
-    _log_in(stranger, "not-a-key-" + secrets.token_urlsafe(8), "Login failed")  # a wrong key opens nothing
+    log_in(stranger, "not-a-key-" + secrets.token_urlsafe(8), "Login failed")  # a wrong key opens nothing
     assert stranger.get_by_text("Objects", exact=True).count() == 0
     assert not errors, errors
     stranger.close()
@@ -292,8 +253,8 @@ def test_reviewer_approves_grasp_zero(stack: dict, browser: tuple) -> None:
     context, errors = browser
     job = stack["robot"].wait(stack["job_id"], timeout=240.0)
     assert job.status == "succeeded" and job.result is not None and job.result.grasps, job
-    page = _open(context, stack["viewer"])
-    _log_in(page, stack["keys"]["reviewer"], "Review jobs")
+    page = open_page(context, stack["viewer"])
+    log_in(page, stack["keys"]["reviewer"], "Review jobs")
     assert page.get_by_text("Paint a task function").count() == 0  # a reviewer cannot paint
     page.get_by_text(f"Grasp 1 of {len(job.result.grasps)}").wait_for()
     assert page.get_by_role("combobox", name="Job").input_value().startswith(f"#{job.id} succeeded")
@@ -301,7 +262,7 @@ def test_reviewer_approves_grasp_zero(stack: dict, browser: tuple) -> None:
     page.get_by_text(re.compile(r"The job's region \(u > 0\.50, k_u = 0\.80\)")).wait_for()
     time.sleep(2.0)  # the reconstruction and glyphs reach the browser after the panel text
     _shot(page, "08_reviewer_job")
-    _field(page, "Comment").fill("stable, clear of the handle")
+    field(page, "Comment").fill("stable, clear of the handle")
     page.get_by_role("button", name="Approve").click()
     page.get_by_text("approved by").first.wait_for()
     _shot(page, "09_approved")
@@ -326,14 +287,14 @@ def test_reviewer_approves_grasp_zero(stack: dict, browser: tuple) -> None:
 
 def test_reviewer_recolours_steps_and_rejects(stack: dict, browser: tuple) -> None:
     context, errors = browser
-    page = _open(context, stack["viewer"])
-    _log_in(page, stack["keys"]["reviewer"], "Review jobs")
+    page = open_page(context, stack["viewer"])
+    log_in(page, stack["keys"]["reviewer"], "Review jobs")
     page.get_by_text(re.compile(r"Grasp 1 of \d+")).first.wait_for()
     job_id = int(re.match(r"#(\d+) ", page.get_by_role("combobox", name="Job").input_value()).group(1))
     n_grasps = len(stack["robot"].get_job(job_id).result.grasps)
     time.sleep(2.0)  # the reconstruction reaches the browser after the panel text
     by_utility = _scene_pixels(_shot(page, "11_coloured_by_u")).astype(int)
-    _choose(page, "Colour surface by", "variance")
+    choose(page, "Colour surface by", "variance")
     time.sleep(3.0)
     by_variance = _scene_pixels(_shot(page, "12_coloured_by_variance")).astype(int)
     changed = np.abs(by_variance - by_utility).max(axis=2) > 40
@@ -342,7 +303,7 @@ def test_reviewer_recolours_steps_and_rejects(stack: dict, browser: tuple) -> No
         page.get_by_role("button", name="Next").click()
         page.get_by_text(f"Grasp 2 of {n_grasps}").wait_for()
     rank = 1 if n_grasps > 1 else 0
-    _field(page, "Comment").fill("fingers too close to the cap")
+    field(page, "Comment").fill("fingers too close to the cap")
     page.get_by_role("button", name="Reject").click()
     page.get_by_text("rejected by").first.wait_for()
     _shot(page, "13_rejected")
@@ -363,11 +324,11 @@ def test_a_job_without_a_scene_leaves_no_grasp_to_review(stack: dict, browser: t
     assert robot.wait(cancelled.id).status == "cancelled"
     shown = robot.wait(stack["job_id"], timeout=240.0)
     n_reviews = len(stack["admin"].list_reviews(shown.id))
-    page = _open(context, stack["viewer"])
-    _log_in(page, stack["keys"]["reviewer"], "Review jobs")
-    _choose(page, "Job", f"#{shown.id} succeeded - pour, {len(shown.result.grasps)} grasps")
+    page = open_page(context, stack["viewer"])
+    log_in(page, stack["keys"]["reviewer"], "Review jobs")
+    choose(page, "Job", f"#{shown.id} succeeded - pour, {len(shown.result.grasps)} grasps")
     page.get_by_text(f"Grasp 1 of {len(shown.result.grasps)}").wait_for()
-    _choose(page, "Job", f"#{cancelled.id} cancelled")
+    choose(page, "Job", f"#{cancelled.id} cancelled")
     page.get_by_text(re.compile(r"^cancelled: ")).first.wait_for()
     expect(page.get_by_text(re.compile(r"Grasp \d+ of \d+"))).to_have_count(0)
     page.get_by_role("button", name="Approve").click()
@@ -382,10 +343,10 @@ def test_annotator_overlays_the_tasks(browser: tuple, annotator: Page) -> None:
     """After the save the mug has two tasks (handover and grasp): the overlay colours the mesh by both at once
     and its legend names them."""
     page, errors = annotator, browser[1]
-    _choose(page, "Colour by", "handover")
+    choose(page, "Colour by", "handover")
     time.sleep(3.0)
     one_task = _scene_pixels(_shot(page, "14_one_task")).astype(int)
-    _choose(page, "Colour by", "all tasks (overlay)")
+    choose(page, "Colour by", "all tasks (overlay)")
     page.get_by_text("Tasks overlaid (grey = 0, colour = 1)").wait_for()
     time.sleep(3.0)
     overlaid = _scene_pixels(_shot(page, "15_tasks_overlaid")).astype(int)
@@ -397,17 +358,17 @@ def test_an_unsaved_draft_waits_on_its_object(browser: tuple, annotator: Page) -
     """Looking at another object does not throw away the draft painted on this one: back on it, the draft
     and its undo stack are as they were; the other object starts with its own empty draft."""
     page, errors = annotator, browser[1]
-    _choose(page, "Category", "mug")
+    choose(page, "Category", "mug")
     page.get_by_text("ycb_025_mug (mug").wait_for()
     page.get_by_role("button", name="Clear draft").click()
     page.get_by_text("Click on the mesh to add points.").wait_for()
     box = page.locator("canvas").first.bounding_box()
     cx, cy = box["x"] + 0.5 * box["width"], box["y"] + 0.5 * box["height"]
     _click_until(page, cx, cy, "1 points, length-scale")
-    _choose(page, "Category", "bottle")
+    choose(page, "Category", "bottle")
     page.get_by_text("ycb_006_mustard_bottle (bottle").wait_for()
     page.get_by_text("Click on the mesh to add points.").wait_for()
-    _choose(page, "Category", "mug")
+    choose(page, "Category", "mug")
     page.get_by_text("1 points, length-scale").wait_for()
     page.get_by_role("button", name="Undo").click()  # the click is undone: the draft is empty again
     page.get_by_text("Click on the mesh to add points.").wait_for()
