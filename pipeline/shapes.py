@@ -157,6 +157,8 @@ def one_object(vertices: np.ndarray, faces: np.ndarray,
                         "or export one node of a scene that places a mesh more than once)",
                         "several_objects", {"area_fraction_per_object": shares, "gap_m": apart})
     near = cKDTree(points[groups[0]]).query(points)[0] < OBJECT_GAP
+    if near.all():  # no far speck: the components need not be labelled
+        return vertices, faces
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     component = trimesh.graph.connected_component_labels(mesh.face_adjacency, len(faces))
     sampled = np.zeros(component.max() + 1, bool)
